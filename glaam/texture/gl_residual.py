@@ -114,9 +114,12 @@ class GlResidual:
         return (y[:p].copy() if p else None), float(y[p])
 
     # the two halves of one search iteration, as the search times them
-    def sample(self, backend, frame_vertices: np.ndarray) -> moderngl.Texture:
-        """Rasterise j on a :class:`~glaam.warp.gl.GlWarp` without reading it back."""
-        return backend.draw(np.asarray(frame_vertices)[None])
+    def sample(self, backend, p: np.ndarray, geometry) -> moderngl.Texture:
+        """Rasterise j at ``p`` on a :class:`~glaam.warp.gl.GlWarp` without reading it back.
+
+        ``geometry``: a :class:`glaam.candide.projector.PersonGeometry` (its vertices are drawn).
+        """
+        return backend.draw(geometry.vertices(p)[None])
 
     def solve(self, j_texture: moderngl.Texture) -> tuple[np.ndarray | None, float]:
         return self(j_texture)

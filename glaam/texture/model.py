@@ -21,7 +21,8 @@ import numpy as np
 
 from glaam.errors import GlaamError
 
-_EPS = 1e-6
+#: added to the variance in n(j), so a flat texture normalises to zeros, not NaNs
+VARIANCE_EPS = 1e-6
 
 
 def normalise_textures(j: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
@@ -45,7 +46,7 @@ def normalise_textures(j: np.ndarray, valid: np.ndarray | None = None) -> np.nda
     mean = (t * w).sum(axis=-2, keepdims=True) / count  # per channel
     d = (t - mean) * w
     var = (d * d).sum(axis=(-2, -1), keepdims=True) / (count * t.shape[-1])
-    n = d / np.sqrt(var + _EPS)
+    n = d / np.sqrt(var + VARIANCE_EPS)
     return n.reshape(n.shape[:-2] + (-1,))
 
 

@@ -13,6 +13,7 @@ import numpy as np
 
 from glaam.activemodel import ActiveModel
 from glaam.bench.timing import time_calls
+from glaam.candide.projector import PersonGeometry
 from glaam.texture.residual import CpuResidual
 from glaam.warp.base import WarpBackend
 
@@ -32,10 +33,12 @@ def choose_residual(active: ActiveModel, backend: WarpBackend, repeats: int = 40
     rng = np.random.default_rng(0)
     shape = (256, 256) if active.mode == "gray" else (256, 256, 3)
     backend.set_frame(rng.integers(0, 256, shape, dtype=np.uint8))
-    verts = backend.layout.vertices * 4.0 + 40.0  # the standard shape, a 160-px face
+    geometry = PersonGeometry(backend.layout.model, backend.layout, active.shape_levels)
+    p = np.zeros(6 + backend.layout.model.n_action_units)
+    p[3:6] = 128.0, 128.0, 80.0  # a frontal ~100-px face in the middle of the frame
     timings = {}
     for candidate in (cpu, gl):
-        secs = time_calls(lambda: candidate.solve(candidate.sample(backend, verts)), repeats, warmup=5)
+        secs = time_calls(lambda: candidate.solve(candidate.sample(backend, p, geometry)), repeats, warmup=5)
         timings[candidate.name] = float(np.median(secs) * 1e6)
     best = min((cpu, gl), key=lambda c: timings[c.name])
     if best is not gl:

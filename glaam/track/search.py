@@ -24,7 +24,7 @@ import numpy as np
 from glaam.activemodel import ActiveModel
 from glaam.candide.model import CandideModel
 from glaam.candide.pose import compose
-from glaam.candide.projector import Projector
+from glaam.candide.projector import PersonGeometry
 from glaam.texture.residual import CpuResidual
 from glaam.warp.base import WarpBackend
 
@@ -63,19 +63,23 @@ class FixedUpdateSearch:
         self.residual = residual or CpuResidual(active.texture, active.update)
         self._ms_warp = 0.0
         self._ms_dp = 0.0
-        self._projector: tuple[np.ndarray, Projector] | None = None  # (shape levels, projector)
+        self._geometry: PersonGeometry | None = None
+
+    def geometry(self, shape_levels: np.ndarray) -> PersonGeometry:
+        """The person's projectors (built once per person, then cached)."""
+        g = self._geometry
+        if g is None or not g.is_for(shape_levels):
+            g = self._geometry = PersonGeometry(self.model, self.backend.layout, shape_levels)
+        return g
 
     def vertices(self, p: np.ndarray, shape_levels: np.ndarray) -> np.ndarray:
-        """Projected vertices ``(n, 2)`` at ``p`` (a projector cached per person)."""
-        cached = self._projector
-        if cached is None or (cached[0] is not shape_levels and not np.array_equal(cached[0], shape_levels)):
-            cached = self._projector = (shape_levels, Projector(self.model, shape_levels))
-        return cached[1](p)
+        """Projected vertices ``(n, 2)`` at ``p``."""
+        return self.geometry(shape_levels).vertices(p)
 
-    def evaluate(self, p: np.ndarray, shape_levels: np.ndarray) -> tuple[np.ndarray, float]:
+    def evaluate(self, p: np.ndarray, geometry: PersonGeometry) -> tuple[np.ndarray, float]:
         """``(dp, error)`` at ``p`` on the backend's current frame (one iteration)."""
         t0 = time.perf_counter()
-        sampled = self.residual.sample(self.backend, self.vertices(p, shape_levels))
+        sampled = self.residual.sample(self.backend, p, geometry)
         t1 = time.perf_counter()
         dp, error = self.residual.solve(sampled)
         t2 = time.perf_counter()
@@ -88,13 +92,14 @@ class FixedUpdateSearch:
         s = self.settings
         self._ms_warp = self._ms_dp = 0.0
         p = np.asarray(p0, float)
-        dp, e = self.evaluate(p, shape_levels)
+        geometry = self.geometry(shape_levels)
+        dp, e = self.evaluate(p, geometry)
         it, errors, converged = 1, [e], False
         while it < s.max_iterations and np.isfinite(e):
             moved = False
             for k in s.steps:
                 pt = compose(p, k * dp)
-                dpt, et = self.evaluate(pt, shape_levels)
+                dpt, et = self.evaluate(pt, geometry)
                 it += 1
                 if et < e:
                     small = e - et < s.min_improvement * e

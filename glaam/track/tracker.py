@@ -28,6 +28,7 @@ import numpy as np
 
 from glaam.activemodel import ActiveModel
 from glaam.candide.model import CandideModel
+from glaam.candide.pose import N_POSE
 from glaam.io.images import to_mode
 from glaam.track.result import FrameResult
 from glaam.track.search import FixedUpdateSearch, SearchSettings
@@ -68,7 +69,12 @@ class TrackerSettings:
     shot_cut: float = 0.18
     #: relative scales tried around each detection
     init_scales: tuple[float, ...] = (1.0, 0.9, 1.1)
-    #: start each frame from a constant-velocity prediction of the last two
+    #: start each frame from a constant-velocity prediction of the head pose
+    #: from the last two frames (the action units start where they were:
+    #: extrapolating their noisy velocity made the AU track unstable -- on a
+    #: 90-frame synthetic sequence a 1e-5 px change in the sample positions
+    #: moved the worst AU RMSE between 0.06 and 0.9; pose-only prediction held
+    #: it at 0.02-0.04 with no more iterations)
     predict_motion: bool = True
     #: frames a geometrically plausible fit may stay above the error threshold
     #: before the tracker gives up on it and re-initialises ("when the error
@@ -151,10 +157,12 @@ class Tracker:
         self._last_good: tuple[int, np.ndarray] | None = None  # (frame index, params)
 
     def predicted(self) -> np.ndarray:
-        """Where the search starts: the last fit, plus the last motion if enabled."""
+        """Where the search starts: the last fit, plus the last head motion if enabled."""
         if not self.settings.predict_motion or self._previous is None:
             return self.params
-        return self.params + (self.params - self._previous)
+        p = self.params.copy()
+        p[:N_POSE] += self.params[:N_POSE] - self._previous[:N_POSE]
+        return p
 
     # -- one frame -------------------------------------------------------------
     def process(self, frame_bgr: np.ndarray, index: int, timestamp: float) -> FrameResult:

@@ -2,7 +2,8 @@
 
 A backend holds one frame at a time (``set_frame``, once per video frame)
 and maps projected model vertices to the normalised texture ``j(p)``
-(``warp``, once per search iteration; ``warp_many`` for training batches).
+(``warp``; ``warp_many`` for training batches), or samples it at positions
+already computed from ``p`` (``sample_at``, once per search iteration).
 
 Convention (frames):
     ``uint8``; gray ``(H, W)`` or colour ``(H, W, 3)`` in RGB order (not
@@ -60,6 +61,20 @@ class WarpBackend(ABC):
         """``j`` for one set of projected vertices ``(n, 2)``; returns (texture, valid)."""
         tex, valid = self.warp_many(np.asarray(frame_vertices)[None])
         return tex[0], valid[0]
+
+    #: whether :meth:`sample_at` works (else the search warps from vertices)
+    samples_positions: bool = False
+
+    def sample_at(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``j`` from its sample positions, the search's per-iteration path.
+
+        Convention: ``xy`` ``(2, N)`` float32 rows of frame x and y (what
+        :meth:`glaam.warp.layout.NormalisedLayout.source_coords` gives,
+        transposed; :class:`glaam.candide.projector.Projector` over the
+        layout's points computes them straight from ``p``); returns
+        ``(texture, valid)`` as :meth:`warp`.
+        """
+        raise NotImplementedError(f"the {self.name} backend samples from vertices only")
 
     @abstractmethod
     def warp_many(self, frame_vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -21,13 +21,12 @@ class CpuWarp(WarpBackend):
     """NumPy/OpenCV implementation of :class:`~glaam.warp.base.WarpBackend`."""
 
     name = "cpu"
+    samples_positions = True
 
     def __init__(self, layout: NormalisedLayout):
         super().__init__(layout)
-        n_pix, n_vert = layout.n_pixels, layout.model.n_vertices
-        B = np.zeros((n_pix, n_vert), np.float32)
-        np.add.at(B, (np.arange(n_pix)[:, None], layout.pixel_vertices), layout.pixel_weights)
-        self._BT = np.ascontiguousarray(B.T)  # (n, N): V^T @ B^T gives (2, N) rows for remap
+        # (n, N): V^T @ B^T gives the (2, N) rows remap takes
+        self._BT = np.ascontiguousarray(layout.barycentric_matrix.T, np.float32)
         self._frame: np.ndarray | None = None
         self._ones: dict[tuple, np.ndarray] = {}
 
@@ -45,10 +44,12 @@ class CpuWarp(WarpBackend):
         return (vt @ self._BT).reshape(k, 2, -1)
 
     def warp(self, frame_vertices):
+        return self.sample_at(np.asarray(frame_vertices, np.float32).T @ self._BT)
+
+    def sample_at(self, xy):
         # the per-iteration path: the batch code with K = 1 minus its reshapes
         if self._frame is None:
             raise RuntimeError("set_frame() first")
-        xy = np.asarray(frame_vertices, np.float32).T @ self._BT
         tex, valid = self._sample(xy[0:1], xy[1:2])
         return tex[0], valid[0]
 

@@ -36,6 +36,7 @@ from glaam.warp.layout import NormalisedLayout
 TILES_PER_ROW = 16
 METHODS = ("compute", "raster")
 _COMPUTE_GROUP = 256  # local_size_x in warp.comp (256 measured ~10% faster than 64 on llvmpipe)
+_SAMPLE_GROUP = 128  # local_size_x in sample.comp
 
 
 class GlWarp(WarpBackend):
@@ -94,6 +95,19 @@ class GlWarp(WarpBackend):
         self._sample_buffer = None
         self._plans: dict[int, np.ndarray] = {}
         self._groups1 = -(-self.layout.n_pixels // _COMPUTE_GROUP)
+        n4 = -(-n // 4)
+        self._positions = self.ctx.buffer(reserve=2 * n4 * 16)  # std140 vec4 xs[n4], ys[n4]
+        self._padded = None if n % 4 == 0 else np.zeros((2, n4 * 4), np.float32)
+        self._samplers = {}
+        for channels in (1, 3):
+            head, _, body = shader_source("sample.comp").partition("\n")
+            kernel = self.ctx.compute_shader(f"{head}\n#define N_VEC4 {n4}\n#define CHANNELS {channels}\n{body}")
+            kernel["n_pixels"].value = n
+            kernel["frame"].value = 0
+            self._samplers[channels] = kernel
+        self._sampled = {c: (self.ctx.buffer(reserve=n * (2 if c == 1 else 4) * 4),
+                             np.empty((n, 2 if c == 1 else 4), np.float32)) for c in (1, 3)}
+        self._sample_groups = -(-n // _SAMPLE_GROUP)
 
     # -- per frame -----------------------------------------------------------------
     def set_frame(self, frame: np.ndarray) -> None:
@@ -110,7 +124,8 @@ class GlWarp(WarpBackend):
             tex.repeat_x = tex.repeat_y = False  # clamp to edge, as the CPU border mode
             self._frame_tex = tex
         tex.write(np.ascontiguousarray(data))
-        for prog in (*self._programs.values(), *getattr(self, "_kernels", {}).values()):
+        for prog in (*self._programs.values(), *getattr(self, "_kernels", {}).values(),
+                     *getattr(self, "_samplers", {}).values()):
             prog["frame_size"].value = (w, h)
 
     # -- per warp ------------------------------------------------------------------
@@ -266,6 +281,28 @@ class GlWarp(WarpBackend):
         tex = plan[:, 0].copy() if channels == 1 else plan[:, :3].copy()
         return tex, plan[:, -1] > 0.5
 
+    @property
+    def samples_positions(self) -> bool:
+        return self.method == "compute"
+
+    def sample_at(self, xy):
+        """The per-iteration path: positions into the uniform block, one dispatch, one read."""
+        if not self.samples_positions:
+            return super().sample_at(xy)
+        if self._padded is not None:
+            self._padded[:, : xy.shape[1]] = xy
+            xy = self._padded
+        self._positions.write(xy)
+        channels = self.channels
+        out, plan = self._sampled[channels]
+        self._positions.bind_to_uniform_block(0)
+        out.bind_to_storage_buffer(3)
+        self._frame_tex.use(0)
+        self._samplers[channels].run(self._sample_groups)
+        out.read_into(plan)
+        tex = plan[:, 0].copy() if channels == 1 else plan[:, :3].copy()
+        return tex, plan[:, -1] > 0.5
+
     def warp_many(self, frame_vertices):
         px = self._samples(np.asarray(frame_vertices))
         tex = px[..., 0] if px.shape[-1] == 2 else px[..., :3]
@@ -280,6 +317,11 @@ class GlWarp(WarpBackend):
             for b in bufs:
                 b.release()
         self._targets.clear()
+        for obj in (*getattr(self, "_samplers", {}).values(), getattr(self, "_positions", None),
+                    *(b for b, _ in getattr(self, "_sampled", {}).values())):
+            if obj is not None:
+                obj.release()
+        self._samplers, self._positions, self._sampled = {}, None, {}
         for obj in (*self._vaos.values(), *getattr(self, "_kernels", {}).values(), self._vbo, self._ibo,
                     self._frame_tex, self._src_tex, getattr(self, "_src_buffer", None),
                     getattr(self, "_sample_buffer", None),

@@ -131,6 +131,19 @@ class NormalisedLayout:
     def n_pixels(self) -> int:
         return int(self.mask.sum())
 
+    @cached_property
+    def barycentric_matrix(self) -> np.ndarray:
+        """``B`` ``(N, n)`` float64, read-only: :meth:`source_coords` is ``B @ V``.
+
+        Three non-zeros a row (the pixel's triangle), each row summing to 1:
+        the sample points are fixed affine combinations of the vertices.
+        """
+        n_pix = self.n_pixels
+        B = np.zeros((n_pix, self.model.n_vertices))
+        np.add.at(B, (np.arange(n_pix)[:, None], self.pixel_vertices), self.pixel_weights)
+        B.flags.writeable = False
+        return B
+
     def source_coords(self, frame_vertices) -> np.ndarray:
         """Frame position sampled by each masked pixel.
 
