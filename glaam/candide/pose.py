@@ -22,6 +22,8 @@ Convention (update vector ``dp``, local, the one ``U r`` predicts):
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 POSE_KEYS = ("rx", "ry", "rz", "tx", "ty", "scale")
@@ -36,20 +38,24 @@ def rotation_matrix(angles) -> np.ndarray:
     (True, 1.0)
     """
     a = np.asarray(angles, float)
-    c, s = np.cos(a), np.sin(a)
     if a.ndim == 1:  # the per-iteration case: Python floats are 10x faster than 0-d arrays
-        (cx, cy, cz), (sx, sy, sz) = c.tolist(), s.tolist()
-    else:
-        cx, cy, cz = c[..., 0], c[..., 1], c[..., 2]
-        sx, sy, sz = s[..., 0], s[..., 1], s[..., 2]
-    entries = (
+        return np.array(rotation_entries(*a.tolist())).reshape(3, 3)
+    c, s = np.cos(a), np.sin(a)
+    entries = _entries(c[..., 0], c[..., 1], c[..., 2], s[..., 0], s[..., 1], s[..., 2])
+    return np.stack(entries, axis=-1).reshape(a.shape[:-1] + (3, 3))
+
+
+def rotation_entries(rx: float, ry: float, rz: float) -> tuple[float, ...]:
+    """The nine entries of :func:`rotation_matrix`, row-major, for Python-float angles."""
+    return _entries(math.cos(rx), math.cos(ry), math.cos(rz), math.sin(rx), math.sin(ry), math.sin(rz))
+
+
+def _entries(cx, cy, cz, sx, sy, sz):
+    return (
         cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx,
         sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx,
         -sy, cy * sx, cy * cx,
     )
-    if a.ndim == 1:
-        return np.array(entries).reshape(3, 3)
-    return np.stack(entries, axis=-1).reshape(a.shape[:-1] + (3, 3))
 
 
 def pose_points(shape, p) -> np.ndarray:
@@ -80,7 +86,7 @@ def compose(p, dp) -> np.ndarray:
     the units.
 
     >>> p = np.array([0, 0, 0, 320.0, 240.0, 100.0])
-    >>> compose(p, [0, 0, 0, 0.1, 0.1, 0.1]).tolist()
+    >>> compose(p, [0, 0, 0, 0.1, 0.1, 0.1]).round(9).tolist()
     [0.0, 0.0, 0.0, 330.0, 230.0, 110.0]
     """
     p = np.asarray(p, float)

@@ -6,11 +6,13 @@ iteration for a fixed person.  Eq. (1) in frame pixels is
 
     ``u = tx + s (R g)_x``,  ``v = ty - s (R g)_y``,  ``g = base + sum_l a_l S_l``
 
-which is linear in the products ``w_l R_ij`` (``w = [1, a_1..a_k]``) plus
-``t``.  So with the person's shape and action-unit basis stacked once into a
-constant ``(3 (1 + k) + 1, m)`` matrix ``C`` (the last row all ones, for
-``t``), both rows ``u`` and ``v`` come from one ``(2, 3 (1 + k) + 1) @ C``
-product with a 2 x 22 coefficient matrix built from ``p``.
+which is linear in the products ``w_l M_cj`` (``w = [1, a_1..a_k]``, ``M``
+the 2 x 4 affine map ``[s R_x, tx; -s R_y, ty]`` acting on ``(g, 1)``).  So
+with the person's shape and action-unit basis stacked once into a constant
+``(4 (1 + k), m)`` matrix ``C`` (row ``(1 + k) j + l``: coordinate ``j`` of
+term ``l``, coordinate 3 being 1 for the shape and 0 for the action units),
+both rows ``u`` and ``v`` come from one product ``outer(M, w) @ C``: a
+2 x 28 coefficient matrix built from ``p`` in two NumPy calls.
 
 The points need not be vertices: any fixed affine combinations of them
 (rows of ``weights`` summing to 1) project the same way, because eq. (1) is
@@ -25,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from glaam.candide.model import CandideModel
-from glaam.candide.pose import rotation_matrix
+from glaam.candide.pose import rotation_entries
 
 
 class Projector:
@@ -52,24 +54,21 @@ class Projector:
             W = np.asarray(weights, float)
             base, basis = W @ base, W @ basis
         k, m = basis.shape[0], base.shape[0]
-        # rows 3 l + j: coordinate j of term l (l = 0 the shape, l >= 1 action unit l), then ones
-        terms = np.concatenate([base[None], basis])  # (1 + k, m, 3)
-        C = np.concatenate([terms.transpose(0, 2, 1).reshape(3 * (1 + k), m), np.ones((1, m))])
-        self._C = np.ascontiguousarray(C, dtype)
+        terms = np.zeros((1 + k, m, 4))  # (term l, point, coordinate j): (x, y, z, 1)
+        terms[0, :, :3], terms[0, :, 3], terms[1:, :, :3] = base, 1.0, basis
+        self._C = np.ascontiguousarray(terms.transpose(2, 0, 1).reshape(4 * (1 + k), m), dtype)
         self._C.flags.writeable = False
-        self._K = np.zeros((2, 3 * (1 + k) + 1), dtype)  # the coefficients, rebuilt per call
-        self._w = np.ones(1 + k)
+        self._w = np.ones(1 + k, dtype)  # [1, a_1..a_k], refilled per call
         self.n_points, self.n_action_units, self.dtype = m, k, np.dtype(dtype)
 
     def rows(self, p: np.ndarray) -> np.ndarray:
         """``(2, m)``: frame x of every point, then frame y."""
-        s = p[5]
-        M = rotation_matrix(p[:3])[:2] * np.array([[s], [-s]])  # image y points down
+        rx, ry, rz, tx, ty, s = p[:6].tolist()
+        r = rotation_entries(rx, ry, rz)
+        M = np.array([[s * r[0], s * r[1], s * r[2], tx],
+                      [-s * r[3], -s * r[4], -s * r[5], ty]], self.dtype)  # image y points down
         self._w[1:] = p[6:]
-        K = self._K
-        K[:, :-1].reshape(2, -1, 3)[...] = M[:, None, :] * self._w[None, :, None]
-        K[:, -1] = p[3:5]
-        return K @ self._C
+        return np.multiply.outer(M, self._w).reshape(2, -1) @ self._C
 
     def __call__(self, p: np.ndarray) -> np.ndarray:
         return self.rows(p).T

@@ -65,7 +65,7 @@ class TrackerSettings:
     #: a floor for that threshold (normalised units), for models whose
     #: training errors are tiny (synthetic, person-specific)
     min_max_error: float = 0.05
-    #: shot cut: mean absolute difference of 32x24 gray thumbnails, 0..1
+    #: shot cut: mean absolute difference of 32x24 green-channel thumbnails, 0..1
     shot_cut: float = 0.18
     #: relative scales tried around each detection
     init_scales: tuple[float, ...] = (1.0, 0.9, 1.1)
@@ -247,20 +247,20 @@ class Tracker:
         Convention: ``p`` in frame pixels; ``frame_shape`` ``(H, W[, C])``.
         """
         r = self.settings.plausibility
-        if not np.isfinite(p).all():
-            return False
         h, w = frame_shape[:2]
         lo, hi = r.au_range
-        return (abs(p[0]) <= r.max_pitch and abs(p[1]) <= r.max_yaw and abs(p[2]) <= r.max_roll
-                and r.min_face_px <= self._face_width * p[5] <= 3.0 * max(h, w)
-                and 0 <= p[3] < w and 0 <= p[4] < h
-                and bool(np.all((p[6:] >= lo) & (p[6:] <= hi))))
+        rx, ry, rz, tx, ty, scale, *aus = p.tolist()  # once per fit: plain floats, and NaN fails every test
+        return (abs(rx) <= r.max_pitch and abs(ry) <= r.max_yaw and abs(rz) <= r.max_roll
+                and r.min_face_px <= self._face_width * scale <= 3.0 * max(h, w)
+                and 0 <= tx < w and 0 <= ty < h
+                and all(lo <= a <= hi for a in aus))
 
     def _shot_cut(self, frame_bgr: np.ndarray) -> bool:
         h, w = frame_bgr.shape[:2]
-        # point samples on a 32x24 grid: a cut changes most of them; 30x cheaper than resizing
-        small = np.ascontiguousarray(frame_bgr[h // 48 :: max(1, h // 24), w // 64 :: max(1, w // 32)])
-        thumb = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)
+        # point samples of the green channel (most of the luminance) on a 32x24
+        # grid: a cut changes most of them; 30x cheaper than resizing
+        grid = frame_bgr[h // 48 :: max(1, h // 24), w // 64 :: max(1, w // 32)]
+        thumb = np.ascontiguousarray(grid[..., 1] if grid.ndim == 3 else grid)
         prev, self._thumb = self._thumb, thumb
         if prev is None or prev.shape != thumb.shape:
             return False
