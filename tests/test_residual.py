@@ -203,3 +203,24 @@ def test_gl_residual_without_update_and_bad_inputs(scene, layout, gl_warp, gl):
     other = TextureModel.fit(np.zeros((2, 7), np.float32), scene["mode"], 1)
     with pytest.raises(GlaamError):
         GlResidual(other, None, gl, layout)
+
+
+@pytest.mark.parametrize("mode", ["gray", "rgb"])
+def test_cpu_residual_is_accurate_when_the_fit_is_good(layout, mode):
+    """Near a training texture ``|r|^2`` is a small difference of large sums: the
+    all-valid path (sums of ``j``, no ``d``) must still match the explicit one."""
+    rng = np.random.default_rng(11)
+    n = layout.n_pixels
+    shape = (n,) if mode == "gray" else (n, 3)
+    base = 0.5 + 0.15 * rng.standard_normal(shape)
+    modes = 0.01 * rng.standard_normal((5,) + shape)  # textures with five small modes of variation
+    train = (base + np.tensordot(rng.standard_normal((30, 5)), modes, 1)).astype(np.float32)
+    model = TextureModel.fit(normalise_textures(train), mode, 5)
+    U = rng.normal(size=(N_PARAMS, model.dim)) / np.sqrt(model.dim)
+    for noise in (1e-3, 1e-2):
+        j = (train[3] + noise * rng.standard_normal(shape)).astype(np.float32)
+        r, error = model.residual(j)
+        assert error < 0.005  # a good fit: |r|^2 is a small difference of sums near D
+        dp, error_cpu = CpuResidual(model, U)(j, np.ones(n, bool))
+        assert error_cpu == pytest.approx(error, rel=1e-3)
+        assert rel(dp, U @ r) < 1e-3  # dp is small here: float32's share of it is larger

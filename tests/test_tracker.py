@@ -119,6 +119,18 @@ def test_implausible_fits_and_shot_cuts(candide, trained, sequences):
     assert cut.reinit and not cut.success
 
 
+def test_prediction_extrapolates_the_head_pose_only(candide, trained):
+    active, _ = trained
+    tracker = Tracker(candide, active, CpuWarp(NormalisedLayout(candide)), detector=lambda f: [])
+    before = np.r_[0.0, 0.1, 0.0, 300.0, 200.0, 100.0, np.zeros(6)]
+    now = np.r_[0.02, 0.15, -0.01, 306.0, 197.0, 102.0, np.full(6, 0.3)]
+    tracker.params, tracker._previous = now, before
+    predicted = tracker.predicted()
+    np.testing.assert_allclose(predicted[:6], 2 * now[:6] - before[:6])
+    np.testing.assert_array_equal(predicted[6:], now[6:])  # action units start where they were
+    assert tracker.params is now and (now[6:] == 0.3).all()  # the fit itself is left alone
+
+
 def test_residual_choice_is_measured(candide, trained, gl):
     from glaam.track.residual_choice import choose_residual
     from glaam.warp.gl import GlWarp

@@ -73,6 +73,39 @@ def test_gl_matches_cpu_on_real_photos(shared_dir, candide, layout, gl_warp, gl,
     assert np.abs(A - B)[vA].mean() <= 1 / 255
 
 
+@pytest.mark.parametrize("mode", ["gray", "rgb"])
+def test_sampling_at_positions_equals_warping(shared_dir, candide, layout, gl_warp, gl, mode):
+    """sample_at (the search's path: positions straight from p) gives the warp's j."""
+    from glaam.candide.projector import PersonGeometry
+
+    frame = to_mode(_photo(shared_dir, PHOTOS[0]), mode)
+    cpu = CpuWarp(layout)
+    cpu.set_frame(frame)
+    gl_warp.set_frame(frame)
+    geometry = PersonGeometry(candide, layout)
+    rng = np.random.default_rng(9)
+    h, w = frame.shape[:2]
+    for _ in range(6):
+        p = np.zeros(6 + candide.n_action_units)
+        p[:3] = rng.uniform(-0.35, 0.35, 3)
+        p[3:6] = rng.uniform(0.2, 0.8) * w, rng.uniform(0.2, 0.8) * h, rng.uniform(0.1, 0.4) * min(h, w)
+        p[6:] = rng.uniform(-0.5, 0.8, candide.n_action_units)
+        xy = geometry.samples.rows(p)
+        a, va = cpu.warp(geometry.vertices(p))
+        b, vb = cpu.sample_at(xy)
+        np.testing.assert_array_equal(va, vb)
+        # float32 positions from another sum: cv2.remap's 1/32-pixel weights may tip
+        assert np.abs(a - b).max() <= 1 / 32 and np.abs(a - b).mean() <= 1e-3
+        if not gl_warp.samples_positions:
+            with pytest.raises(NotImplementedError):
+                gl_warp.sample_at(xy)
+            continue
+        c, vc = gl_warp.sample_at(xy)
+        np.testing.assert_array_equal(vb, vc)
+        d = np.abs(b - c)[vb]
+        assert d.mean() <= 1 / 255 and np.percentile(d, 99) <= 4 / 255
+
+
 def _backend(name, layout, request):
     if name == "cpu":
         return make_backend("cpu", layout)

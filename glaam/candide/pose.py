@@ -95,12 +95,13 @@ def compose(p, dp) -> np.ndarray:
     if out.ndim == 1:  # the per-iteration case: Python floats, 10x cheaper than 0-d arrays
         rz, tx, ty, scale = p[2:6].tolist()
         d3, d4, d5 = dp[3:6].tolist() if dp.ndim else (float(dp),) * 3
+        c, s = math.cos(rz), math.sin(rz)
     else:
         if dp.shape != out.shape:
             dp = np.broadcast_to(dp, out.shape)
         rz, tx, ty, scale = p[..., 2], p[..., 3], p[..., 4], p[..., 5]
         d3, d4, d5 = dp[..., 3], dp[..., 4], dp[..., 5]
-    c, s = np.cos(rz), np.sin(rz)
+        c, s = np.cos(rz), np.sin(rz)
     out[..., 3] = tx + scale * (c * d3 - s * d4)
     out[..., 4] = ty - scale * (s * d3 + c * d4)
     out[..., 5] = scale * (1.0 + d5)

@@ -5,23 +5,25 @@
 x``, ``X`` orthonormal) needs only ``X^T d``.  Stacking ``U'`` over ``X^T``
 gives the matrix ``A`` of every iteration.
 
-The normalisation ``n(j) = (j - m) / sigma`` (per-channel means ``m_c``,
-pooled deviation ``sigma``) is affine in ``j`` once ``m`` and ``sigma`` are
-known, and both follow from sums of ``j``.  So when every sample is valid
-(the usual case) one product with ``[A; x; e_c]`` (``e_c`` selecting channel
-``c``) and ``j . j`` give everything:
+The normalisation ``n(j) = t / sigma`` with ``t = j - m`` (per-channel
+means ``m_c``, pooled deviation ``sigma``) is affine in ``j`` once ``m`` and
+``sigma`` are known: ``t = Z j`` for the fixed centring ``Z`` (subtract each
+channel's mean).  So when every sample is valid (the usual case) one product
+with the constant ``A Z`` and a few sums of ``j`` (``e_c`` selects channel
+``c``) give everything:
 
-    ``A d = (A j - sum_c m_c A e_c) / sigma - A x``,
-    ``|d|^2 = |t|^2 / sigma^2 - 2 (t . x) / sigma + |x|^2``,
-    ``|t|^2 = j . j - N sum_c m_c^2``,  ``t . x = j . x - sum_c m_c (e_c . x)``,
+    ``A d = (A Z j) / sigma - A x``,
+    ``|d|^2 = |t|^2 / sigma^2 - 2 (j . Z x) / sigma + |x|^2``,
+    ``|t|^2 = j . j - sum_c (e_c . j)^2 / N``,  ``sigma^2 = |t|^2 / D + eps``,
 
-with the constant ``A e_c``, ``A x``, ``e_c . x`` and ``|x|^2`` computed
-once: two products with ``j`` and a few operations on ``P + K`` numbers
-instead of forming ``d``.  With invalid samples ``d`` is formed explicitly
-(:meth:`CpuResidual.difference`).
+with ``A x``, ``Z x`` and ``|x|^2`` computed once: one matrix product and a
+few dot products instead of forming ``d``.  With invalid
+samples ``d`` is formed explicitly (:meth:`CpuResidual.difference`).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -48,25 +50,24 @@ class CpuResidual:
             U = np.asarray(update, np.float64)
             rows.insert(0, U - (U @ X) @ X.T)
             self.n_params = U.shape[0]
-        x = texture.mean.astype(np.float64)
-        D = texture.dim
-        channels = 3 if texture.mode == "rgb" else 1
+        self._A = np.ascontiguousarray(np.vstack(rows), np.float32)  # A, as the explicit path and GL use it
+        self._A.flags.writeable = False
+        self._x = texture.mean
+        D, channels = texture.dim, (3 if texture.mode == "rgb" else 1)
         selectors = np.zeros((channels, D))
         for c in range(channels):
             selectors[c, c::channels] = 1.0  # textures are pixel-major: (N, 3) flattened
-        self._channels, self._n = channels, D // channels
-        stacked = np.ascontiguousarray(np.vstack(rows + [x[None], selectors]), np.float32)
-        stacked.flags.writeable = False
-        self._stacked = stacked
-        self._rows = len(stacked) - 1 - channels  # the rows of A
-        self._A = stacked[: self._rows]  # a contiguous view
-        A = self._A.astype(np.float64)  # the float32 matrix, exactly
-        x32 = stacked[self._rows].astype(np.float64)
-        self._A_selectors = A @ selectors.T  # (P + K, C)
-        self._A_x = A @ x32
-        self._selectors_x = selectors @ x32  # (C,)
-        self._x_x = float(x32 @ x32)
-        self._x = texture.mean
+        self._n = D // channels
+        A, x = self._A.astype(np.float64), self._x.astype(np.float64)
+
+        def centred(M):  # M Z: subtract from every entry its row's per-channel mean
+            return M - (M @ selectors.T / self._n) @ selectors
+
+        self._stacked = np.ascontiguousarray(centred(A), np.float32)
+        self._stacked.flags.writeable = False
+        self._x_centred = centred(x[None])[0]
+        self._A_x = A @ x
+        self._x_x = float(x @ x)
 
     def __call__(self, j: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray | None, float]:
         if valid.all():
@@ -80,25 +81,19 @@ class CpuResidual:
         return (y[: self.n_params] if self.n_params else None), max(error, 0.0)
 
     def _all_valid(self, j: np.ndarray) -> tuple[np.ndarray, float]:
-        """``(A d, |d|^2)`` from ``[A; x; e_c] j`` and ``j . j`` (see the module docstring)."""
+        """``(A d, |d|^2)`` from ``A Z j`` and sums of ``j`` (see the module docstring).
+
+        ``|d|^2`` is a small difference of sums near ``2 D``, so those sums are
+        taken in float64 (float32 ones put 2% into an error of 1e-4).
+        """
         flat = j.reshape(-1)
-        z = (self._stacked @ flat).astype(np.float64)
-        jj = float(flat @ flat)
-        k, n = self._rows, self._n
-        if self._channels == 1:
-            m = z[k + 1] / n
-            t_t = jj - n * m * m
-            t_x = z[k] - m * self._selectors_x[0]
-            inv = 1.0 / np.sqrt(t_t / flat.size + VARIANCE_EPS)
-            y = z[:k] * inv - (self._A_selectors[:, 0] * (m * inv) + self._A_x)
-        else:
-            m = z[k + 1:] / n
-            t_t = jj - n * float(m @ m)
-            t_x = z[k] - float(m @ self._selectors_x)
-            inv = 1.0 / np.sqrt(t_t / flat.size + VARIANCE_EPS)
-            y = (z[:k] - self._A_selectors @ m) * inv - self._A_x
-        d_d = t_t * inv * inv - 2.0 * t_x * inv + self._x_x
-        return y, d_d
+        z = self._stacked @ flat
+        j64 = flat.astype(np.float64)
+        sums = j64.reshape(self._n, -1).sum(axis=0)
+        t_t = float(j64 @ j64) - float(sums @ sums) / self._n
+        inv = 1.0 / math.sqrt(t_t / flat.size + VARIANCE_EPS)
+        d_d = t_t * inv * inv - 2.0 * float(self._x_centred @ j64) * inv + self._x_x
+        return z * inv - self._A_x, d_d
 
     @property
     def matrix(self) -> np.ndarray:
