@@ -32,3 +32,16 @@ def test_window_maps_frame_points_onto_window_pixels(scale):
     np.testing.assert_allclose(measured, predicted, atol=0.02)
     back = window.to_frame(window.to_window(np.array([0.1, 0.2, 0.3, 302.5, 202.5, scale])))
     np.testing.assert_allclose(back, [0.1, 0.2, 0.3, 302.5, 202.5, scale])
+
+
+def test_window_bounds_choose_the_crop():
+    """Given bounds, the crop is that rectangle (clipped to the frame), shrunk as usual."""
+    frame = np.random.default_rng(1).integers(0, 256, (480, 640), dtype=np.uint8)
+    p = np.array([0, 0, 0, 300.0, 200.0, 100.0])
+    window = working_window(frame, p, bounds=(250.2, 120.7, 360.0, 300.0))
+    n = int(np.ceil(100.0 / WORKING_SCALE))
+    assert (window.x0, window.y0, window.factor) == (250, 120, 1 / n)
+    # the last row and column included: y_max = 300 -> rows [120, 301)
+    np.testing.assert_array_equal(window.image, shrink(frame[120:301, 250:361], n))
+    clipped = working_window(frame, p, bounds=(-40.0, -10.0, 700.0, 100.0))
+    assert (clipped.x0, clipped.y0) == (0, 0) and clipped.image.shape == (101 // n, 640 // n)

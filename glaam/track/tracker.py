@@ -76,6 +76,11 @@ class TrackerSettings:
     #: moved the worst AU RMSE between 0.06 and 0.9; pose-only prediction held
     #: it at 0.02-0.04 with no more iterations)
     predict_motion: bool = True
+    #: the working window is the face's extent at the starting parameters plus
+    #: this margin (model units, ~0.16 of the face's width) all round: room
+    #: for the search to move within one frame, and about half the pixels of
+    #: the pose-independent square crop (the window costs as much as the search)
+    window_margin: float = 0.2
     #: frames a geometrically plausible fit may stay above the error threshold
     #: before the tracker gives up on it and re-initialises ("when the error
     #: stays above a threshold"): a passing shadow or expression the texture
@@ -229,7 +234,10 @@ class Tracker:
 
     def _fit(self, frame_bgr: np.ndarray, p0: np.ndarray, stats: dict):
         """Search from ``p0`` inside its working window; returns (p in frame pixels, result)."""
-        window = working_window(frame_bgr, p0, convert=self._convert)
+        v = self.search.vertices(p0, self.shape_levels)
+        margin = self.settings.window_margin * float(p0[5])
+        (x_min, y_min), (x_max, y_max) = v.min(axis=0) - margin, v.max(axis=0) + margin
+        window = working_window(frame_bgr, p0, convert=self._convert, bounds=(x_min, y_min, x_max, y_max))
         self.backend.set_frame(window.image)
         result = self.search.run(window.to_window(p0), self.shape_levels)
         stats["ms_warp"] += result.ms_warp

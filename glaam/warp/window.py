@@ -63,23 +63,28 @@ class Window:
 
 
 def working_window(frame: np.ndarray, p, working_scale: float = WORKING_SCALE,
-                   crop_half: float = CROP_HALF, convert=None) -> Window:
+                   crop_half: float = CROP_HALF, convert=None, bounds=None) -> Window:
     """The window for a face at parameters ``p`` (only tx, ty and scale are read).
 
-    The shrink factor is ``1 / n`` for a whole ``n`` (the face ends up between
-    half and all of ``working_scale``): OpenCV's area averaging is then a
-    plain block mean, 10-20x faster than at fractional factors.  ``convert``
-    (e.g. BGR to gray) is applied to the crop before shrinking, so a video
-    frame is never converted whole.
+    The crop is ``bounds`` ``(x_min, y_min, x_max, y_max)`` frame pixels when
+    given (the tracker passes the face's projected extent plus a margin),
+    else the square ``crop_half * scale`` around the model origin, which holds
+    the face at any pose.  The shrink factor is ``1 / n`` for a whole ``n``
+    (the face ends up between half and all of ``working_scale``): area
+    averaging is then a plain block mean, 10-20x faster than at fractional
+    factors.  ``convert`` (e.g. BGR to gray) is applied to the crop before
+    shrinking, so a video frame is never converted whole.
     """
     h, w = frame.shape[:2]
     tx, ty, scale = float(p[3]), float(p[4]), float(p[5])
-    half = crop_half * max(scale, 1.0)
+    if bounds is None:
+        half = crop_half * max(scale, 1.0)
+        bounds = (tx - half, ty - half, tx + half, ty + half)
     # plain Python on scalars: once per frame, and NumPy's clip costs ~10 us each here
-    x0 = min(max(math.floor(tx - half), 0), w - 1)
-    y0 = min(max(math.floor(ty - half), 0), h - 1)
-    x1 = min(max(math.ceil(tx + half) + 1, x0 + 1), w)
-    y1 = min(max(math.ceil(ty + half) + 1, y0 + 1), h)
+    x0 = min(max(math.floor(bounds[0]), 0), w - 1)
+    y0 = min(max(math.floor(bounds[1]), 0), h - 1)
+    x1 = min(max(math.ceil(bounds[2]) + 1, x0 + 1), w)
+    y1 = min(max(math.ceil(bounds[3]) + 1, y0 + 1), h)
     crop = frame[y0:y1, x0:x1]
     if convert is not None:
         crop = convert(crop)
