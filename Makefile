@@ -4,6 +4,7 @@
 #   make test    system GL libraries + venv, then the test suite
 #   make demo    the end-to-end demo into demo-out/
 #   make bench   warp timings
+#   make bench-peer  Table 1 with MediaPipe's FaceMesh timed beside it (own venv)
 #   make clean   build/test litter (keeps .venv; `make distclean` drops it)
 
 PYTHON ?= python3.11
@@ -35,7 +36,7 @@ define apt_ensure
 	fi
 endef
 
-.PHONY: all venv sysdeps _venv_pkg test demo bench clean distclean
+.PHONY: all venv sysdeps _venv_pkg test demo bench bench-peer clean distclean
 
 all: test
 
@@ -65,9 +66,21 @@ demo: sysdeps venv
 bench: sysdeps venv
 	LP_NUM_THREADS=0 $(VENV)/bin/glaam bench warp
 
+# MediaPipe's legacy FaceMesh lives in 0.10.x (1.x dropped it and ships no
+# models); it brings the contrib OpenCV, which would replace the headless one,
+# so the peer gets a venv of its own with glaam installed beside it.
+PEER_VENV := .venv-peer
+bench-peer: sysdeps
+	@$(PYTHON) -c 'import ensurepip, venv' 2>/dev/null || $(MAKE) --no-print-directory _venv_pkg
+	@[ -x $(PEER_VENV)/bin/python ] || $(PYTHON) -m venv $(PEER_VENV)
+	$(PEER_VENV)/bin/python -m pip install --disable-pip-version-check -q "mediapipe==0.10.14" \
+	  "opencv-contrib-python>=4.8,<5" "moderngl>=5.10" "tqdm>=4.66" "scikit-image>=0.22" "matplotlib>=3.8"
+	$(PEER_VENV)/bin/python -m pip install --disable-pip-version-check -q --no-deps -e .
+	LP_NUM_THREADS=0 $(PEER_VENV)/bin/glaam bench --peer mediapipe
+
 clean:
 	rm -rf build dist *.egg-info .pytest_cache .hypothesis demo-out glaam-out
 	find . -path ./$(VENV) -prune -o -name __pycache__ -type d -exec rm -rf {} +
 
 distclean: clean
-	rm -rf $(VENV)
+	rm -rf $(VENV) $(PEER_VENV)

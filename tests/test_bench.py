@@ -136,7 +136,7 @@ def test_mediapipe_peer_missing_is_a_clear_message(tmp_path, capsys):
     else:
         pytest.skip("MediaPipe is installed here")
     reason = table1.peer_unavailable("mediapipe")
-    assert "MediaPipe is not installed" in reason and "pip install mediapipe" in reason
+    assert "MediaPipe is not installed" in reason and "make bench-peer" in reason
     out = tmp_path / "out"
     assert main(["bench", "--peer", "mediapipe", "--frames", "20", "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()

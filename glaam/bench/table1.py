@@ -190,12 +190,12 @@ def peer_unavailable(name: str) -> str | None:
         import mediapipe as mp
     except ImportError:
         return ("MediaPipe is not installed, so --peer mediapipe cannot time its FaceMesh "
-                "(pip install mediapipe); Table 1 itself does not need it")
+                "(`make bench-peer` runs it in a venv with mediapipe 0.10.14); Table 1 itself does not need it")
     except Exception as exc:  # a broken install: report it, never crash the benchmark
         return f"MediaPipe cannot be imported ({type(exc).__name__}: {exc})"
     if getattr(getattr(getattr(mp, "solutions", None), "face_mesh", None), "FaceMesh", None) is None:
         return (f"this MediaPipe ({getattr(mp, '__version__', '?')}) has no legacy "
-                "mediapipe.solutions.face_mesh.FaceMesh to time")
+                "mediapipe.solutions.face_mesh.FaceMesh to time (0.10.x has it: `make bench-peer`)")
     return None
 
 
