@@ -119,16 +119,36 @@ def test_implausible_fits_and_shot_cuts(candide, trained, sequences):
     assert cut.reinit and not cut.success
 
 
-def test_prediction_extrapolates_the_head_pose_only(candide, trained):
+def test_prediction_and_the_retry_from_the_last_fit(candide, trained, sequences):
+    """The start is the constant-velocity prediction; when the search from it ends well
+    above the last frame's error, the last fit itself is tried too and the better kept."""
+    from glaam.synth.sequence import load_sequence
+    from glaam.track.search import SearchResult
+
     active, _ = trained
     tracker = Tracker(candide, active, CpuWarp(NormalisedLayout(candide)), detector=lambda f: [])
-    before = np.r_[0.0, 0.1, 0.0, 300.0, 200.0, 100.0, np.zeros(6)]
-    now = np.r_[0.02, 0.15, -0.01, 306.0, 197.0, 102.0, np.full(6, 0.3)]
-    tracker.params, tracker._previous = now, before
+    seq = load_sequence(sequences[0])
+    before, now = seq.params[0], seq.params[1]
+    tracker.params, tracker._previous, tracker._last_error = now, before, 0.01
     predicted = tracker.predicted()
-    np.testing.assert_allclose(predicted[:6], 2 * now[:6] - before[:6])
-    np.testing.assert_array_equal(predicted[6:], now[6:])  # action units start where they were
-    assert tracker.params is now and (now[6:] == 0.3).all()  # the fit itself is left alone
+    np.testing.assert_allclose(predicted, 2 * now - before)
+    starts = []
+
+    def fake_fit(frame, p0, stats):  # the prediction lands badly, the last fit well
+        starts.append(p0.copy())
+        stats["iterations"] += 1
+        error = 0.01 if np.array_equal(p0, now) else 5 * tracker.settings.retry_factor * 0.01
+        return p0.copy(), SearchResult(p0.copy(), error, 1, True)
+
+    tracker._fit = fake_fit
+    frame = np.zeros((480, 640, 3), np.uint8)
+    tracker._shot_cut(frame)  # a reference thumbnail: the next frame is no cut
+    tracker.params, tracker._previous, tracker._last_error = now, before, 0.01
+    result = tracker.process(frame, 2, 0.08)
+    np.testing.assert_allclose(starts[0], predicted)
+    np.testing.assert_array_equal(starts[1], now)
+    assert result.success and result.error == pytest.approx(0.01) and result.iterations == 2
+    np.testing.assert_array_equal(result.params, now)
 
 
 def test_residual_choice_is_measured(candide, trained, gl):

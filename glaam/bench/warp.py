@@ -4,7 +4,9 @@ The frame is a 640x480 photo (a 300-W face when ../shared is there, else the
 scikit-image astronaut, else noise) with the model at a typical tracking pose
 (face about 180 px wide).  Per backend and mode: the frame is uploaded once,
 then ``repeats`` warps are timed one by one; medians (and 90th percentiles)
-are reported, warm-up excluded.
+are reported, warm-up excluded.  Two per-warp figures: ``warp`` from the
+projected vertices, and ``sample_at`` from the sample positions the search
+computes straight from ``p`` (what one search iteration pays for sampling).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import numpy as np
 
 from glaam.bench.timing import time_calls
 from glaam.candide.model import CandideModel
+from glaam.candide.projector import PersonGeometry
 from glaam.candide.pose import pose_points
 from glaam.errors import BackendUnavailableError
 from glaam.io.images import to_mode
@@ -40,11 +43,16 @@ def benchmark_frame(size=SIZE) -> tuple[np.ndarray, str]:
     return cv2.resize(img, size, interpolation=cv2.INTER_AREA), source
 
 
-def typical_vertices(model: CandideModel, size=SIZE) -> np.ndarray:
+def typical_params(model: CandideModel, size=SIZE) -> np.ndarray:
     p = np.zeros(6 + model.n_action_units)
     p[:3] = (0.08, -0.15, 0.05)
     p[3:6] = (size[0] / 2, size[1] / 2, 150.0)
     p[6] = 0.2
+    return p
+
+
+def typical_vertices(model: CandideModel, size=SIZE) -> np.ndarray:
+    p = typical_params(model, size)
     return pose_points(model.shape(p[6:]), p)[:, :2]
 
 
@@ -53,6 +61,7 @@ def run_warp_benchmark(model: CandideModel, repeats: int = 2000) -> list[dict]:
     layout = NormalisedLayout(model)
     frame, _ = benchmark_frame()
     verts = typical_vertices(model)
+    positions = PersonGeometry(model, layout).samples.rows(typical_params(model))
     rows = []
     for name in BACKENDS:
         try:
@@ -65,10 +74,12 @@ def run_warp_benchmark(model: CandideModel, repeats: int = 2000) -> list[dict]:
             upload = time_calls(lambda: backend.set_frame(img), max(repeats // 10, 20), warmup=5)
             backend.set_frame(img)
             warp = time_calls(lambda: backend.warp(verts), repeats)
+            sample = time_calls(lambda: backend.sample_at(positions), repeats) if backend.samples_positions else None
             rows.append({
                 "backend": name, "mode": mode, "frame": f"{SIZE[0]}x{SIZE[1]}",
                 "warp_us_median": float(np.median(warp) * 1e6),
                 "warp_us_p90": float(np.percentile(warp, 90) * 1e6),
+                "sample_at_us_median": None if sample is None else float(np.median(sample) * 1e6),
                 "upload_us_median": float(np.median(upload) * 1e6),
                 "repeats": repeats,
             })
@@ -77,12 +88,14 @@ def run_warp_benchmark(model: CandideModel, repeats: int = 2000) -> list[dict]:
 
 
 def format_rows(rows: list[dict]) -> str:
-    lines = ["| backend | mode | warp median (µs) | warp p90 (µs) | frame upload median (µs) |",
-             "|---|---|---:|---:|---:|"]
+    lines = ["| backend | mode | warp median (µs) | warp p90 (µs) | sample_at median (µs) "
+             "| frame upload median (µs) |",
+             "|---|---|---:|---:|---:|---:|"]
     for r in rows:
         if "error" in r:
-            lines.append(f"| {r['backend']} | unavailable: {r['error']} | | | |")
+            lines.append(f"| {r['backend']} | unavailable: {r['error']} | | | | |")
         else:
+            sample = "—" if r["sample_at_us_median"] is None else f"{r['sample_at_us_median']:.1f}"
             lines.append(f"| {r['backend']} | {r['mode']} | {r['warp_us_median']:.1f} | "
-                         f"{r['warp_us_p90']:.1f} | {r['upload_us_median']:.1f} |")
+                         f"{r['warp_us_p90']:.1f} | {sample} | {r['upload_us_median']:.1f} |")
     return "\n".join(lines)

@@ -28,7 +28,6 @@ import numpy as np
 
 from glaam.activemodel import ActiveModel
 from glaam.candide.model import CandideModel
-from glaam.candide.pose import N_POSE
 from glaam.io.images import to_mode
 from glaam.track.result import FrameResult
 from glaam.track.search import FixedUpdateSearch, SearchSettings
@@ -69,13 +68,20 @@ class TrackerSettings:
     shot_cut: float = 0.18
     #: relative scales tried around each detection
     init_scales: tuple[float, ...] = (1.0, 0.9, 1.1)
-    #: start each frame from a constant-velocity prediction of the head pose
-    #: from the last two frames (the action units start where they were:
-    #: extrapolating their noisy velocity made the AU track unstable -- on a
-    #: 90-frame synthetic sequence a 1e-5 px change in the sample positions
-    #: moved the worst AU RMSE between 0.06 and 0.9; pose-only prediction held
-    #: it at 0.02-0.04 with no more iterations)
+    #: start each frame from a constant-velocity prediction (all parameters)
+    #: of the last two frames.  Predicting the action units too matters on
+    #: speech: pose-only prediction raised the generic model's pooled median
+    #: error on the GRID clips and cap13 from 0.048 to 0.071 IOD (measured)
     predict_motion: bool = True
+    #: ... but a noisy action-unit velocity can throw the start off: when the
+    #: search from the prediction ends above this multiple of the last frame's
+    #: error, it is also run from the last fit itself and the better kept (on a
+    #: 90-frame synthetic sequence, without this, a 1e-5 px change in the
+    #: sample positions moved the worst AU RMSE between 0.04 and 0.9)
+    retry_factor: float = 1.5
+    #: ... and above this fraction of the failure threshold (below it the
+    #: error's frame-to-frame noise would trigger the retry for nothing)
+    retry_floor: float = 0.05
     #: the working window is the face's extent at the starting parameters plus
     #: this margin (model units, ~0.16 of the face's width) all round: room
     #: for the search to move within one frame, and about half the pixels of
@@ -160,14 +166,13 @@ class Tracker:
         self._thumb: np.ndarray | None = None
         self._high_error = 0  # consecutive frames kept above the error threshold
         self._last_good: tuple[int, np.ndarray] | None = None  # (frame index, params)
+        self._last_error = float("inf")  # the error of the fit self.params
 
     def predicted(self) -> np.ndarray:
-        """Where the search starts: the last fit, plus the last head motion if enabled."""
+        """Where the search starts: the last fit, plus the last motion if enabled."""
         if not self.settings.predict_motion or self._previous is None:
             return self.params
-        p = self.params.copy()
-        p[:N_POSE] += self.params[:N_POSE] - self._previous[:N_POSE]
-        return p
+        return self.params + (self.params - self._previous)
 
     # -- one frame -------------------------------------------------------------
     def process(self, frame_bgr: np.ndarray, index: int, timestamp: float) -> FrameResult:
@@ -178,6 +183,12 @@ class Tracker:
         reinit = self.params is None or cut
         if not reinit:
             best = self._fit(frame_bgr, self.predicted(), stats)
+            e = best[1].error
+            if self._previous is not None and e > self.settings.retry_factor * self._last_error \
+                    and e > self.settings.retry_floor * self.max_error:
+                cand = self._fit(frame_bgr, self.params, stats)
+                if cand[1].error < best[1].error:
+                    best = cand
             if best[1].error > self.max_error:
                 # drifting: restarts at the other scales can pull it back
                 for f in self.settings.init_scales[1:]:
@@ -203,6 +214,7 @@ class Tracker:
         success = best is not None
         self._previous = None if reinit or not success else self.params
         self.params = best[0] if success else None
+        self._last_error = float(best[1].error) if success else float("inf")
         if success and best[1].error <= self.max_error:
             self._last_good = (index, self.params)
         p = self.params
