@@ -503,7 +503,7 @@ def format_table1(report: dict) -> str:
         "## Time per iteration, split (mean, ms)",
         "",
         *_table(["Part", *(c["label"] for c in cols)], [
-            ["Warp j(p) (vertices, draw / remap, readback)", *(_f(c["mean"]["ms_warp"], 3) for c in cols)],
+            ["Warp j(p) (sample positions from p, remap / shader, readback)", *(_f(c["mean"]["ms_warp"], 3) for c in cols)],
             ["Residual + Δp = U r (CPU)", *(_f(c["mean"]["ms_delta_p"], 3) for c in cols)],
             ["Other (per-frame work: shot-cut check, working window, upload; bookkeeping)", *(_f(c["mean"]["ms_other"], 3) for c in cols)],
             ["Time per iteration", *(_f(c["mean"]["ms_iteration"], 3) for c in cols)],

@@ -119,16 +119,19 @@ def resample_params(p, factor: float, offset=(0.0, 0.0)) -> np.ndarray:
     inverse offset maps back (see :func:`unresample_params`).
     """
     out = np.array(p, float, copy=True)
-    out[..., 3] = (out[..., 3] - offset[0] + 0.5) * factor - 0.5
-    out[..., 4] = (out[..., 4] - offset[1] + 0.5) * factor - 0.5
-    out[..., 5] = out[..., 5] * factor
+    # a single p (twice per fit): Python floats, as in compose()
+    tx, ty, scale = (out[3:6].tolist() if out.ndim == 1 else (out[..., 3], out[..., 4], out[..., 5]))
+    out[..., 3] = (tx - offset[0] + 0.5) * factor - 0.5
+    out[..., 4] = (ty - offset[1] + 0.5) * factor - 0.5
+    out[..., 5] = scale * factor
     return out
 
 
 def unresample_params(p, factor: float, offset=(0.0, 0.0)) -> np.ndarray:
     """Inverse of :func:`resample_params`: back to the original image's pixels."""
     out = np.array(p, float, copy=True)
-    out[..., 3] = (out[..., 3] + 0.5) / factor - 0.5 + offset[0]
-    out[..., 4] = (out[..., 4] + 0.5) / factor - 0.5 + offset[1]
-    out[..., 5] = out[..., 5] / factor
+    tx, ty, scale = (out[3:6].tolist() if out.ndim == 1 else (out[..., 3], out[..., 4], out[..., 5]))
+    out[..., 3] = (tx + 0.5) / factor - 0.5 + offset[0]
+    out[..., 4] = (ty + 0.5) / factor - 0.5 + offset[1]
+    out[..., 5] = scale / factor
     return out

@@ -16,6 +16,7 @@ Convention: ``p`` ``(6 + k,)`` in the pixels of the image the backend holds
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -95,7 +96,7 @@ class FixedUpdateSearch:
         geometry = self.geometry(shape_levels)
         dp, e = self.evaluate(p, geometry)
         it, errors, converged = 1, [e], False
-        while it < s.max_iterations and np.isfinite(e):
+        while it < s.max_iterations and math.isfinite(e):
             moved = False
             for k in s.steps:
                 pt = compose(p, k * dp)
