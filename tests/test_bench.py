@@ -11,6 +11,7 @@ import pytest
 from glaam.bench import table1
 from glaam.bench.convergence import capture_range, displacements, held_out_indices, perturbation
 from glaam.cli import main
+from glaam.errors import GlaamError
 
 
 def _gl_available() -> bool:
@@ -248,3 +249,23 @@ def test_mediapipe_peer_row_with_a_stand_in_module(table1_out, candide, monkeypa
     (peer,) = report["peers"]
     assert peer["frames"] == 6 and peer["found_rate"] == 1.0 and peer["ms_frame_mean"] > 0
     assert "MediaPipe FaceMesh (CPU) 0.0-test" in table1.format_table1(report)
+
+
+def test_best_of_several_runs(table1_out, candide):
+    """--runs N: every run tracks the same frames the same way; the fastest is reported."""
+    from glaam.activemodel import load_active_model
+    from glaam.synth import load_sequence
+
+    seq = load_sequence(table1_out / "sequence")
+    actives = {"gray": load_active_model(table1_out / "models" / "person-gray.npz")}
+    report, columns = table1.run_table1(candide, seq.video_path, actives, ("cpu",), max_frames=8,
+                                        warmup=2, truth=seq, runs=3)
+    (col,) = report["columns"]
+    assert len(col["runs_ms_frame_mean"]) == 3
+    assert col["mean"]["ms_frame"] == pytest.approx(min(col["runs_ms_frame_mean"]))
+    single, _ = table1.run_table1(candide, seq.video_path, actives, ("cpu",), max_frames=8, warmup=2, truth=seq)
+    assert single["columns"][0]["mean"]["iterations"] == col["mean"]["iterations"]  # deterministic tracking
+    assert len(single["columns"][0]["runs_ms_frame_mean"]) == 1
+    assert "tracked 3 times" in table1.format_table1(report)
+    with pytest.raises(GlaamError):
+        table1.run_table1(candide, seq.video_path, actives, ("cpu",), max_frames=8, runs=0)

@@ -257,6 +257,7 @@ class Column:
     success: list = field(default_factory=list)
     reinit: list = field(default_factory=list)
     error_px: list = field(default_factory=list)
+    run_means: list = field(default_factory=list)  # mean ms per frame of every run (see run_table1's runs)
 
     @property
     def label(self) -> str:
@@ -360,19 +361,26 @@ def summarise(col: Column, warmup: int = WARMUP) -> dict:
         "reinit_frames": int(np.asarray(col.reinit)[keep].sum()),
         "landmark_error_px_median": float(np.median(errors)) if len(errors) else None,
         "landmark_error_px_max": float(errors.max()) if len(errors) else None,
+        "runs_ms_frame_mean": list(col.run_means) or [mean["ms_frame"]],
     }
 
 
 def run_table1(model: CandideModel, video_path, actives: dict[str, ActiveModel],
                backends=("gl", "cpu"), max_frames: int | None = None, warmup: int = WARMUP,
                truth=None, peer: str | None = None, source: str | None = None,
-               progress: bool = False) -> tuple[dict, list[Column]]:
+               progress: bool = False, runs: int = 1) -> tuple[dict, list[Column]]:
     """Track ``video_path`` per (mode, backend); returns ``(report, columns)``.
 
     ``truth``: a :class:`~glaam.synth.SyntheticSequence` for that video: the
     tracker then starts from its frame 0 and landmark errors are reported.
+    ``runs``: each column is tracked this many times and the run with the
+    lowest mean time per frame is reported (tracking is deterministic, so
+    only the timings differ; on a shared host the best run is the one the
+    fewest other processes disturbed); every run's mean is recorded.
     Backends that cannot be made here are listed under ``unavailable``.
     """
+    if runs < 1:
+        raise GlaamError(f"runs must be >= 1, got {runs}")
     from glaam.bench.timing import machine_description
 
     check_peer(peer)
@@ -396,12 +404,19 @@ def run_table1(model: CandideModel, video_path, actives: dict[str, ActiveModel],
                 detector = truth_start_detector(truth.params[0], colour_detector(model, required=False))
             else:
                 detector = colour_detector(model, required=True)
+            tracked = []
             try:
-                col = track_column(model, actives[mode], backend, video_path, detector, max_frames,
-                                   None if truth is None else truth.landmarks, progress)
+                for _ in range(runs):
+                    if truth is not None:  # each run starts from the truth again
+                        detector = truth_start_detector(truth.params[0], colour_detector(model, required=False))
+                    tracked.append(track_column(model, actives[mode], backend, video_path, detector, max_frames,
+                                                None if truth is None else truth.landmarks, progress))
             except BackendUnavailableError as exc:
                 unavailable.append({"backend": backend, "error": str(exc)})
                 break
+            means = [summarise(c, warmup)["mean"]["ms_frame"] for c in tracked]
+            col = tracked[int(np.argmin(means))]
+            col.run_means = means
             columns.append(col)
     order = {b: k for k, b in enumerate(backends)}
     columns.sort(key=lambda c: (MODES.index(c.mode), order[c.backend]))  # the paper's order: RGB, then gray
@@ -546,6 +561,7 @@ def format_table1(report: dict) -> str:
         "time / total iterations); Δp = the tracker's `ms_delta_p` (residual, error, U r) per iteration.",
         "- One iteration = one evaluation of the model at some p (warp + residual + Δp), "
         "step-halving tries included, as `FixedUpdateSearch` counts them.",
+        *_runs_line(report),
         f"- Machine: {m.get('cpu')} ({m.get('cores')} cores), GL renderer {m.get('gl_renderer')}, "
         f"LP_NUM_THREADS={m.get('LP_NUM_THREADS')}, Python {m.get('python')}; 1-minute load average "
         f"{report.get('load_average', {}).get('before')} before, {report.get('load_average', {}).get('after')} "
@@ -554,6 +570,16 @@ def format_table1(report: dict) -> str:
         "",
     ]
     return "\n".join(lines)
+
+
+def _runs_line(report: dict) -> list[str]:
+    """The best-of-N note, when the columns were tracked more than once."""
+    cols = report["columns"]
+    if all(len(c.get("runs_ms_frame_mean", [])) <= 1 for c in cols):
+        return []
+    each = "; ".join(f"{c['label']} " + ", ".join(_f(m, 2) for m in c["runs_ms_frame_mean"]) for c in cols)
+    return [f"- Each column was tracked {len(cols[0]['runs_ms_frame_mean'])} times; the table shows the run "
+            f"with the lowest mean time per frame. Mean ms per frame of every run: {each}."]
 
 
 def frames_csv(columns: list[Column]) -> str:

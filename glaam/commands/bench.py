@@ -57,6 +57,8 @@ def add_parser(subparsers):
     t1.add_argument("--model-rgb", metavar="MODEL.npz", help="RGB active model for VIDEO")
     t1.add_argument("--warmup", type=int, default=5, metavar="N",
                     help="frames left out at the start of each run (default 5)")
+    t1.add_argument("--runs", type=_positive, default=1, metavar="N",
+                    help="track each column N times and report the fastest run (default 1)")
     t1.add_argument("--peer", choices=("mediapipe",), default=None,
                     help="also time a peer tracker on the same frames (needs it installed)")
     cv = p.add_argument_group("convergence")
@@ -173,7 +175,7 @@ def run_table1(args) -> int:
         video = target
         actives = _load_models(args, model)
     report, columns = table1.run_table1(model, video, actives, backends, max_frames, args.warmup,
-                                        truth, args.peer, source, progress=True)
+                                        truth, args.peer, source, progress=True, runs=args.runs)
     written = table1.write_table1(report, columns, out)
     text = table1.format_table1(report)
     print(text.split("\n## ")[0].rstrip())
