@@ -96,10 +96,12 @@ class GlWarp(WarpBackend):
         self._plans: dict[int, np.ndarray] = {}
         self._groups1 = -(-self.layout.n_pixels // _COMPUTE_GROUP)
         n4 = -(-n // 4)
-        self._positions = self.ctx.buffer(reserve=2 * n4 * 16)  # std140 vec4 xs[n4], ys[n4]
+        # std140 vec4 xs[n4], ys[n4]: 10 KB for the 40x42 layout, within the 16 KB every GL guarantees
+        self._uniform_positions = 2 * n4 * 16 <= int(self.ctx.info.get("GL_MAX_UNIFORM_BLOCK_SIZE", 16384))
+        self._positions = self.ctx.buffer(reserve=2 * n4 * 16)
         self._padded = None if n % 4 == 0 else np.zeros((2, n4 * 4), np.float32)
         self._samplers = {}
-        for channels in (1, 3):
+        for channels in ((1, 3) if self._uniform_positions else ()):
             head, _, body = shader_source("sample.comp").partition("\n")
             kernel = self.ctx.compute_shader(f"{head}\n#define N_VEC4 {n4}\n#define CHANNELS {channels}\n{body}")
             kernel["n_pixels"].value = n
@@ -283,7 +285,7 @@ class GlWarp(WarpBackend):
 
     @property
     def samples_positions(self) -> bool:
-        return self.method == "compute"
+        return self.method == "compute" and self._uniform_positions
 
     def sample_at(self, xy):
         """The per-iteration path: positions into the uniform block, one dispatch, one read."""
