@@ -33,7 +33,7 @@ class CpuWarp(WarpBackend):
     def set_frame(self, frame: np.ndarray) -> None:
         frame = self._check_frame(frame)
         # float source: cv2.remap then interpolates exactly instead of in 1/32 px steps
-        self._frame = frame.astype(np.float32) * np.float32(1.0 / 255.0)
+        self._frame = np.multiply(frame, np.float32(1.0 / 255.0), dtype=np.float32)  # one pass
         self._limits = (frame.shape[1] - 0.5, frame.shape[0] - 0.5)
 
     def sample_positions(self, frame_vertices: np.ndarray) -> np.ndarray:
