@@ -1,7 +1,8 @@
 """The tracker on the real clips, against the MediaPipe reference keypoints.
 
     python benchmarks/real_clips.py --model MODEL.npz [--clip NAME]... [--max-frames N]
-                                    [--person MODEL.npz] [--backend cpu] [--detector haar|glaam]
+                                    [--bootstrap [--rounds N] [--keep N] [--no-placement]]
+                                    [--backend cpu] [--detector auto|haar|glaam]
 
 Runs :class:`glaam.track.tracker.Tracker` in-process over each clip of
 ``../shared/data/video`` (``cap12_edit``, ``cap13_edit2``, ``grid_<stem>``;
@@ -14,8 +15,9 @@ measurement through the command line (subprocesses, full clips, files).
 
 ``--bootstrap`` first adapts the model to each clip's person
 (:func:`glaam.training.bootstrap.bootstrap_person_model`: track, keep
-well-converged frames, retrain) and tracks with the result; the table then
-shows generic and person-specific rows side by side.
+well-converged frames, retrain; in the last round also choose the mouth
+position and chin height, unless ``--no-placement``) and tracks with the
+result; the table then shows generic and person-specific rows side by side.
 """
 
 from __future__ import annotations
@@ -96,6 +98,8 @@ def main(argv=None) -> int:
     ap.add_argument("--bootstrap", action="store_true", help="also track with a per-clip bootstrapped model")
     ap.add_argument("--rounds", type=int, default=3, help="bootstrap rounds")
     ap.add_argument("--keep", type=int, default=40, help="bootstrap frames kept")
+    ap.add_argument("--no-placement", action="store_true",
+                    help="bootstrap without adapting the mouth position and chin height (the generic shape)")
     args = ap.parse_args(argv)
 
     from glaam.activemodel import load_active_model
@@ -120,7 +124,8 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             person, info = bootstrap_person_model(model, active, backend, video, detector=detector,
                                                   rounds=args.rounds, keep=args.keep,
-                                                  max_frames=args.max_frames)
+                                                  max_frames=args.max_frames,
+                                                  **({"placements": ()} if args.no_placement else {}))
             print(f"{name}: bootstrap {time.perf_counter() - t0:.1f} s, {info}", file=sys.stderr)
             variants.append(("+boot", person))
         for tag, am in variants:

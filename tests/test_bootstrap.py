@@ -7,7 +7,8 @@ import pytest
 
 from glaam.cli import main
 from glaam.errors import GlaamError
-from glaam.training.bootstrap import FrameFit, bootstrap_person_model, read_frames, select_frames
+from glaam.training.bootstrap import (PLACEMENT_UNITS, PLACEMENTS, FrameFit, bootstrap_person_model,
+                                     choose_placement, placement_shape, read_frames, select_frames)
 from glaam.warp import CpuWarp, NormalisedLayout
 
 
@@ -37,6 +38,39 @@ def test_select_frames_without_candidates():
     assert select_frames(_fits(10, reinit=set(range(10))), keep=5) == ([], 0)
 
 
+def test_placement_shape_offsets_the_mouth_and_head_height_only(candide):
+    base = np.linspace(-0.3, 0.3, candide.n_shape_units)
+    shape = placement_shape(candide, base, (-1.0, 0.5))
+    keys = list(candide.shape_unit_keys)
+    moved = np.flatnonzero(shape != base)
+    assert sorted(moved) == sorted(keys.index(k) for k in PLACEMENT_UNITS)
+    assert shape[keys.index("mouth_vertical_position")] == pytest.approx(base[keys.index("mouth_vertical_position")] - 1)
+    assert shape[keys.index("head_height")] == pytest.approx(base[keys.index("head_height")] + 0.5)
+    assert np.array_equal(placement_shape(candide, base, (0.0, 0.0)), base)
+
+
+def test_choose_placement_prefers_fewer_lost_frames_then_lower_median_error(candide):
+    mouth = list(candide.shape_unit_keys).index("mouth_vertical_position")
+    base = np.zeros(candide.n_shape_units)
+
+    def train(shape_levels):  # a stand-in model: the mouth offset it was trained with
+        return float(shape_levels[mouth])
+
+    def track(offset):
+        # offset -1: lowest errors but two frames lost; -2: next lowest, none lost
+        error = {0.0: 0.03, -1.0: 0.01, -2.0: 0.02}[offset]
+        lost = 2 if offset == -1.0 else 0
+        return [FrameFit(i, i >= lost, False, error if i >= lost else float("nan"), None) for i in range(10)]
+
+    won, fits, best, tried = choose_placement(candide, train, track, base, [(0.0, 0.0), (-1.0, 0.0), (-2.0, 0.0)])
+    assert won == -2.0 and best.offsets == (-2.0, 0.0) and len(fits) == 10
+    assert [(p.offsets[0], p.failed) for p in tried] == [(0.0, 0), (-1.0, 2), (-2.0, 0)]
+    assert tried[1].median_error == pytest.approx(0.01)
+    # equal scores: the first placement tried wins
+    won, _, best, _ = choose_placement(candide, train, lambda m: track(0.0), base, [(0.0, 0.0), (-2.0, 0.0)])
+    assert won == 0.0 and best.offsets == (0.0, 0.0)
+
+
 @pytest.fixture(scope="module")
 def sequence(tmp_path_factory):
     pytest.importorskip("skimage")
@@ -62,6 +96,11 @@ def test_bootstrap_on_a_synthetic_sequence(candide, sequence, tmp_path):
         assert r.frames == 40 and r.found >= 30 and 2 <= len(r.kept) <= 8
     assert person.texture.n_components == 0 and person.mode == "gray"
     assert person.training["bootstrap"]["rounds"][0]["kept"] == report.rounds[0].kept
+    # the last round tried every placement and kept the best-scoring one, whose shape the model carries
+    assert [p.offsets for p in report.placements] == [tuple(o) for o in PLACEMENTS]
+    assert report.placement == min(report.placements, key=lambda p: p.score).offsets
+    assert np.allclose(person.shape_levels, placement_shape(candide, generic.shape_levels, report.placement))
+    assert person.training["bootstrap"]["placement"] == list(report.placement)
     # the kept frames' fits are close to the truth (the generic model tracks this sequence well)
     kept = report.rounds[-1].kept
     frames = read_frames(seq.video_path, kept)

@@ -8,6 +8,17 @@ their fitted parameters as the adaptation; a model trained on them alone
 one, and the video is tracked again.  A few rounds let the person's model
 find better fits, and so better training faces, than the generic one did.
 
+The person's face shape is adapted too, where it matters most for the
+lips: the generic model's mean shape (one set of shape levels for all
+people) put the mouth well above some GRID speakers' lips (a moustache or a
+long chin taken for the lip line), and no action unit moves the whole
+mouth, so every round inherited the error.  The last round therefore
+trains one model per :data:`PLACEMENTS` offset of the mouth's vertical
+position and the head (chin) height, tracks the video with each, and keeps
+the one whose track lost the fewest frames, then had the lowest median
+error: the placement under which one mean texture explains the most frames
+registers them alike.
+
 Well-converged: the tracker reported success from the previous frame (not a
 re-initialisation), the error is in the lower part of that round's errors,
 and the pose agrees with the two neighbouring frames' (no jump).  The kept
@@ -21,6 +32,7 @@ Convention: frames are OpenCV BGR ``uint8``; parameters in frame pixels
 from __future__ import annotations
 
 import time
+from functools import partial
 from pathlib import Path
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -62,23 +74,63 @@ class BootstrapRound:
                 "kept": list(self.kept), "iterations_per_frame": round(self.iterations, 3)}
 
 
+#: CANDIDE-3 shape units the last round adapts to the person.
+PLACEMENT_UNITS = ("mouth_vertical_position", "head_height")
+#: Offsets (levels added to the generic model's, in :data:`PLACEMENT_UNITS`
+#: order) tried in the last round.  Lower mouths and longer chins only:
+#: the generic mean shape raises the mouth (+0.2 levels), and its fits sat
+#: 0.1-0.2 inter-ocular distances above the reference lips on 6 of the 11
+#: GRID clips and never clearly below (benchmarks/real_clips.py data).
+PLACEMENTS = ((0.0, 0.0), (-1.0, 0.0), (-2.0, 0.0), (0.0, 0.5), (-1.0, 0.5), (-2.0, 0.5))
+
+
+@dataclass
+class Placement:
+    """One shape tried in the last round: its offsets and how its model tracked the video."""
+
+    offsets: tuple[float, ...]
+    failed: int  # frames without a fit
+    median_error: float  # over the frames found
+
+    @property
+    def score(self) -> tuple[int, float]:
+        """Lower is better: frames lost first, then the median error."""
+        return self.failed, self.median_error if np.isfinite(self.median_error) else np.inf
+
+    def to_json(self) -> dict:
+        return {"offsets": list(self.offsets), "failed": self.failed,
+                "median_error": round(self.median_error, 6)}
+
+
 @dataclass
 class BootstrapReport:
     rounds: list[BootstrapRound] = field(default_factory=list)
     seconds: float = 0.0
+    placements: list[Placement] = field(default_factory=list)
+    placement: tuple[float, ...] | None = None  # the offsets kept, None without a search
 
     def to_json(self) -> dict:
-        return {"rounds": [r.to_json() for r in self.rounds], "seconds": round(self.seconds, 3)}
+        out = {"rounds": [r.to_json() for r in self.rounds], "seconds": round(self.seconds, 3)}
+        if self.placements:
+            out |= {"placement_units": list(PLACEMENT_UNITS), "placements": [p.to_json() for p in self.placements],
+                    "placement": list(self.placement)}
+        return out
 
     def __str__(self) -> str:
-        return "; ".join(f"round {i + 1}: found {r.found}/{r.frames}, reinit {r.reinits}, "
+        text = "; ".join(f"round {i + 1}: found {r.found}/{r.frames}, reinit {r.reinits}, "
                          f"median error {r.median_error:.4f}, kept {len(r.kept)} of {r.candidates}"
                          for i, r in enumerate(self.rounds))
+        if self.placement is not None:
+            text += f"; mouth/chin placement {self.placement} of {len(self.placements)}"
+        return text
 
 
 def track_fits(video, active: ActiveModel, model: CandideModel, backend: WarpBackend, detector=None,
                settings=None, max_frames: int | None = None) -> tuple[list[FrameFit], float]:
-    """Track ``video`` (a path) in memory: a :class:`FrameFit` per frame and mean iterations per frame."""
+    """Track ``video`` (a path) in memory: a :class:`FrameFit` per frame and mean iterations per frame.
+
+    The tracker uses ``active.shape_levels`` (the person's shape a model was trained with).
+    """
     from glaam.io.video import open_video
     from glaam.track.tracker import Tracker
 
@@ -183,6 +235,48 @@ def frame_sources(frames: dict[int, np.ndarray], fits: dict[int, np.ndarray], sh
     return [source(i) for i in sorted(frames)]
 
 
+def placement_shape(model: CandideModel, base: np.ndarray, offsets) -> np.ndarray:
+    """``base`` shape levels ``(n_shape_units,)`` with ``offsets`` added to :data:`PLACEMENT_UNITS`."""
+    shape = np.array(base, float)
+    for name, offset in zip(PLACEMENT_UNITS, offsets):
+        shape[list(model.shape_unit_keys).index(name)] += offset
+    return shape
+
+
+def choose_placement(model: CandideModel, train: Callable[[np.ndarray], ActiveModel],
+                     track: Callable[[ActiveModel], list[FrameFit]], base: np.ndarray,
+                     placements) -> tuple[ActiveModel, list[FrameFit], Placement, list[Placement]]:
+    """Train (``train(shape_levels)``) and track (``track(model)``) once per placement; the best wins.
+
+    Returns the winning model, its track, its :class:`Placement`, and every
+    placement in the order tried (ties go to the first: the order is the
+    preference).
+
+    Convention: ``base`` ``(n_shape_units,)`` shape levels; ``placements``
+    rows of offsets in :data:`PLACEMENT_UNITS` order (shape-unit levels).
+    """
+    best, tried = None, []
+    for offsets in placements:
+        active = train(placement_shape(model, base, offsets))
+        fits = track(active)
+        errors = [f.error for f in fits if f.success]
+        tried.append(Placement(tuple(float(o) for o in offsets), len(fits) - len(errors),
+                               float(np.median(errors)) if errors else float("nan")))
+        if best is None or tried[-1].score < best[0].score:
+            best = (tried[-1], active, fits)
+    return best[1], best[2], best[0], tried
+
+
+def _train_person(model, generic: ActiveModel, backend, frames, params, name, components, ridge,
+                  shape_levels) -> ActiveModel:
+    """A person model from tracked frames (no mirroring: one person's face is not symmetric)."""
+    from glaam.training.trainer import train_active_model
+
+    sources = frame_sources(frames, params, shape_levels, name=name)
+    return train_active_model(model, sources, generic.mode, backend, components,
+                              protocol=generic.protocol, mirror=False, ridge=ridge)[0]
+
+
 def bootstrap_person_model(
     model: CandideModel,
     generic: ActiveModel,
@@ -197,8 +291,14 @@ def bootstrap_person_model(
     max_frames: int | None = None,
     error_quantile: float = 0.6,
     progress: Callable[[str], None] | None = None,
+    placements=PLACEMENTS,
 ) -> tuple[ActiveModel, BootstrapReport]:
     """Track with ``generic``, retrain on well-converged frames, repeat ``rounds`` times.
+
+    ``placements``: offsets of the person's mouth position and chin height
+    (:data:`PLACEMENTS`) tried in the last round, each with its own model
+    and track of the video; empty keeps the generic model's shape (one
+    model per round, as the paper's adaptation without shape).
 
     ``components``: eigentextures of the person's model; the default 0 (the
     mean texture alone, no projection) tracked the GRID clips' lips best:
@@ -209,8 +309,6 @@ def bootstrap_person_model(
     action units of ``generic``) and a report of every round.  Raises
     :class:`GlaamError` when a round finds fewer than two usable frames.
     """
-    from glaam.training.trainer import train_active_model
-
     if rounds < 1:
         raise GlaamError("bootstrap rounds must be >= 1")
     if keep < 2:
@@ -234,9 +332,17 @@ def bootstrap_person_model(
                              f"(face found in {rnd.found} of {rnd.frames} frames); cannot bootstrap")
         frames = read_frames(video, rnd.kept)
         params = {fits[i].index: fits[i].params for i in chosen}
-        sources = frame_sources(frames, params, generic.shape_levels, name=Path(video).name)
-        active, _ = train_active_model(model, sources, generic.mode, backend, components,
-                                       protocol=generic.protocol, mirror=False, ridge=ridge)
+        train = partial(_train_person, model, generic, backend, frames, params, Path(video).name,
+                        components, ridge)
+        if k < rounds - 1 or not len(placements):
+            active = train(generic.shape_levels)
+            continue
+        if progress:
+            progress(f"round {k + 1}/{rounds}: trying {len(placements)} mouth/chin placements")
+        active, _, won, report.placements = choose_placement(
+            model, train, lambda am: track_fits(video, am, model, backend, detector, settings, max_frames)[0],
+            generic.shape_levels, placements)
+        report.placement = won.offsets
     report.seconds = time.perf_counter() - t0
     active.training = dict(active.training) | {"bootstrap": report.to_json() | {
         "video": str(video), "generic": dict(generic.training)}}
