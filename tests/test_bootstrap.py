@@ -99,6 +99,10 @@ def test_bootstrap_on_a_synthetic_sequence(candide, sequence, tmp_path):
     # the last round tried every placement and kept the best-scoring one, whose shape the model carries
     assert [p.offsets for p in report.placements] == [tuple(o) for o in PLACEMENTS]
     assert report.placement == min(report.placements, key=lambda p: p.score).offsets
+    # the sequence was rendered with the shape the generic model was trained with (its own), so the
+    # right placement is no offset, and every other one explains the frames worse
+    assert report.placement == (0.0, 0.0)
+    assert all(p.median_error > report.placements[0].median_error for p in report.placements[1:])
     assert np.allclose(person.shape_levels, placement_shape(candide, generic.shape_levels, report.placement))
     assert person.training["bootstrap"]["placement"] == list(report.placement)
     # the kept frames' fits are close to the truth (the generic model tracks this sequence well)

@@ -10,14 +10,15 @@ find better fits, and so better training faces, than the generic one did.
 
 The person's face shape is adapted too, where it matters most for the
 lips: the generic model's mean shape (one set of shape levels for all
-people) put the mouth well above some GRID speakers' lips (a moustache or a
-long chin taken for the lip line), and no action unit moves the whole
+people) put the mouth well above some GRID speakers' lips (on swiz3n the
+mesh's lips sat on the moustache), and no action unit moves the whole
 mouth, so every round inherited the error.  The last round therefore
 trains one model per :data:`PLACEMENTS` offset of the mouth's vertical
-position and the head (chin) height, tracks the video with each, and keeps
-the one whose track lost the fewest frames, then had the lowest median
-error: the placement under which one mean texture explains the most frames
-registers them alike.
+position and the head (chin) height, tracks the video with each (one track
+of the video per placement), and keeps the one whose track lost the fewest
+frames, then had the lowest median error: the placement under which one
+mean texture explains the most frames registers them alike.  The criterion
+is not the reference metric: it is what the video itself can tell.
 
 Well-converged: the tracker reported success from the previous frame (not a
 re-initialisation), the error is in the lower part of that round's errors,
@@ -78,9 +79,10 @@ class BootstrapRound:
 PLACEMENT_UNITS = ("mouth_vertical_position", "head_height")
 #: Offsets (levels added to the generic model's, in :data:`PLACEMENT_UNITS`
 #: order) tried in the last round.  Lower mouths and longer chins only:
-#: the generic mean shape raises the mouth (+0.2 levels), and its fits sat
-#: 0.1-0.2 inter-ocular distances above the reference lips on 6 of the 11
-#: GRID clips and never clearly below (benchmarks/real_clips.py data).
+#: the generic mean shape raises the mouth (+0.2 levels), and its fits put
+#: the mouth 0.09-0.22 inter-ocular distances above the reference lips on 5
+#: of the 11 GRID clips (never more than 0.03 below) and the chin above the
+#: reference chin on all 11 (measured against the MediaPipe references).
 PLACEMENTS = ((0.0, 0.0), (-1.0, 0.0), (-2.0, 0.0), (0.0, 0.5), (-1.0, 0.5), (-2.0, 0.5))
 
 
