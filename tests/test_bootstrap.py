@@ -49,26 +49,39 @@ def test_placement_shape_offsets_the_mouth_and_head_height_only(candide):
     assert np.array_equal(placement_shape(candide, base, (0.0, 0.0)), base)
 
 
-def test_choose_placement_prefers_fewer_lost_frames_then_lower_median_error(candide):
+def _placement_stand_ins(candide, errors, lost):
+    """``train``/``track`` stand-ins: the model is its mouth offset; each offset's track has these
+    median errors and lost frames."""
     mouth = list(candide.shape_unit_keys).index("mouth_vertical_position")
-    base = np.zeros(candide.n_shape_units)
 
-    def train(shape_levels):  # a stand-in model: the mouth offset it was trained with
+    def train(shape_levels):
         return float(shape_levels[mouth])
 
     def track(offset):
-        # offset -1: lowest errors but two frames lost; -2: next lowest, none lost
-        error = {0.0: 0.03, -1.0: 0.01, -2.0: 0.02}[offset]
-        lost = 2 if offset == -1.0 else 0
-        return [FrameFit(i, i >= lost, False, error if i >= lost else float("nan"), None) for i in range(10)]
+        n_lost = lost.get(offset, 0)
+        return [FrameFit(i, i >= n_lost, False, errors[offset] if i >= n_lost else float("nan"), None)
+                for i in range(10)]
 
-    won, fits, best, tried = choose_placement(candide, train, track, base, [(0.0, 0.0), (-1.0, 0.0), (-2.0, 0.0)])
+    return train, track
+
+
+def test_choose_placement_prefers_fewer_lost_frames_then_a_clearly_lower_median_error(candide):
+    base = np.zeros(candide.n_shape_units)
+    three = [(0.0, 0.0), (-1.0, 0.0), (-2.0, 0.0)]
+    # -1: lowest error but two frames lost; -2: next lowest, none lost, 33% under the prior's
+    train, track = _placement_stand_ins(candide, {0.0: 0.03, -1.0: 0.01, -2.0: 0.02}, {-1.0: 2})
+    won, fits, best, tried = choose_placement(candide, train, track, base, three)
     assert won == -2.0 and best.offsets == (-2.0, 0.0) and len(fits) == 10
     assert [(p.offsets[0], p.failed) for p in tried] == [(0.0, 0), (-1.0, 2), (-2.0, 0)]
     assert tried[1].median_error == pytest.approx(0.01)
-    # equal scores: the first placement tried wins
-    won, _, best, _ = choose_placement(candide, train, lambda m: track(0.0), base, [(0.0, 0.0), (-2.0, 0.0)])
-    assert won == 0.0 and best.offsets == (0.0, 0.0)
+    # 5% under the prior is within the margin: the generic shape stays, unless the margin is 0
+    train, track = _placement_stand_ins(candide, {0.0: 0.03, -1.0: 0.0285, -2.0: 0.04}, {})
+    assert choose_placement(candide, train, track, base, three, margin=0.1)[0] == 0.0
+    assert choose_placement(candide, train, track, base, three, margin=0.0)[0] == -1.0
+    # fewer lost frames than the prior wins whatever the error
+    train, track = _placement_stand_ins(candide, {0.0: 0.01, -1.0: 0.05, -2.0: 0.05}, {0.0: 1})
+    won, _, best, _ = choose_placement(candide, train, track, base, three)
+    assert won == -1.0 and best.failed == 0
 
 
 @pytest.fixture(scope="module")
@@ -98,7 +111,6 @@ def test_bootstrap_on_a_synthetic_sequence(candide, sequence, tmp_path):
     assert person.training["bootstrap"]["rounds"][0]["kept"] == report.rounds[0].kept
     # the last round tried every placement and kept the best-scoring one, whose shape the model carries
     assert [p.offsets for p in report.placements] == [tuple(o) for o in PLACEMENTS]
-    assert report.placement == min(report.placements, key=lambda p: p.score).offsets
     # the sequence was rendered with the shape the generic model was trained with (its own), so the
     # right placement is no offset, and every other one explains the frames worse
     assert report.placement == (0.0, 0.0)

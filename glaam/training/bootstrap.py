@@ -16,7 +16,8 @@ mouth, so every round inherited the error.  The last round therefore
 trains one model per :data:`PLACEMENTS` offset of the mouth's vertical
 position and the head (chin) height, tracks the video with each (one track
 of the video per placement), and keeps the one whose track lost the fewest
-frames, then had the lowest median error: the placement under which one
+frames, then had the lowest median error (the generic shape unless another
+is clearly better: :data:`PLACEMENT_MARGIN`): the placement under which one
 mean texture explains the most frames registers them alike.  The criterion
 is not the reference metric: it is what the video itself can tell.
 
@@ -84,6 +85,11 @@ PLACEMENT_UNITS = ("mouth_vertical_position", "head_height")
 #: of the 11 GRID clips (never more than 0.03 below) and the chin above the
 #: reference chin on all 11 (measured against the MediaPipe references).
 PLACEMENTS = ((0.0, 0.0), (-1.0, 0.0), (-2.0, 0.0), (0.0, 0.5), (-1.0, 0.5), (-2.0, 0.5))
+#: How much lower (a fraction) another placement's median error must be to
+#: replace the generic shape.  Near-ties are noise: on GRID brbk7n, lwbsza
+#: and sbwe5n an offset won by 3-6% and made the lips worse (r 0.85-0.95 ->
+#: 0.79-0.87), where the clear wins (bbaf2n, lbax4n, sbia1a, swiz3n) were by 29-46%.
+PLACEMENT_MARGIN = 0.1
 
 
 @dataclass
@@ -247,26 +253,35 @@ def placement_shape(model: CandideModel, base: np.ndarray, offsets) -> np.ndarra
 
 def choose_placement(model: CandideModel, train: Callable[[np.ndarray], ActiveModel],
                      track: Callable[[ActiveModel], list[FrameFit]], base: np.ndarray,
-                     placements) -> tuple[ActiveModel, list[FrameFit], Placement, list[Placement]]:
+                     placements, margin: float = PLACEMENT_MARGIN,
+                     ) -> tuple[ActiveModel, list[FrameFit], Placement, list[Placement]]:
     """Train (``train(shape_levels)``) and track (``track(model)``) once per placement; the best wins.
 
-    Returns the winning model, its track, its :class:`Placement`, and every
-    placement in the order tried (ties go to the first: the order is the
-    preference).
+    The first placement is the prior (no offset, in :data:`PLACEMENTS`): the
+    best of the others replaces it only when its track lost fewer frames, or
+    as many and a median error lower by more than the fraction ``margin``.
+    Among the others, ties go to the one tried first.  Returns the winning
+    model, its track, its :class:`Placement`, and every placement in the
+    order tried.
 
     Convention: ``base`` ``(n_shape_units,)`` shape levels; ``placements``
     rows of offsets in :data:`PLACEMENT_UNITS` order (shape-unit levels).
     """
-    best, tried = None, []
+    runs, tried = [], []
     for offsets in placements:
         active = train(placement_shape(model, base, offsets))
         fits = track(active)
         errors = [f.error for f in fits if f.success]
         tried.append(Placement(tuple(float(o) for o in offsets), len(fits) - len(errors),
                                float(np.median(errors)) if errors else float("nan")))
-        if best is None or tried[-1].score < best[0].score:
-            best = (tried[-1], active, fits)
-    return best[1], best[2], best[0], tried
+        runs.append((active, fits))
+    won = 0
+    if len(tried) > 1:
+        other = 1 + min(range(len(tried) - 1), key=lambda i: tried[1 + i].score)
+        failed, error = tried[0].score
+        if tried[other].score < (failed, error * (1.0 - margin)):
+            won = other
+    return runs[won][0], runs[won][1], tried[won], tried
 
 
 def _train_person(model, generic: ActiveModel, backend, frames, params, name, components, ridge,
@@ -294,6 +309,7 @@ def bootstrap_person_model(
     error_quantile: float = 0.6,
     progress: Callable[[str], None] | None = None,
     placements=PLACEMENTS,
+    placement_margin: float = PLACEMENT_MARGIN,
 ) -> tuple[ActiveModel, BootstrapReport]:
     """Track with ``generic``, retrain on well-converged frames, repeat ``rounds`` times.
 
@@ -301,6 +317,7 @@ def bootstrap_person_model(
     (:data:`PLACEMENTS`) tried in the last round, each with its own model
     and track of the video; empty keeps the generic model's shape (one
     model per round, as the paper's adaptation without shape).
+    ``placement_margin``: see :func:`choose_placement`.
 
     ``components``: eigentextures of the person's model; the default 0 (the
     mean texture alone, no projection) tracked the GRID clips' lips best:
@@ -343,7 +360,7 @@ def bootstrap_person_model(
             progress(f"round {k + 1}/{rounds}: trying {len(placements)} mouth/chin placements")
         active, _, won, report.placements = choose_placement(
             model, train, lambda am: track_fits(video, am, model, backend, detector, settings, max_frames)[0],
-            generic.shape_levels, placements)
+            generic.shape_levels, placements, placement_margin)
         report.placement = won.offsets
     report.seconds = time.perf_counter() - t0
     active.training = dict(active.training) | {"bootstrap": report.to_json() | {
