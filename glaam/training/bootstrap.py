@@ -286,7 +286,12 @@ def choose_placement(model: CandideModel, train: Callable[[np.ndarray], ActiveMo
 
 def _train_person(model, generic: ActiveModel, backend, frames, params, name, components, ridge,
                   shape_levels) -> ActiveModel:
-    """A person model from tracked frames (no mirroring: one person's face is not symmetric)."""
+    """A person model from tracked frames (no mirroring: one person's face is not symmetric).
+
+    Convention: ``frames`` index -> BGR ``uint8`` image; ``params`` index ->
+    fitted ``(6 + n_action_units,)`` parameters in frame pixels;
+    ``shape_levels`` ``(n_shape_units,)`` the person's shape for every frame.
+    """
     from glaam.training.trainer import train_active_model
 
     sources = frame_sources(frames, params, shape_levels, name=name)
