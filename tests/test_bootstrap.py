@@ -7,7 +7,8 @@ import pytest
 
 from glaam.cli import main
 from glaam.errors import GlaamError
-from glaam.training.bootstrap import FrameFit, bootstrap_person_model, read_frames, select_frames
+from glaam.training.bootstrap import (PLACEMENT_UNITS, PLACEMENTS, FrameFit, bootstrap_person_model,
+                                     choose_placement, placement_shape, read_frames, select_frames)
 from glaam.warp import CpuWarp, NormalisedLayout
 
 
@@ -37,6 +38,52 @@ def test_select_frames_without_candidates():
     assert select_frames(_fits(10, reinit=set(range(10))), keep=5) == ([], 0)
 
 
+def test_placement_shape_offsets_the_mouth_and_head_height_only(candide):
+    base = np.linspace(-0.3, 0.3, candide.n_shape_units)
+    shape = placement_shape(candide, base, (-1.0, 0.5))
+    keys = list(candide.shape_unit_keys)
+    moved = np.flatnonzero(shape != base)
+    assert sorted(moved) == sorted(keys.index(k) for k in PLACEMENT_UNITS)
+    assert shape[keys.index("mouth_vertical_position")] == pytest.approx(base[keys.index("mouth_vertical_position")] - 1)
+    assert shape[keys.index("head_height")] == pytest.approx(base[keys.index("head_height")] + 0.5)
+    assert np.array_equal(placement_shape(candide, base, (0.0, 0.0)), base)
+
+
+def _placement_stand_ins(candide, errors, lost):
+    """``train``/``track`` stand-ins: the model is its mouth offset; each offset's track has these
+    median errors and lost frames."""
+    mouth = list(candide.shape_unit_keys).index("mouth_vertical_position")
+
+    def train(shape_levels):
+        return float(shape_levels[mouth])
+
+    def track(offset):
+        n_lost = lost.get(offset, 0)
+        return [FrameFit(i, i >= n_lost, False, errors[offset] if i >= n_lost else float("nan"), None)
+                for i in range(10)]
+
+    return train, track
+
+
+def test_choose_placement_prefers_fewer_lost_frames_then_a_clearly_lower_median_error(candide):
+    base = np.zeros(candide.n_shape_units)
+    three = [(0.0, 0.0), (-1.0, 0.0), (-2.0, 0.0)]
+    # -1: lowest error but two frames lost; -2: next lowest, none lost, 33% under the prior's
+    train, track = _placement_stand_ins(candide, {0.0: 0.03, -1.0: 0.01, -2.0: 0.02}, {-1.0: 2})
+    won, fits, best, tried = choose_placement(candide, train, track, base, three)
+    assert won == -2.0 and best.offsets == (-2.0, 0.0) and len(fits) == 10
+    assert [(p.offsets[0], p.failed) for p in tried] == [(0.0, 0), (-1.0, 2), (-2.0, 0)]
+    assert tried[1].median_error == pytest.approx(0.01)
+    # 5% under the prior is within the margin: the generic shape stays, unless the margin is 0
+    train, track = _placement_stand_ins(candide, {0.0: 0.03, -1.0: 0.0285, -2.0: 0.04}, {})
+    assert choose_placement(candide, train, track, base, three, margin=0.1)[0] == 0.0
+    assert choose_placement(candide, train, track, base, three, margin=0.0)[0] == -1.0
+    # fewer lost frames than the prior wins whatever the error
+    train, track = _placement_stand_ins(candide, {0.0: 0.01, -1.0: 0.05, -2.0: 0.05}, {0.0: 1})
+    won, _, best, _ = choose_placement(candide, train, track, base, three)
+    assert won == -1.0 and best.failed == 0
+
+
 @pytest.fixture(scope="module")
 def sequence(tmp_path_factory):
     pytest.importorskip("skimage")
@@ -62,6 +109,14 @@ def test_bootstrap_on_a_synthetic_sequence(candide, sequence, tmp_path):
         assert r.frames == 40 and r.found >= 30 and 2 <= len(r.kept) <= 8
     assert person.texture.n_components == 0 and person.mode == "gray"
     assert person.training["bootstrap"]["rounds"][0]["kept"] == report.rounds[0].kept
+    # the last round tried every placement and kept the best-scoring one, whose shape the model carries
+    assert [p.offsets for p in report.placements] == [tuple(o) for o in PLACEMENTS]
+    # the sequence was rendered with the shape the generic model was trained with (its own), so the
+    # right placement is no offset, and every other one explains the frames worse
+    assert report.placement == (0.0, 0.0)
+    assert all(p.median_error > report.placements[0].median_error for p in report.placements[1:])
+    assert np.allclose(person.shape_levels, placement_shape(candide, generic.shape_levels, report.placement))
+    assert person.training["bootstrap"]["placement"] == list(report.placement)
     # the kept frames' fits are close to the truth (the generic model tracks this sequence well)
     kept = report.rounds[-1].kept
     frames = read_frames(seq.video_path, kept)
