@@ -79,9 +79,13 @@ class TrackerSettings:
     #: 90-frame synthetic sequence, without this, a 1e-5 px change in the
     #: sample positions moved the worst AU RMSE between 0.04 and 0.9)
     retry_factor: float = 1.5
-    #: ... and above this fraction of the failure threshold (below it the
-    #: error's frame-to-frame noise would trigger the retry for nothing)
-    retry_floor: float = 0.05
+    #: ... and above this fraction of the failure threshold.  Lower, the
+    #: retry also fires on the error's frame-to-frame noise, and choosing the
+    #: lower error there made the real clips worse (GRID and cap13 with the
+    #: bootstrap, benchmarks/real_clips.py: floor 0.05 put cap13 at 4.6% of
+    #: frames above 0.10 IOD and two more GRID clips under lip r 0.85; 0.3
+    #: held every clip within the limits, and the synthetic AU RMSE at 0.04-0.05)
+    retry_floor: float = 0.3
     #: the working window is the face's extent at the starting parameters plus
     #: this margin (model units, ~0.16 of the face's width) all round: room
     #: for the search to move within one frame, and about half the pixels of
