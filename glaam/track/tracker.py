@@ -2,7 +2,8 @@
 
 Per frame: crop the working window around the predicted parameters (the
 last fit plus the last motion), upload it once, run
-:class:`~glaam.track.search.FixedUpdateSearch` from there.  The fit is kept
+:class:`~glaam.track.search.FixedUpdateSearch` from there; when that ends
+well above the last frame's error, search again from the last fit itself.  The fit is kept
 when it is *plausible* (finite, within the parameter ranges below, the face
 on the frame) and its error is under the model's failure threshold, or has
 been above it for fewer than ``error_patience`` frames (the paper
@@ -76,8 +77,9 @@ class TrackerSettings:
     #: ... but a noisy action-unit velocity can throw the start off: when the
     #: search from the prediction ends above this multiple of the last frame's
     #: error, it is also run from the last fit itself and the better kept (on a
-    #: 90-frame synthetic sequence, without this, a 1e-5 px change in the
-    #: sample positions moved the worst AU RMSE between 0.04 and 0.9)
+    #: 90-frame synthetic sequence, 1e-5 px changes in the sample positions
+    #: moved the worst AU RMSE between 0.04 and 0.09 without this, 0.04-0.05
+    #: with it; with the earlier square window, up to 0.9 without it)
     retry_factor: float = 1.5
     #: ... and above this fraction of the failure threshold.  Lower, the
     #: retry also fires on the error's frame-to-frame noise, and choosing the
