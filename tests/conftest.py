@@ -64,3 +64,23 @@ def candide():
         return glaam.candide.load_default_model()
     except ModelNotFoundError as exc:
         skip_or_fail(str(exc))
+
+
+@pytest.fixture(scope="session")
+def small_sequence(tmp_path_factory):
+    """``small_sequence(frames)``: a 320x240 astronaut sequence (default motion, CPU renderer)
+    of that many frames, synthesised once per length for the whole session."""
+    pytest.importorskip("skimage")
+    from glaam.cli import main
+
+    made = {}
+
+    def make(frames: int) -> Path:
+        if frames not in made:
+            out = tmp_path_factory.mktemp(f"seq{frames}")
+            assert main(["synth", "--out", str(out), "--frames", str(frames), "--size", "320x240",
+                         "--backend", "cpu"]) == 0
+            made[frames] = out
+        return made[frames]
+
+    return make

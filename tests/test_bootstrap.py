@@ -85,11 +85,8 @@ def test_choose_placement_prefers_fewer_lost_frames_then_a_clearly_lower_median_
 
 
 @pytest.fixture(scope="module")
-def sequence(tmp_path_factory):
-    pytest.importorskip("skimage")
-    out = tmp_path_factory.mktemp("seq")
-    assert main(["synth", "--out", str(out), "--frames", "40", "--size", "320x240", "--backend", "cpu"]) == 0
-    return out
+def sequence(small_sequence):
+    return small_sequence(40)
 
 
 def test_bootstrap_on_a_synthetic_sequence(candide, sequence, tmp_path):

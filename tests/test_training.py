@@ -23,12 +23,9 @@ def layout(candide):
 
 
 @pytest.fixture(scope="module")
-def sequence(tmp_path_factory):
+def sequence(small_sequence):
     """A short astronaut sequence with the default motion (person-specific data)."""
-    pytest.importorskip("skimage")
-    out = tmp_path_factory.mktemp("seq")
-    assert main(["synth", "--out", str(out), "--frames", "64", "--size", "320x240", "--backend", "cpu"]) == 0
-    return out
+    return small_sequence(64)
 
 
 @pytest.fixture(scope="module")

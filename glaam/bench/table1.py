@@ -400,15 +400,11 @@ def run_table1(model: CandideModel, video_path, actives: dict[str, ActiveModel],
         for mode in MODES:
             if mode not in actives:
                 continue
-            if truth is not None:
-                detector = truth_start_detector(truth.params[0], colour_detector(model, required=False))
-            else:
-                detector = colour_detector(model, required=True)
             tracked = []
             try:
-                for _ in range(runs):
-                    if truth is not None:  # each run starts from the truth again
-                        detector = truth_start_detector(truth.params[0], colour_detector(model, required=False))
+                for _ in range(runs):  # a fresh detector per run: the truth start is used once
+                    detector = (colour_detector(model, required=True) if truth is None else
+                                truth_start_detector(truth.params[0], colour_detector(model, required=False)))
                     tracked.append(track_column(model, actives[mode], backend, video_path, detector, max_frames,
                                                 None if truth is None else truth.landmarks, progress))
             except BackendUnavailableError as exc:

@@ -46,7 +46,7 @@ def rotation_matrix(angles) -> np.ndarray:
 
 
 def rotation_entries(rx: float, ry: float, rz: float) -> tuple[float, ...]:
-    """The nine entries of :func:`rotation_matrix`, row-major, for Python-float angles."""
+    """The nine entries of :func:`rotation_matrix`, row-major, for Python-float angles (radians)."""
     return _entries(math.cos(rx), math.cos(ry), math.cos(rz), math.sin(rx), math.sin(ry), math.sin(rz))
 
 

@@ -59,7 +59,7 @@ class Projector:
         self._C = np.ascontiguousarray(terms.transpose(2, 0, 1).reshape(4 * (1 + k), m), dtype)
         self._C.flags.writeable = False
         self._w = np.ones(1 + k, dtype)  # [1, a_1..a_k], refilled per call
-        self.n_points, self.n_action_units, self.dtype = m, k, np.dtype(dtype)
+        self.n_points, self.dtype = m, np.dtype(dtype)
 
     def rows(self, p: np.ndarray) -> np.ndarray:
         """``(2, m)``: frame x of every point, then frame y."""
