@@ -70,10 +70,12 @@ def test_table1_has_a_column_per_mode_and_available_backend(table1_out):
             for key, _label in table1.ROWS:
                 v = c[stat][key]
                 assert math.isfinite(v) and v > 0, (c["label"], stat, key, v)
-            assert c[stat]["ms_warp"] > 0 and c[stat]["ms_delta_p"] > 0
+            assert c[stat]["ms_warp"] > 0 and c[stat]["ms_delta_p"] > 0 and c[stat]["ms_window"] > 0
         # the paper's definition: time per iteration = time per frame / iterations per frame
         assert c["mean"]["ms_iteration"] == pytest.approx(c["mean"]["ms_frame"] / c["mean"]["iterations"])
-        assert c["mean"]["ms_warp"] + c["mean"]["ms_delta_p"] <= c["mean"]["ms_iteration"] + 1e-9
+        split = ("ms_warp", "ms_delta_p", "ms_window", "ms_other")
+        assert sum(c["mean"][k] for k in split) == pytest.approx(c["mean"]["ms_iteration"])
+        assert c["mean"]["ms_other"] > 0  # each part is timed inside the frame's time
         assert c["speedup_vs_paper"]["ms_frame"] == pytest.approx(
             table1.PAPER[c["mode"]]["ms_frame"] / c["mean"]["ms_frame"])
         assert c["ms_decode_mean"] > 0
@@ -95,7 +97,7 @@ def test_table1_markdown_is_the_papers_layout_with_its_figures(table1_out):
     for figure in ("6.90", "94.10", "13.60", "7.20", "6.80", "69.10", "10.20", "5.05"):
         assert figure in md
     assert "Speed-up over the paper" in md and "warm-up" in md
-    assert "Residual + Δp" in md and "Warp j(p)" in md and "Decode per frame" in md
+    assert "Residual + Δp" in md and "Warp j(p)" in md and "Working window" in md and "Decode per frame" in md
     assert "truth of frame 0" in md
 
 
@@ -115,6 +117,7 @@ def test_summary_leaves_out_the_warmup_frames():
         col.ms_frame.append(100.0 if slow else 2.0 + i)
         col.ms_warp.append(1.0)
         col.ms_delta_p.append(0.5)
+        col.ms_window.append(0.25)
         col.ms_detect.append(0.0)
         col.ms_decode.append(1.0)
         col.success.append(True)
@@ -126,6 +129,8 @@ def test_summary_leaves_out_the_warmup_frames():
     assert s["mean"]["ms_frame"] == pytest.approx(np.mean([5, 6, 7, 8, 9]))
     assert s["mean"]["ms_iteration"] == pytest.approx(35 / 20)
     assert s["mean"]["ms_delta_p"] == pytest.approx(0.125) and s["mean"]["ms_warp"] == pytest.approx(0.25)
+    assert s["mean"]["ms_window"] == pytest.approx(0.0625)
+    assert s["mean"]["ms_other"] == pytest.approx(35 / 20 - 0.25 - 0.125 - 0.0625)
     assert s["median"]["ms_frame"] == 7 and s["landmark_error_px_median"] is None
 
 

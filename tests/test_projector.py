@@ -1,7 +1,6 @@
 """The per-person projector: eq. (1) for the vertices, and for the warp layout's sample points."""
 
 import numpy as np
-import pytest
 
 from glaam.candide import pose_points
 from glaam.candide.projector import PersonGeometry, Projector

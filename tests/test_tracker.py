@@ -9,7 +9,6 @@ import pytest
 from glaam.candide.pose import compose
 from glaam.cli import main
 from glaam.eval.synthetic import evaluate_synthetic
-from glaam.io.images import to_mode
 from glaam.track.search import FixedUpdateSearch
 from glaam.track.tracker import Tracker
 from glaam.training.faces import collect_faces
@@ -53,7 +52,7 @@ def test_search_lowers_the_error_to_the_truth(candide, sequences, trained):
         truth = seq.params[i]
         dp = np.r_[rng.uniform(-0.05, 0.05, 6), rng.uniform(-0.1, 0.1, 6)]
         start = compose(truth, dp)
-        window = working_window(frames[i], start, convert=lambda bgr: to_mode(bgr, "gray"))
+        window = working_window(frames[i], start, mode="gray")
         warp.set_frame(window.image)
         result = search.run(window.to_window(start), active.shape_levels)
         assert all(b <= a for a, b in zip(result.errors, result.errors[1:]))  # accepted steps only go down

@@ -45,3 +45,19 @@ def test_window_bounds_choose_the_crop():
     np.testing.assert_array_equal(window.image, shrink(frame[120:301, 250:361], n))
     clipped = working_window(frame, p, bounds=(-40.0, -10.0, 700.0, 100.0))
     assert (clipped.x0, clipped.y0) == (0, 0) and clipped.image.shape == (101 // n, 640 // n)
+
+
+@pytest.mark.parametrize("mode", ["gray", "rgb"])
+@pytest.mark.parametrize("scale", [50.0, 150.0])
+def test_window_mode_converts_only_the_crop(mode, scale):
+    """``mode`` gives the window of the frame converted first (RGB: shrunk, then swapped)."""
+    from glaam.io.images import to_mode
+
+    frame = np.random.default_rng(2).integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    p = np.array([0, 0, 0, 320.0, 240.0, scale])
+    bounds = (201.5, 99.2, 410.8, 388.0)
+    got = working_window(frame, p, mode=mode, bounds=bounds)
+    ref = working_window(to_mode(frame, mode), p, bounds=bounds)
+    assert (got.x0, got.y0, got.factor) == (ref.x0, ref.y0, ref.factor)
+    assert got.image.dtype == np.uint8 and got.image.flags.c_contiguous
+    np.testing.assert_array_equal(got.image, ref.image)

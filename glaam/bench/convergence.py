@@ -97,7 +97,6 @@ def run_convergence(model: CandideModel, frames: dict[int, np.ndarray], truth_pa
     ``frames``: ``{index: BGR frame}`` of the test faces; ``truth_params``
     and ``truth_landmarks`` indexed by frame; ``actives`` ``{mode: model}``.
     """
-    from glaam.io.images import to_mode
     from glaam.track.search import FixedUpdateSearch
     from glaam.warp import NormalisedLayout, make_backend
     from glaam.warp.window import working_window
@@ -126,7 +125,6 @@ def run_convergence(model: CandideModel, frames: dict[int, np.ndarray], truth_pa
             active = actives[mode]
             search = FixedUpdateSearch(model, active, backend)
             shape_levels = np.asarray(active.shape_levels, float)
-            convert = (lambda m: (lambda bgr: to_mode(bgr, m)))(mode)
             per_group = {}
             for g in groups:
                 rng = np.random.default_rng([seed, GROUPS.index(g)])
@@ -144,7 +142,7 @@ def run_convergence(model: CandideModel, frames: dict[int, np.ndarray], truth_pa
                             p0 = compose(truth, dp)
                             v0 = pose_points(model.shape(p0[6:], shape_levels), p0)[:, :2]
                             initials.append(float(np.median(np.linalg.norm(v0 - truth_landmarks[i], axis=1))))
-                            window = working_window(frame, p0, convert=convert)
+                            window = working_window(frame, p0, mode=mode)
                             backend.set_frame(window.image)
                             res = search.run(window.to_window(p0), shape_levels)
                             pf = window.to_frame(res.params)

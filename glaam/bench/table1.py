@@ -18,8 +18,10 @@ What is timed (all with :func:`time.perf_counter`, milliseconds):
   ratio.
 * *time for computing dp*: the tracker's ``ms_delta_p`` (residual, error
   and ``dp = U r``, on the CPU in every column) per iteration.  The split of
-  an iteration is warp (``ms_warp``), residual + dp (``ms_delta_p``) and
-  the rest (window crop and upload, parameter bookkeeping).
+  an iteration is warp (``ms_warp``), residual + dp (``ms_delta_p``), the
+  working windows (``ms_window``: crop, gray conversion, shrink and upload,
+  once per start of the search) and the rest (shot-cut check, steps,
+  plausibility, landmarks, bookkeeping).
 
 Means and medians are over frames ``warmup..N-1``: the first
 :data:`WARMUP` frames (shader compilation, first detection, caches) are
@@ -252,6 +254,7 @@ class Column:
     ms_frame: list = field(default_factory=list)
     ms_warp: list = field(default_factory=list)
     ms_delta_p: list = field(default_factory=list)
+    ms_window: list = field(default_factory=list)
     ms_detect: list = field(default_factory=list)
     ms_decode: list = field(default_factory=list)
     success: list = field(default_factory=list)
@@ -296,6 +299,7 @@ def track_column(model: CandideModel, active: ActiveModel, backend_name: str, vi
                     col.ms_frame.append(ms)
                     col.ms_warp.append(float(r.ms_warp))
                     col.ms_delta_p.append(float(r.ms_delta_p))
+                    col.ms_window.append(float(r.ms_window))
                     col.ms_detect.append(float(r.ms_detect))
                     col.ms_decode.append(float(decode_ms))
                     col.success.append(bool(r.success))
@@ -320,7 +324,8 @@ def summarise(col: Column, warmup: int = WARMUP) -> dict:
     if not keep.any():
         raise GlaamError(f"only {len(col.index)} frames tracked; need more than the {warmup} warm-up frames")
     a = {k: np.asarray(getattr(col, k), float)[keep]
-         for k in ("iterations", "ms_frame", "ms_warp", "ms_delta_p", "ms_detect", "ms_decode", "error_px")}
+         for k in ("iterations", "ms_frame", "ms_warp", "ms_delta_p", "ms_window", "ms_detect", "ms_decode",
+                  "error_px")}
     it = a["iterations"]
     total_it = max(float(it.sum()), 1.0)
     per_it = np.maximum(it, 1.0)
@@ -330,16 +335,19 @@ def summarise(col: Column, warmup: int = WARMUP) -> dict:
         "ms_iteration": float(a["ms_frame"].sum() / total_it),
         "ms_delta_p": float(a["ms_delta_p"].sum() / total_it),
         "ms_warp": float(a["ms_warp"].sum() / total_it),
+        "ms_window": float(a["ms_window"].sum() / total_it),
     }
-    mean["ms_other"] = mean["ms_iteration"] - mean["ms_warp"] - mean["ms_delta_p"]
+    mean["ms_other"] = mean["ms_iteration"] - mean["ms_warp"] - mean["ms_delta_p"] - mean["ms_window"]
     median = {
         "iterations": float(np.median(it)),
         "ms_frame": float(np.median(a["ms_frame"])),
         "ms_iteration": float(np.median(a["ms_frame"] / per_it)),
         "ms_delta_p": float(np.median(a["ms_delta_p"] / per_it)),
         "ms_warp": float(np.median(a["ms_warp"] / per_it)),
+        "ms_window": float(np.median(a["ms_window"] / per_it)),
     }
-    median["ms_other"] = float(np.median((a["ms_frame"] - a["ms_warp"] - a["ms_delta_p"]) / per_it))
+    median["ms_other"] = float(np.median((a["ms_frame"] - a["ms_warp"] - a["ms_delta_p"] - a["ms_window"])
+                                         / per_it))
     paper = PAPER[col.mode]
     errors = a["error_px"][np.isfinite(a["error_px"])]
     success = np.asarray(col.success)[keep]
@@ -516,7 +524,8 @@ def format_table1(report: dict) -> str:
         *_table(["Part", *(c["label"] for c in cols)], [
             ["Warp j(p) (sample positions from p, remap / shader, readback)", *(_f(c["mean"]["ms_warp"], 3) for c in cols)],
             ["Residual + Δp = U r (CPU)", *(_f(c["mean"]["ms_delta_p"], 3) for c in cols)],
-            ["Other (per-frame work: shot-cut check, working window, upload; bookkeeping)", *(_f(c["mean"]["ms_other"], 3) for c in cols)],
+            ["Working window (per frame: crop, convert, shrink, upload)", *(_f(c["mean"]["ms_window"], 3) for c in cols)],
+            ["Other (shot-cut check, steps, plausibility, landmarks, bookkeeping)", *(_f(c["mean"]["ms_other"], 3) for c in cols)],
             ["Time per iteration", *(_f(c["mean"]["ms_iteration"], 3) for c in cols)],
         ]),
         "",
@@ -581,13 +590,13 @@ def _runs_line(report: dict) -> list[str]:
 def frames_csv(columns: list[Column]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["mode", "backend", "frame", "iterations", "ms_frame", "ms_warp", "ms_delta_p",
+    w.writerow(["mode", "backend", "frame", "iterations", "ms_frame", "ms_warp", "ms_delta_p", "ms_window",
                 "ms_detect", "ms_decode", "success", "reinit", "error_px"])
     for c in columns:
-        for row in zip(c.index, c.iterations, c.ms_frame, c.ms_warp, c.ms_delta_p, c.ms_detect,
+        for row in zip(c.index, c.iterations, c.ms_frame, c.ms_warp, c.ms_delta_p, c.ms_window, c.ms_detect,
                        c.ms_decode, c.success, c.reinit, c.error_px):
-            i, it, ms, wp, dp, det, dec, ok, ri, err = row
-            w.writerow([c.mode, c.backend, i, it, f"{ms:.4f}", f"{wp:.4f}", f"{dp:.4f}", f"{det:.4f}",
+            i, it, ms, wp, dp, win, det, dec, ok, ri, err = row
+            w.writerow([c.mode, c.backend, i, it, f"{ms:.4f}", f"{wp:.4f}", f"{dp:.4f}", f"{win:.4f}", f"{det:.4f}",
                         f"{dec:.4f}", int(ok), int(ri), "" if not np.isfinite(err) else f"{err:.4f}"])
     return buf.getvalue()
 
@@ -645,7 +654,8 @@ def plot_table1(report: dict, columns: list[Column], out_dir) -> list[Path]:
     cols = report["columns"]
     x = np.arange(len(cols))
     bottom = np.zeros(len(cols))
-    for key, label in (("ms_warp", "warp"), ("ms_delta_p", "residual + Δp"), ("ms_other", "other")):
+    for key, label in (("ms_warp", "warp"), ("ms_delta_p", "residual + Δp"), ("ms_window", "working window"),
+                       ("ms_other", "other")):
         v = np.array([max(c["mean"][key], 0.0) for c in cols])
         ax.bar(x, v, bottom=bottom, label=label)
         bottom += v

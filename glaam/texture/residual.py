@@ -65,7 +65,9 @@ class CpuResidual:
 
         self._stacked = np.ascontiguousarray(centred(A), np.float32)
         self._stacked.flags.writeable = False
-        self._x_centred = centred(x[None])[0]
+        # the float64 sums of j as one product: e_c . j for every channel, then Z x . j
+        self._sums = np.ascontiguousarray(np.vstack([selectors, centred(x[None])]))
+        self._sums.flags.writeable = False
         self._A_x = A @ x
         self._x_x = float(x @ x)
 
@@ -89,10 +91,10 @@ class CpuResidual:
         flat = j.reshape(-1)
         z = self._stacked @ flat
         j64 = flat.astype(np.float64)
-        sums = j64.reshape(self._n, -1).sum(axis=0)
-        t_t = float(j64 @ j64) - float(sums @ sums) / self._n
+        *sums, j_zx = (self._sums @ j64).tolist()
+        t_t = float(j64 @ j64) - sum(c * c for c in sums) / self._n
         inv = 1.0 / math.sqrt(t_t / flat.size + VARIANCE_EPS)
-        d_d = t_t * inv * inv - 2.0 * float(self._x_centred @ j64) * inv + self._x_x
+        d_d = t_t * inv * inv - 2.0 * j_zx * inv + self._x_x
         return z * inv - self._A_x, d_d
 
     @property

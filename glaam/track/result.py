@@ -24,9 +24,10 @@ class FrameResult:
     error: float  # final |r|^2 / D, normalised units
     params: np.ndarray | None  # None when no face was found
     landmarks: np.ndarray | None
-    ms_warp: float = 0.0  # warping (incl. the per-frame upload)
+    ms_warp: float = 0.0  # warping: sample positions from p, sampling, readback
     ms_delta_p: float = 0.0  # residual, error and dp = U r
-    ms_search: float = 0.0  # the whole search, excluding decode and detection
+    ms_window: float = 0.0  # working windows: crop, convert, shrink, upload (set_frame)
+    ms_search: float = 0.0  # the whole frame's work, excluding decode and detection
     ms_detect: float = 0.0
     ms_decode: float = 0.0
     extra: dict = field(default_factory=dict)

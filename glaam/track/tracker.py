@@ -29,7 +29,6 @@ import numpy as np
 
 from glaam.activemodel import ActiveModel
 from glaam.candide.model import CandideModel
-from glaam.io.images import to_mode
 from glaam.track.result import FrameResult
 from glaam.track.search import FixedUpdateSearch, SearchSettings
 from glaam.warp.base import WarpBackend
@@ -162,7 +161,6 @@ class Tracker:
         self.shape_levels = np.asarray(active.shape_levels if shape_levels is None else shape_levels, float)
         p90 = float(active.training.get("error_p90", 0.0))
         self.max_error = max(self.settings.max_error_factor * p90, self.settings.min_max_error)
-        self._convert = lambda bgr: to_mode(bgr, active.mode)
         self._face_width = float(np.ptp(model.standard_shape[:, 0]))  # model units (~1.22)
         self.reset()
 
@@ -184,7 +182,7 @@ class Tracker:
     def process(self, frame_bgr: np.ndarray, index: int, timestamp: float) -> FrameResult:
         t_start = time.perf_counter()
         cut = self._shot_cut(frame_bgr)
-        stats = {"ms_warp": 0.0, "ms_delta_p": 0.0, "iterations": 0, "ms_detect": 0.0}
+        stats = {"ms_warp": 0.0, "ms_delta_p": 0.0, "ms_window": 0.0, "iterations": 0, "ms_detect": 0.0}
         best = None
         reinit = self.params is None or cut
         if not reinit:
@@ -229,7 +227,7 @@ class Tracker:
             iterations=stats["iterations"], error=float(best[1].error) if success else float("nan"),
             params=None if p is None else p.copy(),
             landmarks=None if p is None else self.search.vertices(p, self.shape_levels),
-            ms_warp=stats["ms_warp"], ms_delta_p=stats["ms_delta_p"],
+            ms_warp=stats["ms_warp"], ms_delta_p=stats["ms_delta_p"], ms_window=stats["ms_window"],
             ms_search=ms_total - stats["ms_detect"], ms_detect=stats["ms_detect"],
         )
 
@@ -255,8 +253,10 @@ class Tracker:
         v = self.search.vertices(p0, self.shape_levels)
         margin = self.settings.window_margin * float(p0[5])
         (x_min, y_min), (x_max, y_max) = v.min(axis=0) - margin, v.max(axis=0) + margin
-        window = working_window(frame_bgr, p0, convert=self._convert, bounds=(x_min, y_min, x_max, y_max))
+        t0 = time.perf_counter()
+        window = working_window(frame_bgr, p0, mode=self.active.mode, bounds=(x_min, y_min, x_max, y_max))
         self.backend.set_frame(window.image)
+        stats["ms_window"] += (time.perf_counter() - t0) * 1e3
         result = self.search.run(window.to_window(p0), self.shape_levels)
         stats["ms_warp"] += result.ms_warp
         stats["ms_delta_p"] += result.ms_delta_p

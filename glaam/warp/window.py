@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 
 from glaam.candide.pose import resample_params, unresample_params
+from glaam.io.images import to_mode
 
 #: Pixels per model unit of the working window: about twice the normalised
 #: frame's horizontal sampling (31.6 px per unit), so texels are filtered.
@@ -63,7 +64,7 @@ class Window:
 
 
 def working_window(frame: np.ndarray, p, working_scale: float = WORKING_SCALE,
-                   crop_half: float = CROP_HALF, convert=None, bounds=None) -> Window:
+                   crop_half: float = CROP_HALF, mode: str | None = None, bounds=None) -> Window:
     """The window for a face at parameters ``p`` (only tx, ty and scale are read).
 
     The crop is ``bounds`` ``(x_min, y_min, x_max, y_max)`` frame pixels when
@@ -72,8 +73,18 @@ def working_window(frame: np.ndarray, p, working_scale: float = WORKING_SCALE,
     the face at any pose.  The shrink factor is ``1 / n`` for a whole ``n``
     (the face ends up between half and all of ``working_scale``): area
     averaging is then a plain block mean, 10-20x faster than at fractional
-    factors.  ``convert`` (e.g. BGR to gray) is applied to the crop before
-    shrinking, so a video frame is never converted whole.
+    factors.
+
+    ``mode`` (``"gray"`` or ``"rgb"``): ``frame`` is an OpenCV BGR (or gray)
+    video frame and the window is wanted in that mode
+    (:func:`glaam.io.images.to_mode`); only the crop is converted, never the
+    whole frame.  Gray is converted before shrinking (one channel to
+    filter); RGB after it, because a channel swap commutes with the block
+    mean and the shrunk image has ``n^2`` times fewer pixels.  ``None``: the
+    frame is already in the wanted mode.
+
+    Convention: ``frame`` ``(H, W)`` or ``(H, W, 3)`` ``uint8``, origin at the
+    top-left pixel's corner; the window's image likewise, ``uint8``.
     """
     h, w = frame.shape[:2]
     tx, ty, scale = float(p[3]), float(p[4]), float(p[5])
@@ -86,11 +97,13 @@ def working_window(frame: np.ndarray, p, working_scale: float = WORKING_SCALE,
     x1 = min(max(math.ceil(bounds[2]) + 1, x0 + 1), w)
     y1 = min(max(math.ceil(bounds[3]) + 1, y0 + 1), h)
     crop = frame[y0:y1, x0:x1]
-    if convert is not None:
-        crop = convert(crop)
+    if mode == "gray":
+        crop = to_mode(crop, mode)
     n = math.ceil(scale / working_scale - 1e-9)
     factor = 1.0
     if n > 1 and min(crop.shape[:2]) >= 2 * n:
         factor = 1.0 / n
         crop = shrink(crop, n)
+    if mode == "rgb":
+        crop = to_mode(crop, mode)
     return Window(x0, y0, factor, np.ascontiguousarray(crop))
