@@ -27,12 +27,14 @@ def _result(model, index, success=True, reinit=False, jaw=0.0, ms=1.0) -> FrameR
     k = model.n_action_units
     if not success:
         return FrameResult(index, index / 25, False, True, 2, float("nan"), None, None, ms_warp=0.2 * ms,
-                           ms_delta_p=0.1 * ms, ms_search=ms / 2, ms_detect=ms / 2, ms_decode=0.5)
+                           ms_delta_p=0.1 * ms, ms_window=0.05 * ms, ms_search=ms / 2, ms_detect=ms / 2,
+                           ms_decode=0.5)
     p = np.concatenate([[0.05, -0.1, 0.02, W / 2 + index, H / 2, 40.0], np.zeros(k)])
     p[6] = jaw
     lm = pose_points(model.shape(p[6:]), p)[:, :2]
     return FrameResult(index, index / 25, True, reinit, 4, 0.0123, p, lm,
-                       ms_warp=0.4 * ms, ms_delta_p=0.2 * ms, ms_search=ms, ms_detect=0.0, ms_decode=0.5)
+                       ms_warp=0.4 * ms, ms_delta_p=0.2 * ms, ms_window=0.2 * ms, ms_search=ms, ms_detect=0.0,
+                       ms_decode=0.5)
 
 
 def _frame(index):
@@ -102,12 +104,13 @@ def test_all_files_headers_and_rows(candide, tmp_path):
 
     t = json.loads((tmp_path / "timing.json").read_text())
     for key in ("mode", "backend", "frames", "iterations_per_frame", "ms_per_frame",
-                "ms_per_iteration", "ms_delta_p", "ms_warp", "ms_decode", "median"):
+                "ms_per_iteration", "ms_delta_p", "ms_warp", "ms_window", "ms_decode", "median"):
         assert key in t
     assert (t["mode"], t["backend"], t["frames"], t["warmup_frames_excluded"]) == ("gray", "cpu", 4, 1)
     assert t["ms_per_frame"] == pytest.approx(1.0)  # search + detection; the 50 ms warm-up is left out
     assert t["ms_per_iteration"] == pytest.approx(0.25)  # per iteration, failed frame included
     assert t["ms_warp"] == pytest.approx(0.1) and t["ms_delta_p"] == pytest.approx(0.05)
+    assert t["ms_window"] == pytest.approx((0.2 / 4 + 0.05 / 2 + 0.2 / 4) / 3)  # per iteration, frames 1-3
     assert t["iterations_per_frame"] == pytest.approx((4 + 2 + 4) / 3)
     assert t["median"]["ms_per_frame"] == pytest.approx(1.0)
     assert t["ms_decode"] == pytest.approx(0.5)

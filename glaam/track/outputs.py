@@ -133,7 +133,8 @@ def _stats(values) -> tuple[float | None, float | None]:
 class _Timing:
     """Per-frame timing samples (floats only), summarised at close."""
 
-    KEYS = ("iterations_per_frame", "ms_per_frame", "ms_decode", "ms_per_iteration", "ms_delta_p", "ms_warp")
+    KEYS = ("iterations_per_frame", "ms_per_frame", "ms_decode", "ms_per_iteration", "ms_delta_p", "ms_warp",
+            "ms_window")
 
     def __init__(self):
         self.samples = {k: array("d") for k in self.KEYS}
@@ -150,6 +151,7 @@ class _Timing:
             s["ms_per_iteration"] = r.ms_search / r.iterations
             s["ms_delta_p"] = r.ms_delta_p / r.iterations
             s["ms_warp"] = r.ms_warp / r.iterations
+            s["ms_window"] = r.ms_window / r.iterations
         self.frames += 1
         self.successes += bool(r.success)
         self.reinits += bool(r.reinit)
@@ -167,8 +169,8 @@ def timing_summary(timing: _Timing, info: TrackInfo) -> dict:
     (warm-up: GL shader compilation, caches, the detector's first run),
     failed frames included since they cost time too; with a single frame
     that frame is used.  ``ms_per_frame`` is search + detection per frame
-    (no decode, no output writing); ``ms_per_iteration``, ``ms_delta_p`` and
-    ``ms_warp`` are per iteration (a frame's totals divided by its
+    (no decode, no output writing); ``ms_per_iteration``, ``ms_delta_p``,
+    ``ms_warp`` and ``ms_window`` are per iteration (a frame's totals divided by its
     iterations, frames with at least one); ``ms_decode`` per frame.
     """
     samples = timing.samples
@@ -193,7 +195,8 @@ def timing_summary(timing: _Timing, info: TrackInfo) -> dict:
             "ms_per_frame": "ms per frame, search + detection",
             "ms_per_iteration": "ms per iteration, whole search / iterations",
             "ms_delta_p": "ms per iteration, residual + error + dp = U r",
-            "ms_warp": "ms per iteration, warp incl. frame upload",
+            "ms_warp": "ms per iteration, warp (sample positions, sampling, readback)",
+            "ms_window": "ms per iteration, working windows (crop, convert, shrink, upload)",
             "ms_decode": "ms per frame, video decode",
         },
     }
