@@ -524,7 +524,7 @@ def format_table1(report: dict) -> str:
         *_table(["Part", *(c["label"] for c in cols)], [
             ["Warp j(p) (sample positions from p, remap / shader, readback)", *(_f(c["mean"]["ms_warp"], 3) for c in cols)],
             ["Residual + Δp = U r (CPU)", *(_f(c["mean"]["ms_delta_p"], 3) for c in cols)],
-            ["Working window (per frame: crop, convert, shrink, upload)", *(_f(c["mean"]["ms_window"], 3) for c in cols)],
+            ["Working window (per start: the face's extent, crop, convert, shrink, upload)", *(_f(c["mean"]["ms_window"], 3) for c in cols)],
             ["Other (shot-cut check, steps, plausibility, landmarks, bookkeeping)", *(_f(c["mean"]["ms_other"], 3) for c in cols)],
             ["Time per iteration", *(_f(c["mean"]["ms_iteration"], 3) for c in cols)],
         ]),

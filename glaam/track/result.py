@@ -26,7 +26,7 @@ class FrameResult:
     landmarks: np.ndarray | None
     ms_warp: float = 0.0  # warping: sample positions from p, sampling, readback
     ms_delta_p: float = 0.0  # residual, error and dp = U r
-    ms_window: float = 0.0  # working windows: crop, convert, shrink, upload (set_frame)
+    ms_window: float = 0.0  # working windows: the face's extent, crop, convert, shrink, upload
     ms_search: float = 0.0  # the whole frame's work, excluding decode and detection
     ms_detect: float = 0.0
     ms_decode: float = 0.0

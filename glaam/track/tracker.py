@@ -250,11 +250,13 @@ class Tracker:
 
     def _fit(self, frame_bgr: np.ndarray, p0: np.ndarray, stats: dict):
         """Search from ``p0`` inside its working window; returns (p in frame pixels, result)."""
-        v = self.search.vertices(p0, self.shape_levels)
-        margin = self.settings.window_margin * float(p0[5])
-        (x_min, y_min), (x_max, y_max) = v.min(axis=0) - margin, v.max(axis=0) + margin
         t0 = time.perf_counter()
-        window = working_window(frame_bgr, p0, mode=self.active.mode, bounds=(x_min, y_min, x_max, y_max))
+        xs, ys = self.search.geometry(self.shape_levels).vertices.rows(p0)
+        # cv2.minMaxLoc: one call per row where NumPy's min and max take two each
+        (x_min, x_max, _, _), (y_min, y_max, _, _) = cv2.minMaxLoc(xs), cv2.minMaxLoc(ys)
+        margin = self.settings.window_margin * float(p0[5])
+        bounds = (x_min - margin, y_min - margin, x_max + margin, y_max + margin)
+        window = working_window(frame_bgr, p0, mode=self.active.mode, bounds=bounds)
         self.backend.set_frame(window.image)
         stats["ms_window"] += (time.perf_counter() - t0) * 1e3
         result = self.search.run(window.to_window(p0), self.shape_levels)
