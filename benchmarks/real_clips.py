@@ -16,7 +16,7 @@ measurement through the command line (subprocesses, full clips, files).
 ``--bootstrap`` first adapts the model to each clip's person
 (:func:`glaam.training.bootstrap.bootstrap_person_model`: track, keep
 well-converged frames, retrain; in the last round also choose the mouth
-position and chin height, unless ``--no-placement``) and tracks with the
+position and width, unless ``--no-placement``) and tracks with the
 result; the table then shows generic and person-specific rows side by side.
 """
 
@@ -99,7 +99,7 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=3, help="bootstrap rounds")
     ap.add_argument("--keep", type=int, default=40, help="bootstrap frames kept")
     ap.add_argument("--no-placement", action="store_true",
-                    help="bootstrap without adapting the mouth position and chin height (the generic shape)")
+                    help="bootstrap without adapting the mouth position and width (the generic shape)")
     args = ap.parse_args(argv)
 
     from glaam.activemodel import load_active_model

@@ -38,20 +38,22 @@ def test_select_frames_without_candidates():
     assert select_frames(_fits(10, reinit=set(range(10))), keep=5) == ([], 0)
 
 
-def test_placement_shape_offsets_the_mouth_and_head_height_only(candide):
+def test_placement_shape_offsets_the_mouth_position_and_width_only(candide):
     base = np.linspace(-0.3, 0.3, candide.n_shape_units)
     shape = placement_shape(candide, base, (-1.0, 0.5))
     keys = list(candide.shape_unit_keys)
     moved = np.flatnonzero(shape != base)
+    assert PLACEMENT_UNITS == ("mouth_vertical_position", "mouth_width")
     assert sorted(moved) == sorted(keys.index(k) for k in PLACEMENT_UNITS)
     assert shape[keys.index("mouth_vertical_position")] == pytest.approx(base[keys.index("mouth_vertical_position")] - 1)
-    assert shape[keys.index("head_height")] == pytest.approx(base[keys.index("head_height")] + 0.5)
+    assert shape[keys.index("mouth_width")] == pytest.approx(base[keys.index("mouth_width")] + 0.5)
+    assert PLACEMENTS[0] == (0.0, 0.0) and len(set(PLACEMENTS)) == len(PLACEMENTS)
     assert np.array_equal(placement_shape(candide, base, (0.0, 0.0)), base)
 
 
-def _placement_stand_ins(candide, errors, lost):
+def _placement_stand_ins(candide, errors, lost, open_errors=None):
     """``train``/``track`` stand-ins: the model is its mouth offset; each offset's track has these
-    median errors and lost frames."""
+    errors and lost frames (and, if given, these errors on its last three frames, "mouth open")."""
     mouth = list(candide.shape_unit_keys).index("mouth_vertical_position")
 
     def train(shape_levels):
@@ -59,13 +61,15 @@ def _placement_stand_ins(candide, errors, lost):
 
     def track(offset):
         n_lost = lost.get(offset, 0)
-        return [FrameFit(i, i >= n_lost, False, errors[offset] if i >= n_lost else float("nan"), None)
+        other = (open_errors or errors)[offset]
+        return [FrameFit(i, i >= n_lost, False,
+                         (errors[offset] if i < 7 else other) if i >= n_lost else float("nan"), None)
                 for i in range(10)]
 
     return train, track
 
 
-def test_choose_placement_prefers_fewer_lost_frames_then_a_clearly_lower_median_error(candide):
+def test_choose_placement_prefers_fewer_lost_frames_then_a_clearly_lower_mean_error(candide):
     base = np.zeros(candide.n_shape_units)
     three = [(0.0, 0.0), (-1.0, 0.0), (-2.0, 0.0)]
     # -1: lowest error but two frames lost; -2: next lowest, none lost, 33% under the prior's
@@ -73,11 +77,18 @@ def test_choose_placement_prefers_fewer_lost_frames_then_a_clearly_lower_median_
     won, fits, best, tried = choose_placement(candide, train, track, base, three)
     assert won == -2.0 and best.offsets == (-2.0, 0.0) and len(fits) == 10
     assert [(p.offsets[0], p.failed) for p in tried] == [(0.0, 0), (-1.0, 2), (-2.0, 0)]
-    assert tried[1].median_error == pytest.approx(0.01)
+    assert tried[1].median_error == pytest.approx(0.01) and tried[1].mean_error == pytest.approx(0.01)
     # 5% under the prior is within the margin: the generic shape stays, unless the margin is 0
     train, track = _placement_stand_ins(candide, {0.0: 0.03, -1.0: 0.0285, -2.0: 0.04}, {})
     assert choose_placement(candide, train, track, base, three, margin=0.1)[0] == 0.0
     assert choose_placement(candide, train, track, base, three, margin=0.0)[0] == -1.0
+    # the mean, not the median: -2 ties the prior on most frames (the same median) but explains the
+    # three "mouth open" frames far better
+    train, track = _placement_stand_ins(candide, {0.0: 0.02, -1.0: 0.02, -2.0: 0.02},
+                                        {}, open_errors={0.0: 0.08, -1.0: 0.07, -2.0: 0.025})
+    won, _, best, tried = choose_placement(candide, train, track, base, three)
+    assert won == -2.0 and tried[0].median_error == pytest.approx(tried[2].median_error)
+    assert best.mean_error < 0.8 * tried[0].mean_error
     # fewer lost frames than the prior wins whatever the error
     train, track = _placement_stand_ins(candide, {0.0: 0.01, -1.0: 0.05, -2.0: 0.05}, {0.0: 1})
     won, _, best, _ = choose_placement(candide, train, track, base, three)
@@ -111,7 +122,7 @@ def test_bootstrap_on_a_synthetic_sequence(candide, sequence, tmp_path):
     # the sequence was rendered with the shape the generic model was trained with (its own), so the
     # right placement is no offset, and every other one explains the frames worse
     assert report.placement == (0.0, 0.0)
-    assert all(p.median_error > report.placements[0].median_error for p in report.placements[1:])
+    assert all(p.mean_error > report.placements[0].mean_error for p in report.placements[1:])
     assert np.allclose(person.shape_levels, placement_shape(candide, generic.shape_levels, report.placement))
     assert person.training["bootstrap"]["placement"] == list(report.placement)
     # the kept frames' fits are close to the truth (the generic model tracks this sequence well)

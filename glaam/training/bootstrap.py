@@ -10,16 +10,17 @@ find better fits, and so better training faces, than the generic one did.
 
 The person's face shape is adapted too, where it matters most for the
 lips: the generic model's mean shape (one set of shape levels for all
-people) put the mouth well above some GRID speakers' lips (on swiz3n the
-mesh's lips sat on the moustache), and no action unit moves the whole
-mouth, so every round inherited the error.  The last round therefore
-trains one model per :data:`PLACEMENTS` offset of the mouth's vertical
-position and the head (chin) height, tracks the video with each (one track
-of the video per placement), and keeps the one whose track lost the fewest
-frames, then had the lowest median error (the generic shape unless another
-is clearly better: :data:`PLACEMENT_MARGIN`): the placement under which one
-mean texture explains the most frames registers them alike.  The criterion
-is not the reference metric: it is what the video itself can tell.
+people) put the mouth well above some GRID speakers' lips and narrower than
+theirs (on swiz3n the mesh's lips sat on the moustache, its mouth corners
+well inside the real ones), and no action unit moves the whole mouth, so
+every round inherited the error.  The last round therefore trains one model
+per :data:`PLACEMENTS` offset of the mouth's vertical position and width,
+tracks the video with each (one track of the video per placement), and
+keeps the one whose track lost the fewest frames, then had the lowest mean
+error (the generic shape unless another is clearly better:
+:data:`PLACEMENT_MARGIN`): the placement under which one mean texture
+explains the most frames registers them alike.  The criterion is not the
+reference metric: it is what the video itself can tell.
 
 Well-converged: the tracker reported success from the previous frame (not a
 re-initialisation), the error is in the lower part of that round's errors,
@@ -77,19 +78,25 @@ class BootstrapRound:
 
 
 #: CANDIDE-3 shape units the last round adapts to the person.
-PLACEMENT_UNITS = ("mouth_vertical_position", "head_height")
+PLACEMENT_UNITS = ("mouth_vertical_position", "mouth_width")
 #: Offsets (levels added to the generic model's, in :data:`PLACEMENT_UNITS`
-#: order) tried in the last round.  Lower mouths and longer chins only:
-#: the generic mean shape raises the mouth (+0.2 levels), and its fits put
-#: the mouth 0.09-0.22 inter-ocular distances above the reference lips on 5
-#: of the 11 GRID clips (never more than 0.03 below) and the chin above the
-#: reference chin on all 11 (measured against the MediaPipe references).
-PLACEMENTS = ((0.0, 0.0), (-1.0, 0.0), (-2.0, 0.0), (0.0, 0.5), (-1.0, 0.5), (-2.0, 0.5))
-#: How much lower (a fraction) another placement's median error must be to
-#: replace the generic shape.  Near-ties are noise: on GRID brbk7n, lwbsza
-#: and sbwe5n an offset won by 3-6% and made the lips worse (r 0.85-0.95 ->
-#: 0.79-0.87), where the clear wins (bbaf2n, lbax4n, sbia1a, swiz3n) were by 29-46%.
-PLACEMENT_MARGIN = 0.1
+#: order) tried in the last round: lower and wider mouths only.  The
+#: generic mean shape raises the mouth (+0.2 levels) and narrows it (-0.11),
+#: and its fits put the mouth 0.09-0.22 inter-ocular distances above the
+#: reference lips on 5 of the 11 GRID clips (never more than 0.03 below);
+#: on swiz3n the mouth corners also sat well inside the real ones (measured
+#: against the MediaPipe references).  The chin height (head_height +0.5,
+#: tried before) changed no GRID clip's lip r beyond noise under the mean
+#: error criterion, so it is not searched (half the tracks).
+PLACEMENTS = tuple((m, w) for w in (0.0, 1.0, 2.0) for m in (0.0, -1.0, -2.0, -2.5))
+#: How much lower (a fraction) another placement's mean error must be to
+#: replace the generic shape.  Near-ties are noise: measured on the GRID
+#: clips (benchmarks/real_clips.py), the best other placement lowered the
+#: mean error by 5-15% on seven clips where the generic shape tracked the
+#: lips as well or better (sbwe5n: 15% lower, lip r 0.95 -> -0.54), and by
+#: 25-50% on the clips whose mouth the generic shape misplaced (lbax4n,
+#: lrwp9a, swiz3n: lip r 0.81 -> 0.90, 0.94 -> 0.96, 0.15 -> 0.84).
+PLACEMENT_MARGIN = 0.2
 
 
 @dataclass
@@ -99,15 +106,22 @@ class Placement:
     offsets: tuple[float, ...]
     failed: int  # frames without a fit
     median_error: float  # over the frames found
+    mean_error: float = float("nan")  # over the frames found
 
     @property
     def score(self) -> tuple[int, float]:
-        """Lower is better: frames lost first, then the median error."""
-        return self.failed, self.median_error if np.isfinite(self.median_error) else np.inf
+        """Lower is better: frames lost first, then the mean error.
+
+        The mean, not the median: a misplaced mouth costs most on the
+        frames with the mouth open, often fewer than half of them, which
+        the median does not see (on GRID swiz3n the median preferred the
+        generic shape, lip r 0.15; the mean a lower, wider mouth, 0.84).
+        """
+        return self.failed, self.mean_error if np.isfinite(self.mean_error) else np.inf
 
     def to_json(self) -> dict:
         return {"offsets": list(self.offsets), "failed": self.failed,
-                "median_error": round(self.median_error, 6)}
+                "median_error": round(self.median_error, 6), "mean_error": round(self.mean_error, 6)}
 
 
 @dataclass
@@ -129,7 +143,7 @@ class BootstrapReport:
                          f"median error {r.median_error:.4f}, kept {len(r.kept)} of {r.candidates}"
                          for i, r in enumerate(self.rounds))
         if self.placement is not None:
-            text += f"; mouth/chin placement {self.placement} of {len(self.placements)}"
+            text += f"; mouth placement {self.placement} of {len(self.placements)}"
         return text
 
 
@@ -259,7 +273,7 @@ def choose_placement(model: CandideModel, train: Callable[[np.ndarray], ActiveMo
 
     The first placement is the prior (no offset, in :data:`PLACEMENTS`): the
     best of the others replaces it only when its track lost fewer frames, or
-    as many and a median error lower by more than the fraction ``margin``.
+    as many and a mean error lower by more than the fraction ``margin``.
     Among the others, ties go to the one tried first.  Returns the winning
     model, its track, its :class:`Placement`, and every placement in the
     order tried.
@@ -273,7 +287,8 @@ def choose_placement(model: CandideModel, train: Callable[[np.ndarray], ActiveMo
         fits = track(active)
         errors = [f.error for f in fits if f.success]
         tried.append(Placement(tuple(float(o) for o in offsets), len(fits) - len(errors),
-                               float(np.median(errors)) if errors else float("nan")))
+                               float(np.median(errors)) if errors else float("nan"),
+                               float(np.mean(errors)) if errors else float("nan")))
         runs.append((active, fits))
     won = 0
     if len(tried) > 1:
@@ -318,7 +333,7 @@ def bootstrap_person_model(
 ) -> tuple[ActiveModel, BootstrapReport]:
     """Track with ``generic``, retrain on well-converged frames, repeat ``rounds`` times.
 
-    ``placements``: offsets of the person's mouth position and chin height
+    ``placements``: offsets of the person's mouth position and width
     (:data:`PLACEMENTS`) tried in the last round, each with its own model
     and track of the video; empty keeps the generic model's shape (one
     model per round, as the paper's adaptation without shape).
@@ -362,7 +377,7 @@ def bootstrap_person_model(
             active = train(generic.shape_levels)
             continue
         if progress:
-            progress(f"round {k + 1}/{rounds}: trying {len(placements)} mouth/chin placements")
+            progress(f"round {k + 1}/{rounds}: trying {len(placements)} mouth placements")
         active, _, won, report.placements = choose_placement(
             model, train, lambda am: track_fits(video, am, model, backend, detector, settings, max_frames)[0],
             generic.shape_levels, placements, placement_margin)
