@@ -83,15 +83,20 @@ def working_window(frame: np.ndarray, p, working_scale: float = WORKING_SCALE,
     mean and the shrunk image has ``n^2`` times fewer pixels.  ``None``: the
     frame is already in the wanted mode.
 
-    Convention: ``frame`` ``(H, W)`` or ``(H, W, 3)`` ``uint8``, origin at the
-    top-left pixel's corner; the window's image likewise, ``uint8``.
+    Convention: ``frame`` ``(H, W)`` or ``(H, W, 3)`` ``uint8``; ``p`` and
+    ``bounds`` in its pixels (x right, y down, pixel centres at integers);
+    the window's image ``uint8`` with the frame's channels in ``mode``.
     """
     h, w = frame.shape[:2]
     tx, ty, scale = float(p[3]), float(p[4]), float(p[5])
     if bounds is None:
         half = crop_half * max(scale, 1.0)
         bounds = (tx - half, ty - half, tx + half, ty + half)
-    # plain Python on scalars: once per frame, and NumPy's clip costs ~10 us each here
+    # plain Python on scalars: once per frame, and NumPy's clip costs ~10 us each here.
+    # The blocks start at the crop's corner, which follows the face: blocks on the
+    # frame's own n-pixel grid instead (windows independent of the crop) were tried and
+    # tracked the real clips worse (GRID lip r >= 0.85 on 7 of 11 clips against 10,
+    # with the generic model retrained alike; benchmarks/real_clips.py --bootstrap)
     x0 = min(max(math.floor(bounds[0]), 0), w - 1)
     y0 = min(max(math.floor(bounds[1]), 0), h - 1)
     x1 = min(max(math.ceil(bounds[2]) + 1, x0 + 1), w)
