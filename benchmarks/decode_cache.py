@@ -42,10 +42,8 @@ def main(argv=None) -> int:
     from glaam.candide import load_default_model
     from glaam.io.video import open_video
     from glaam.synth.sequence import load_sequence
-    from glaam.track.search import FixedUpdateSearch
-    from glaam.track.tracker import TrackerSettings
+    from glaam.track.tracker import Tracker
     from glaam.warp import NormalisedLayout, make_backend
-    from glaam.warp.window import working_window
 
     model = load_default_model()
     with tempfile.TemporaryDirectory() as tmp:
@@ -57,17 +55,13 @@ def main(argv=None) -> int:
         p0 = np.asarray(seq.params[0], float)
         shape_levels = np.asarray(active.shape_levels, float)
         backend = make_backend(args.backend, NormalisedLayout(model))
-        search = FixedUpdateSearch(model, active, backend)
+        tracker = Tracker(model, active, backend, detector=lambda frame: [], shape_levels=shape_levels)
 
-        v = search.vertices(p0, shape_levels)
-        margin = TrackerSettings().window_margin * p0[5]  # the tracker's crop: the face's extent plus margin
-        bounds = (*(v.min(axis=0) - margin), *(v.max(axis=0) + margin))
-
-        def work() -> float:
+        def work() -> float:  # what Tracker._fit does for one start, minus the bookkeeping
             t0 = time.perf_counter()
-            window = working_window(frame0, p0, mode=args.mode, bounds=bounds)
+            window = tracker.window(frame0, p0)
             backend.set_frame(window.image)
-            search.run(window.to_window(p0), shape_levels)
+            tracker.search.run(window.to_window(p0), shape_levels)
             return (time.perf_counter() - t0) * 1e3
 
         cold, warm = [], []

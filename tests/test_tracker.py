@@ -61,6 +61,25 @@ def test_search_lowers_the_error_to_the_truth(candide, sequences, trained):
         assert np.median(np.linalg.norm(found - seq.landmarks[i], axis=1)) < 1.0
 
 
+def test_window_holds_the_face_and_its_margin(candide, sequences, trained):
+    """Tracker.window: the face's projected extent at p0 plus window_margin * scale, shrunk as usual."""
+    from glaam.synth.sequence import load_sequence
+
+    active, _ = trained
+    seq = load_sequence(sequences[0])
+    frame = next(iter(seq.read_frames(rgb=False)))
+    tracker = Tracker(candide, active, CpuWarp(NormalisedLayout(candide)), detector=lambda f: [])
+    p0 = np.asarray(seq.params[0], float)
+    window = tracker.window(frame, p0)
+    v = tracker.search.vertices(p0, tracker.shape_levels)
+    margin = tracker.settings.window_margin * p0[5]
+    assert (window.x0, window.y0) == tuple(np.floor(v.min(axis=0) - margin).astype(int))
+    h, w = window.image.shape[:2]
+    far = window.to_frame(np.r_[0, 0, 0, w - 0.5, h - 0.5, 1.0])[3:5]  # the window's far corner in frame pixels
+    assert np.all(far >= v.max(axis=0) + margin - 1 / window.factor)  # up to the dropped partial block
+    assert window.image.ndim == 2 and window.factor < 1  # gray, and this face is shrunk
+
+
 def test_tracking_a_synthetic_sequence(candide, sequences, trained, tmp_path):
     """The issue's criteria: median vertex error <= 1 px, AU RMSE <= 0.05, no frame lost."""
     _, path = trained

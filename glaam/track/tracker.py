@@ -32,7 +32,7 @@ from glaam.candide.model import CandideModel
 from glaam.track.result import FrameResult
 from glaam.track.search import FixedUpdateSearch, SearchSettings
 from glaam.warp.base import WarpBackend
-from glaam.warp.window import working_window
+from glaam.warp.window import Window, working_window
 
 #: ``detector(frame_bgr) -> list of starting parameter vectors (frame pixels)``.
 Detector = Callable[[np.ndarray], list]
@@ -248,15 +248,23 @@ class Tracker:
         self._high_error += 1
         return self._high_error <= self.settings.error_patience
 
-    def _fit(self, frame_bgr: np.ndarray, p0: np.ndarray, stats: dict):
-        """Search from ``p0`` inside its working window; returns (p in frame pixels, result)."""
-        t0 = time.perf_counter()
+    def window(self, frame_bgr: np.ndarray, p0: np.ndarray) -> Window:
+        """The working window of a search from ``p0``: the face's extent there plus ``window_margin``.
+
+        Convention: ``frame_bgr`` an OpenCV BGR (or gray) ``uint8`` frame, ``p0``
+        in its pixels; the window holds the crop in the model's mode.
+        """
         xs, ys = self.search.geometry(self.shape_levels).vertices.rows(p0)
         # cv2.minMaxLoc: one call per row where NumPy's min and max take two each
         (x_min, x_max, _, _), (y_min, y_max, _, _) = cv2.minMaxLoc(xs), cv2.minMaxLoc(ys)
         margin = self.settings.window_margin * float(p0[5])
         bounds = (x_min - margin, y_min - margin, x_max + margin, y_max + margin)
-        window = working_window(frame_bgr, p0, mode=self.active.mode, bounds=bounds)
+        return working_window(frame_bgr, p0, mode=self.active.mode, bounds=bounds)
+
+    def _fit(self, frame_bgr: np.ndarray, p0: np.ndarray, stats: dict):
+        """Search from ``p0`` inside its working window; returns (p in frame pixels, result)."""
+        t0 = time.perf_counter()
+        window = self.window(frame_bgr, p0)
         self.backend.set_frame(window.image)
         stats["ms_window"] += (time.perf_counter() - t0) * 1e3
         result = self.search.run(window.to_window(p0), self.shape_levels)
