@@ -3,6 +3,7 @@
     python benchmarks/real_clips.py --model MODEL.npz [--clip NAME]... [--max-frames N]
                                     [--bootstrap [--rounds N] [--keep N] [--no-placement]]
                                     [--backend cpu] [--detector auto|haar|glaam]
+                                    [--perturb SEED] [--no-lip-contact]
 
 Runs :class:`glaam.track.tracker.Tracker` in-process over each clip of
 ``../shared/data/video`` (``cap12_edit``, ``cap13_edit2``, ``grid_<stem>``;
@@ -18,6 +19,13 @@ measurement through the command line (subprocesses, full clips, files).
 well-converged frames, retrain; in the last round also choose the mouth
 position and width, unless ``--no-placement``) and tracks with the
 result; the table then shows generic and person-specific rows side by side.
+
+``--perturb SEED`` multiplies every entry of the generic model's update
+matrix by ``1 + 1e-5 n`` (``n`` standard normal, seeded): a change the size
+of what another CPU's BLAS and OpenCV kernels make of the same training.
+Runs with a few seeds show how much of a clip's result is chance.
+``--no-lip-contact`` lets the inner lips cross (:mod:`glaam.candide.lips`),
+for comparison.
 """
 
 from __future__ import annotations
@@ -39,6 +47,14 @@ def make_detector(model, which: str):
     from glaam.track.tracker import default_detector, haar_detector
 
     return haar_detector(model) if which == "haar" else default_detector(model)
+
+
+def perturbed(active, seed: int, size: float = 1e-5):
+    """``active`` with its update matrix scaled entry by entry by ``1 + size * N(0, 1)``."""
+    import dataclasses
+
+    noise = np.random.default_rng(seed).standard_normal(active.update.shape)
+    return dataclasses.replace(active, update=(active.update * (1.0 + size * noise)).astype(active.update.dtype))
 
 
 def run_clip(video, active, model, backend, detector, max_frames=None, settings=None):
@@ -100,6 +116,9 @@ def main(argv=None) -> int:
     ap.add_argument("--keep", type=int, default=40, help="bootstrap frames kept")
     ap.add_argument("--no-placement", action="store_true",
                     help="bootstrap without adapting the mouth position and width (the generic shape)")
+    ap.add_argument("--perturb", type=int, default=None, metavar="SEED",
+                    help="scale the generic update matrix's entries by 1 + 1e-5 N(0, 1) (seeded)")
+    ap.add_argument("--no-lip-contact", action="store_true", help="let the inner lips cross")
     args = ap.parse_args(argv)
 
     from glaam.activemodel import load_active_model
@@ -109,7 +128,13 @@ def main(argv=None) -> int:
     from glaam.warp import NormalisedLayout, make_backend
 
     model = load_default_model()
+    from glaam.track.search import SearchSettings
+    from glaam.track.tracker import TrackerSettings
+
     active = load_active_model(args.model)
+    if args.perturb is not None:
+        active = perturbed(active, args.perturb)
+    settings = TrackerSettings(search=SearchSettings(lip_contact=not args.no_lip_contact))
     backend = make_backend(args.backend, NormalisedLayout(model))
     detector = make_detector(model, args.detector)
     rows, evals, extra = [], {}, []
@@ -124,12 +149,12 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             person, info = bootstrap_person_model(model, active, backend, video, detector=detector,
                                                   rounds=args.rounds, keep=args.keep,
-                                                  max_frames=args.max_frames,
+                                                  max_frames=args.max_frames, settings=settings,
                                                   **({"placements": ()} if args.no_placement else {}))
             print(f"{name}: bootstrap {time.perf_counter() - t0:.1f} s, {info}", file=sys.stderr)
             variants.append(("+boot", person))
         for tag, am in variants:
-            track, st = run_clip(video, am, model, backend, detector, args.max_frames)
+            track, st = run_clip(video, am, model, backend, detector, args.max_frames, settings)
             ev = evaluate_track(name + tag, track, ref, args.max_frames)
             evals[name + tag] = ev
             if name.startswith("grid"):

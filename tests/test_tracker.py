@@ -61,6 +61,30 @@ def test_search_lowers_the_error_to_the_truth(candide, sequences, trained):
         assert np.median(np.linalg.norm(found - seq.landmarks[i], axis=1)) < 1.0
 
 
+def test_search_keeps_the_lips_from_crossing(candide, sequences, trained):
+    """From a start with the chin pushed through the upper lip, every fit has the lips apart or touching."""
+    from glaam.candide.lips import TOUCH, LipContact
+    from glaam.synth.sequence import load_sequence
+
+    active, _ = trained
+    seq = load_sequence(sequences[0])
+    warp = CpuWarp(NormalisedLayout(candide))
+    lips = LipContact(candide, active.shape_levels)
+    jaw = 6 + candide.action_unit_keys.index("jaw_drop")
+    frames = list(seq.read_frames(rgb=False))
+    for i in (10, 40):
+        start = np.array(seq.params[i], float)
+        start[jaw] = -0.6
+        assert lips.opening(start).min() < -0.1
+        window = working_window(frames[i], start, mode="gray")
+        warp.set_frame(window.image)
+        search = FixedUpdateSearch(candide, active, warp)
+        result = search.run(window.to_window(start), active.shape_levels)
+        assert lips.opening(result.params).min() >= -TOUCH
+        found = search.vertices(window.to_frame(result.params), active.shape_levels)
+        assert np.median(np.linalg.norm(found - seq.landmarks[i], axis=1)) < 1.0
+
+
 def test_window_holds_the_face_and_its_margin(candide, sequences, trained):
     """Tracker.window: the face's projected extent at p0 plus window_margin * scale, shrunk as usual."""
     from glaam.synth.sequence import load_sequence

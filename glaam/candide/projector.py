@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from glaam.candide.lips import LipContact
 from glaam.candide.model import CandideModel
 from glaam.candide.pose import rotation_entries
 
@@ -75,11 +76,12 @@ class Projector:
 
 
 class PersonGeometry:
-    """One person's two projectors: the model vertices and a warp layout's sample points.
+    """One person's two projectors (the model vertices, a warp layout's sample points) and lip contact.
 
     ``vertices(p)`` ``(n, 2)`` float64 (landmarks, the GL raster path);
     ``samples.rows(p)`` ``(2, N)`` float32, the positions
-    :meth:`glaam.warp.base.WarpBackend.sample_at` reads (the search's path).
+    :meth:`glaam.warp.base.WarpBackend.sample_at` reads (the search's path);
+    ``lips`` the person's :class:`~glaam.candide.lips.LipContact`.
     ``layout`` is a :class:`glaam.warp.layout.NormalisedLayout` (duck-typed:
     only its ``barycentric_matrix`` is read).
     """
@@ -88,6 +90,7 @@ class PersonGeometry:
         self.shape_levels = shape_levels  # the caller's array: compared by identity first
         self.vertices = Projector(model, shape_levels)
         self.samples = Projector(model, shape_levels, weights=layout.barycentric_matrix, dtype=np.float32)
+        self.lips = LipContact(model, shape_levels)
 
     def is_for(self, shape_levels) -> bool:
         """Whether this geometry was built for ``shape_levels``."""

@@ -21,10 +21,11 @@ Convention (``p`` as :mod:`glaam.candide.pose`; time ``t = frame / fps``):
     * Action units: one at a time, in model order, each for ``au_frames``
       frames (1.6 s): ``level = peak * sin^2(pi * s)`` for ``s`` in [0, 1]
       of its slot, then the next; the cycle repeats.  Peaks (see
-      :data:`AU_PEAKS`): ``jaw_drop`` opens to 0.8 (never negative: a
-      negative jaw drop pushes the chin through the upper lip); the others
-      alternate sign on each cycle, +0.6 then -0.6, scaled per slot by a
-      seeded factor in [0.6, 1].
+      :data:`AU_PEAKS`): ``jaw_drop`` opens to 0.8 and ``upper_lip_raiser``
+      to 0.6, never negative (either, negative on its own, pushes one lip
+      through the other, which the tracker's lip contact rules out:
+      :mod:`glaam.candide.lips`); the others alternate sign on each cycle,
+      +0.6 then -0.6.  Every slot is scaled by a seeded factor in [0.6, 1].
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ SCALE_RANGE = 0.2
 AU_FRAMES = 40
 RAMP_FRAMES = 25
 #: Peak level per action unit; ``(peak, signed)``: signed units alternate sign.
-AU_PEAKS = {"jaw_drop": (0.8, False)}
+AU_PEAKS = {"jaw_drop": (0.8, False), "upper_lip_raiser": (0.6, False)}
 DEFAULT_AU_PEAK = (0.6, True)
 
 

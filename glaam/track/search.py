@@ -7,7 +7,9 @@ computing ``dp`` this way).  From the current ``p`` the search tries
 ``compose(p, k dp)`` for ``k`` in :attr:`SearchSettings.steps` (the paper's
 1, 1/2, 1/4, ...; by default 1 and 1/2) and moves to the first that lowers
 the error; when none does, or the gain is under ``min_improvement``, it has
-converged.
+converged.  Every point tried, and the start, is first put back where the
+lips touch when it would pass them through each other
+(:mod:`glaam.candide.lips`).
 
 Convention: ``p`` ``(6 + k,)`` in the pixels of the image the backend holds
 (a working window, :mod:`glaam.warp.window`); ``shape_levels``
@@ -50,6 +52,8 @@ class SearchSettings:
     steps: tuple[float, ...] = (1.0, 0.5)
     #: a step that lowers the error by less than this fraction ends the search
     min_improvement: float = 0.03
+    #: keep the inner lips from crossing (:mod:`glaam.candide.lips`)
+    lip_contact: bool = True
 
 
 class FixedUpdateSearch:
@@ -92,14 +96,15 @@ class FixedUpdateSearch:
         """Search from ``p0``; the backend must hold the frame (``set_frame``)."""
         s = self.settings
         self._ms_warp = self._ms_dp = 0.0
-        p = np.asarray(p0, float)
         geometry = self.geometry(shape_levels)
+        feasible = geometry.lips.project if s.lip_contact else (lambda q: q)
+        p = feasible(np.asarray(p0, float))
         dp, e = self.evaluate(p, geometry)
         it, errors, converged = 1, [e], False
         while it < s.max_iterations and math.isfinite(e):
             moved = False
             for k in s.steps:
-                pt = compose(p, k * dp)
+                pt = feasible(compose(p, k * dp))
                 dpt, et = self.evaluate(pt, geometry)
                 it += 1
                 if et < e:
