@@ -161,7 +161,8 @@ def main(argv=None) -> int:
                 grid.add(name + tag)
             rows.append((name + tag, ev.summary()))
             extra.append(f"{name + tag}: it/frame mean {st['it_mean']:.2f} max {st['it_max']}, "
-                         f"reinit {st['reinit']}, found {st['found']}/{st['n']}, {st['ms']:.1f} ms/frame")
+                         f"reinit {st['reinit']}, found {st['found']}/{st['n']}, {st['ms']:.1f} ms/frame, "
+                         f"lip r without the offsets removed {ev.lip_r_raw:.3f}")
             print(extra[-1], file=sys.stderr, flush=True)
     per_clip = dict(rows)
     pooled = {}
