@@ -125,12 +125,11 @@ def main(argv=None) -> int:
     from glaam.candide.locate import load_default_model
     from glaam.commands.eval import _acceptance_text, acceptance, table
     from glaam.eval.reference import pooled_summary
+    from glaam.track.search import SearchSettings
+    from glaam.track.tracker import TrackerSettings
     from glaam.warp import NormalisedLayout, make_backend
 
     model = load_default_model()
-    from glaam.track.search import SearchSettings
-    from glaam.track.tracker import TrackerSettings
-
     active = load_active_model(args.model)
     if args.perturb is not None:
         active = perturbed(active, args.perturb)

@@ -74,11 +74,11 @@ class LipContact:
         # the least-mesh-motion move onto o_k = 0 is -o_k d_k / (r_k . d_k) with d_k = M^-1 r_k,
         # M = S^T S over every vertex coordinate
         metric = np.einsum("nck,ncl->kl", S, S)
-        self._directions = np.linalg.solve(metric, self._rows.T).T  # (pairs, k)
-        gains = np.einsum("ij,ij->i", self._rows, self._directions)  # r_k . d_k
+        directions = np.linalg.solve(metric, self._rows.T).T  # (pairs, k)
+        gains = np.einsum("ij,ij->i", self._rows, directions)  # r_k . d_k
         moves = gains > 0  # pairs the action units can open or close
         self._movable = [int(k) for k in np.flatnonzero(moves)]
-        steps = self._directions / np.where(moves, gains, 1.0)[:, None]  # level changes per unit overlap
+        steps = directions / np.where(moves, gains, 1.0)[:, None]  # level changes per unit overlap
         # for project's Python path: pair k's move as (index into p, change) for the levels it
         # changes, and how much it opens every pair (row j . step k)
         self._steps = [[(N_POSE + int(c), float(st[c])) for c in np.flatnonzero(st)] for st in steps]
