@@ -93,11 +93,11 @@ class LipContact:
 
         ``p``: a float ``ndarray``.  Called once per search iteration, and a
         closed mouth crosses on about every other step, so after the one
-        product that tests ``p`` the moves work on Python floats: each step
+        :meth:`opening` that tests ``p`` the moves work on Python floats: each step
         updates the few levels it changes and, through the pairs' fixed
         coupling, the openings (NumPy per-call overhead made that path 20 us).
         """
-        o = (self._rest + self._rows @ p[N_POSE:]).tolist()
+        o = self.opening(p).tolist()
         if min(o) >= -TOUCH or not self._movable:
             return p
         q = p.copy()
