@@ -1,7 +1,7 @@
 """The tracker on the real clips, against the MediaPipe reference keypoints.
 
     python benchmarks/real_clips.py --model MODEL.npz [--clip NAME]... [--max-frames N]
-                                    [--bootstrap [--rounds N] [--keep N] [--no-placement]]
+                                    [--bootstrap [--rounds N] [--keep N] [--no-placement] [--no-yaw-bins]]
                                     [--backend cpu] [--detector auto|haar|glaam]
                                     [--perturb SEED] [--no-lip-contact]
 
@@ -19,6 +19,9 @@ measurement through the command line (subprocesses, full clips, files).
 well-converged frames, retrain; in the last round also choose the mouth
 position and width, unless ``--no-placement``) and tracks with the
 result; the table then shows generic and person-specific rows side by side.
+``--no-yaw-bins`` ranks each frame's error against all frames' when the
+bootstrap picks its training frames, not against its yaw bin's
+(:data:`glaam.training.bootstrap.YAW_BIN`), for comparison.
 
 ``--perturb SEED`` multiplies every entry of the generic model's update
 matrix by ``1 + 1e-5 n`` (``n`` standard normal, seeded): a change the size
@@ -116,6 +119,8 @@ def main(argv=None) -> int:
     ap.add_argument("--keep", type=int, default=40, help="bootstrap frames kept")
     ap.add_argument("--no-placement", action="store_true",
                     help="bootstrap without adapting the mouth position and width (the generic shape)")
+    ap.add_argument("--no-yaw-bins", action="store_true",
+                    help="bootstrap ranking every frame's error against all frames, not within its yaw bin")
     ap.add_argument("--perturb", type=int, default=None, metavar="SEED",
                     help="scale the generic update matrix's entries by 1 + 1e-5 N(0, 1) (seeded)")
     ap.add_argument("--no-lip-contact", action="store_true", help="let the inner lips cross")
@@ -143,12 +148,13 @@ def main(argv=None) -> int:
             grid.add(name)
         variants = [("", active)]
         if args.bootstrap:
-            from glaam.training.bootstrap import bootstrap_person_model
+            from glaam.training.bootstrap import YAW_BIN, bootstrap_person_model
 
             t0 = time.perf_counter()
             person, info = bootstrap_person_model(model, active, backend, video, detector=detector,
                                                   rounds=args.rounds, keep=args.keep,
                                                   max_frames=args.max_frames, settings=settings,
+                                                  yaw_bin=None if args.no_yaw_bins else YAW_BIN,
                                                   **({"placements": ()} if args.no_placement else {}))
             print(f"{name}: bootstrap {time.perf_counter() - t0:.1f} s, {info}", file=sys.stderr)
             variants.append(("+boot", person))
@@ -161,7 +167,7 @@ def main(argv=None) -> int:
             rows.append((name + tag, ev.summary()))
             extra.append(f"{name + tag}: it/frame mean {st['it_mean']:.2f} max {st['it_max']}, "
                          f"reinit {st['reinit']}, found {st['found']}/{st['n']}, {st['ms']:.1f} ms/frame, "
-                         f"lip r without the offsets removed {ev.lip_r_raw:.3f}")
+                         f"lip r of the offset-removed distance {ev.lip_r_distance:.3f}")
             print(extra[-1], file=sys.stderr, flush=True)
     per_clip = dict(rows)
     pooled = {}

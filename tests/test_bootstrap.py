@@ -24,13 +24,32 @@ def _fits(n, error=lambda i: 0.01, reinit=(), failed=(), jump=()):
 
 def test_select_frames_keeps_well_converged_frames_spread_over_the_video():
     fits = _fits(200, error=lambda i: 0.01 + 0.001 * (i % 7), reinit={50, 51}, failed={120}, jump={80})
-    kept, n_cand = select_frames(fits, keep=20)
+    kept, n_cand = select_frames(fits, keep=20, yaw_bin=None)
     assert len(kept) == 20 and n_cand > 20
     assert not {50, 51, 80, 79, 81, 120, 119, 121} & set(kept)  # re-inits, jumps and their neighbours
     assert min(np.diff(kept)) >= 3
     assert kept[0] < 20 and kept[-1] > 180  # spread over the whole video
     bound = np.quantile([f.error for f in fits if f.success and not f.reinit], 0.6)
     assert all(fits[i].error <= bound for i in kept)
+
+
+def test_select_frames_ranks_errors_within_yaw_bins():
+    # a turned head fits worse (errors grow with |yaw|): ranked against all frames the
+    # turned ones never qualify; ranked within their yaw bin, they do
+    # mostly frontal, two turns of 30 frames (as cap12's): a turned frame's error 4x a frontal one's
+    yaw = np.where((np.arange(300) // 30) == 3, 0.3, np.where((np.arange(300) // 30) == 7, -0.3, 0.0))
+    yaw = yaw + 0.02 * np.sin(np.arange(300))
+    fits = _fits(300, error=lambda i: (0.01 + 0.1 * abs(yaw[i])) * (1 + 0.1 * (i % 3)))
+    for f, y in zip(fits, yaw):
+        f.params[1] = y
+    errors = np.array([f.error for f in fits])
+    flat, _ = select_frames(fits, keep=30, yaw_bin=None)
+    binned, _ = select_frames(fits, keep=30, yaw_bin=0.1)
+    assert np.abs(yaw[flat]).max() < 0.15
+    assert yaw[binned].min() < -0.2 and yaw[binned].max() > 0.2
+    for i in binned:  # each within its own bin's quantile
+        same = np.round(yaw / 0.1) == np.round(yaw[i] / 0.1)
+        assert errors[i] <= np.quantile(errors[same], 0.6)
 
 
 def test_select_frames_without_candidates():

@@ -85,8 +85,28 @@ def test_constant_offset_is_removed(tmp_path, reference, keypoints):
     e = ev.evaluate(reference, ev.load_track(track), keypoints)
     assert np.nanmax(e.errors) < 1e-6
     np.testing.assert_allclose(e.offsets, shift, atol=1e-5)
-    assert e.lip_r == pytest.approx(1.0, abs=1e-6)  # the opening is measured with the offsets removed
-    assert e.lip_r_raw < e.lip_r  # raw distances fold where the mouth is near closed
+    # a signed opening moves by a constant (up to the face's roll): r stays 1
+    assert e.lip_r == pytest.approx(1.0, abs=5e-3)
+    assert e.lip_r_distance == pytest.approx(1.0, abs=1e-6)  # the offsets removed first
+
+
+def test_lip_opening_is_signed(tmp_path, reference, keypoints):
+    """A mouth opening three times as wide as the reference's: the signed opening stays
+    perfectly correlated; the offset-removed distance, re-centred on the reference's mean
+    opening, crosses zero on the near-closed frames and folds."""
+    names = [k.name for k in keypoints]
+    up, lo = names.index("upper_lip_inner"), names.index("lower_lip_inner")
+    pts = reference.points.copy()
+    pts[:, lo] = pts[:, up] + 3.0 * (pts[:, lo] - pts[:, up])
+    e = ev.evaluate(reference, ev.load_track(write_track(tmp_path, reference, keypoints, pts)), keypoints)
+    assert e.lip_r == pytest.approx(1.0, abs=1e-9)
+    np.testing.assert_allclose(e.opening_track[e.compared], 3.0 * e.opening_ref[e.compared], atol=1e-6)
+    assert e.lip_r_distance < 0.97
+
+
+def test_face_down_is_the_eye_line_turned_chinwards():
+    d = ev.face_down(np.array([[10.0, 0.0], [0.0, 0.0]]), np.array([[0.0, 0.0], [0.0, 5.0]]))
+    np.testing.assert_allclose(d, [[0.0, 1.0], [1.0, 0.0]])  # level eyes: +y; eye line up: +x
 
 
 def test_alternating_displacement_gives_exact_error(tmp_path, reference, keypoints):

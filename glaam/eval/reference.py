@@ -29,13 +29,17 @@ Metric (per clip):
     ``median_error`` and ``p90`` are over compared frames only;
     ``frac_above_0.10`` counts failed frames as ``e_t = inf``, over all
     evaluated frames.  ``lip_r`` is Pearson's r over compared frames between
-    the tracked inner-lip opening ``|(T_87 - m_87) - (T_40 - m_40)|`` (the
-    vertices of upper_lip_inner / lower_lip_inner, their mean offsets
-    removed as above) and the reference's ``|upper_lip_inner -
-    lower_lip_inner|`` (pixels).  Without the offsets removed (``lip_r_raw``,
-    also reported) a constant definitional gap between the two trackers'
-    lip points folds the distance of a near-closed mouth and can drive r
-    below 0 for a perfect-but-shifted track.
+    the tracked and the reference inner-lip opening, each the *signed*
+    distance ``(lower - upper) . n_t`` from the upper inner-lip point to the
+    lower one (CANDIDE-3 vertices 87 and 40; the reference's
+    upper_lip_inner and lower_lip_inner) along the face's vertical ``n_t``,
+    the reference eye line turned by 90 degrees (pixels).  A constant offset
+    of a point shifts a signed opening by a constant, so r needs no offset
+    removal, and a near-closed mouth cannot fold it.  ``lip_r_distance``
+    (also reported) correlates the unsigned distance
+    ``|(T_87 - m_87) - (T_40 - m_40)|`` with the reference's: a mouth held
+    open by a constant amount, re-centred that way, crosses zero on the
+    closed frames and folds.
 """
 
 from __future__ import annotations
@@ -215,6 +219,29 @@ def metric_text() -> str:
     return " ".join(__doc__.split("Metric (per clip):")[1].split())
 
 
+def face_down(eye_l: np.ndarray, eye_r: np.ndarray) -> np.ndarray:
+    """Unit vectors ``(n, 2)`` along a face's vertical, chin-wards: the eye line turned by +90 degrees.
+
+    Convention: ``eye_l`` / ``eye_r`` ``(n, 2)`` frame pixels (x right, y
+    down) of the subject's left and right outer eye corners; the left eye is
+    on the image's right in a frontal face, so the eye line points along +x
+    and the result along +y.
+    """
+    e = np.asarray(eye_l, float) - np.asarray(eye_r, float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        e = e / np.linalg.norm(e, axis=1, keepdims=True)
+    return np.stack([-e[:, 1], e[:, 0]], axis=1)
+
+
+def signed_opening(upper: np.ndarray, lower: np.ndarray, down: np.ndarray) -> np.ndarray:
+    """``(lower - upper) . down`` per frame ``(n,)``, pixels: negative where the lips cross.
+
+    Linear in the points, so a constant offset of either point shifts the
+    series by a constant (under a fixed ``down``) and leaves Pearson's r alone.
+    """
+    return np.einsum("ij,ij->i", np.asarray(lower, float) - np.asarray(upper, float), down)
+
+
 def pearson(a: np.ndarray, b: np.ndarray) -> float:
     """Pearson's r of two ``(n,)`` series; NaN with fewer than 3 points or a constant series."""
     a, b = np.asarray(a, float), np.asarray(b, float)
@@ -231,7 +258,7 @@ class ClipEvaluation:
     ``errors``: ``e_t`` on compared frames, ``inf`` on failed ones, NaN where
     the reference has no usable face.  ``offsets`` ``(K, 2)`` pixels;
     ``keypoint_error`` ``(K,)`` mean ``|d_tk - m_k| / IOD_t`` per keypoint;
-    ``opening_track`` (offsets removed) / ``opening_ref`` inner-lip opening, pixels.
+    ``opening_track`` / ``opening_ref`` signed inner-lip opening, pixels.
     """
 
     name: str
@@ -246,7 +273,7 @@ class ClipEvaluation:
     opening_track: np.ndarray
     opening_ref: np.ndarray
     lip_r: float
-    lip_r_raw: float
+    lip_r_distance: float
     keypoints: list[Keypoint] = field(repr=False, default_factory=list)
     warnings: list[str] = field(default_factory=list)
 
@@ -256,7 +283,7 @@ class ClipEvaluation:
                 "failed": int((self.evaluated & ~self.compared).sum()),
                 "missing_in_track": int(self.missing_in_track.sum()),
                 "reference_missing": int((~self.evaluated).sum()),
-                **error_stats(self.errors[self.evaluated]), "lip_r": self.lip_r, "lip_r_raw": self.lip_r_raw}
+                **error_stats(self.errors[self.evaluated]), "lip_r": self.lip_r, "lip_r_distance": self.lip_r_distance}
 
 
 def error_stats(errors: np.ndarray) -> dict:
@@ -298,10 +325,11 @@ def evaluate(reference: Reference, track: Track, keypoints: list[Keypoint], name
     kp_err = per_kp[compared].mean(axis=0) if compared.any() else np.full(K, np.nan)
 
     up, lo = names.index(LIP_KEYPOINTS[0]), names.index(LIP_KEYPOINTS[1])
-    open_r = np.linalg.norm(R[:, up] - R[:, lo], axis=1)
-    open_raw = np.linalg.norm(T[:, up] - T[:, lo], axis=1)
-    open_t = np.linalg.norm((T[:, up] - offsets[up]) - (T[:, lo] - offsets[lo]), axis=1)
-    lip_r, lip_r_raw = pearson(open_t[compared], open_r[compared]), pearson(open_raw[compared], open_r[compared])
+    down = face_down(R[:, names.index(IOD_KEYPOINTS[0])], R[:, names.index(IOD_KEYPOINTS[1])])
+    open_t, open_r = signed_opening(T[:, up], T[:, lo], down), signed_opening(R[:, up], R[:, lo], down)
+    lip_r = pearson(open_t[compared], open_r[compared])
+    distance_t = np.linalg.norm((T[:, up] - offsets[up]) - (T[:, lo] - offsets[lo]), axis=1)
+    lip_r_distance = pearson(distance_t[compared], np.linalg.norm(R[:, up] - R[:, lo], axis=1)[compared])
 
     warnings = []
     track_only = len(set(row) - set(int(f) for f in reference.frames))
@@ -312,7 +340,7 @@ def evaluate(reference: Reference, track: Track, keypoints: list[Keypoint], name
         warnings.append("track frames look shifted by +1 against the reference (1-based numbering?)")
     return ClipEvaluation(name or reference.path.stem, reference.frames.copy(), evaluated, compared,
                           evaluated & (at < 0), errors, iod, offsets, kp_err, open_t, open_r, lip_r,
-                          lip_r_raw, list(keypoints), warnings)
+                          lip_r_distance, list(keypoints), warnings)
 
 
 def evaluate_files(track_dir, reference_csv, keypoints_csv=None, name: str = "") -> ClipEvaluation:

@@ -23,9 +23,9 @@ explains the most frames registers them alike.  The criterion is not the
 reference metric: it is what the video itself can tell.
 
 Well-converged: the tracker reported success from the previous frame (not a
-re-initialisation), the error is in the lower part of that round's errors,
-and the pose agrees with the two neighbouring frames' (no jump).  The kept
-frames are the best of equal stretches of the video, plus the candidates
+re-initialisation), the error is in the lower part of that round's errors
+for frames of a similar yaw (:data:`YAW_BIN`), and the pose agrees with the
+two neighbouring frames' (no jump).  The kept frames are the best of equal stretches of the video, plus the candidates
 farthest from those in pose and action units (greedy farthest point).
 
 Convention: frames are OpenCV BGR ``uint8``; parameters in frame pixels
@@ -99,6 +99,23 @@ PLACEMENTS = tuple((m, w) for w in (0.0, 1.0, 2.0) for m in (0.0, -1.0, -2.0, -2
 PLACEMENT_MARGIN = 0.2
 
 
+#: Width (radians) of the yaw bins within which a frame's error is ranked
+#: when the bootstrap picks its training frames.  Ranked against all frames,
+#: a turned head's fits (a frontal person model explains a turned face
+#: worse) fell out of the candidates, each round's model saw fewer turned
+#: faces, and on cap12 the last round kept no frame beyond -0.02 rad of yaw;
+#: its head turns (0.15-0.33 rad) then tracked at 3-10x the frontal error,
+#: the mouth corners 0.25-0.3 inter-ocular distances off.  With the bins,
+#: cap12's frames above 0.10 IOD went from 3.4 / 3.2 / 0.9% to 0.1 / 0.6 /
+#: 1.0% over three draws of the generic model, cap13's from 0.8 / 0 / 0.8%
+#: to 0%, and the GRID clips (frontal, nearly all in the middle bin) at lip
+#: r >= 0.85 from 9 / 10 / 9 to 8 / 10 / 9 of 11 (benchmarks/real_clips.py
+#: --bootstrap [--perturb 1|2] [--no-yaw-bins]).
+YAW_BIN = 0.1
+#: Found frames a yaw bin needs to rank its own errors.
+MIN_BIN_FRAMES = 5
+
+
 @dataclass
 class Placement:
     """One shape tried in the last round: its offsets and how its model tracked the video."""
@@ -170,11 +187,15 @@ def track_fits(video, active: ActiveModel, model: CandideModel, backend: WarpBac
 
 
 def select_frames(fits: list[FrameFit], keep: int, error_quantile: float = 0.6,
-                  max_jump: float = 0.04, min_gap: int = 3) -> tuple[list[int], int]:
+                  max_jump: float = 0.04, min_gap: int = 3,
+                  yaw_bin: float | None = YAW_BIN) -> tuple[list[int], int]:
     """Indexes (into ``fits``) of up to ``keep`` well-converged frames, and the candidate count.
 
     ``error_quantile``: candidates have an error at or below this quantile of
-    the found frames' errors.  ``max_jump``: the largest distance (model
+    the errors of the found frames in the same yaw bin: bins ``yaw_bin``
+    radians wide, centred on ``k yaw_bin`` (``None``: one bin for all).  A
+    bin with fewer than :data:`MIN_BIN_FRAMES` found frames uses the
+    quantile of all.  ``max_jump``: the largest distance (model
     units: pixels over ``scale``) of the face centre from the mean of its two
     neighbours, and the largest relative scale change, allowed.  ``min_gap``:
     kept frames are at least this many frames apart (neighbouring frames are
@@ -185,7 +206,14 @@ def select_frames(fits: list[FrameFit], keep: int, error_quantile: float = 0.6,
     if ok.sum() == 0:
         return [], 0
     errors = np.array([f.error if f.success else np.inf for f in fits])
-    bound = np.quantile(errors[ok], error_quantile)
+    bound = np.full(n, np.quantile(errors[ok], error_quantile))
+    if yaw_bin is not None:
+        # bins centred on the frontal pose: a frontal clip's frames share one bin
+        bins = np.array([np.round(f.params[1] / yaw_bin) if o else np.nan for f, o in zip(fits, ok)])
+        for b in np.unique(bins[ok]):
+            same = ok & (bins == b)
+            if same.sum() >= MIN_BIN_FRAMES:
+                bound[same] = np.quantile(errors[same], error_quantile)
     cand = []
     for i in np.flatnonzero(ok & (errors <= bound)):
         if i == 0 or i == n - 1 or not (ok[i - 1] and ok[i + 1]):
@@ -330,6 +358,7 @@ def bootstrap_person_model(
     progress: Callable[[str], None] | None = None,
     placements=PLACEMENTS,
     placement_margin: float = PLACEMENT_MARGIN,
+    yaw_bin: float | None = YAW_BIN,
 ) -> tuple[ActiveModel, BootstrapReport]:
     """Track with ``generic``, retrain on well-converged frames, repeat ``rounds`` times.
 
@@ -337,7 +366,8 @@ def bootstrap_person_model(
     (:data:`PLACEMENTS`) tried in the last round, each with its own model
     and track of the video; empty keeps the generic model's shape (one
     model per round, as the paper's adaptation without shape).
-    ``placement_margin``: see :func:`choose_placement`.
+    ``placement_margin``: see :func:`choose_placement`; ``yaw_bin``: see
+    :func:`select_frames`.
 
     ``components``: eigentextures of the person's model; the default 0 (the
     mean texture alone, no projection) tracked the GRID clips' lips best:
@@ -358,7 +388,7 @@ def bootstrap_person_model(
     for k in range(rounds):
         fits, its = track_fits(video, active, model, backend, detector, settings, max_frames)
         found = [f for f in fits if f.success]
-        chosen, n_cand = select_frames(fits, keep, error_quantile)
+        chosen, n_cand = select_frames(fits, keep, error_quantile, yaw_bin=yaw_bin)
         rnd = BootstrapRound(len(fits), len(found), sum(f.reinit for f in fits),
                              float(np.median([f.error for f in found])) if found else float("nan"),
                              n_cand, [fits[i].index for i in chosen], its)
