@@ -53,6 +53,13 @@ class ActiveModel:
     def n_params(self) -> int:
         return len(self.param_names)
 
+    def require_action_units(self, model, name: str = "the active model") -> None:
+        """Raise :class:`GlaamError` unless this model was trained for ``model``'s action units
+        (a :class:`~glaam.candide.model.CandideModel`); ``name`` names it in the message."""
+        if tuple(model.action_unit_keys) != tuple(self.action_units):
+            raise GlaamError(f"{name} was trained for action units {self.action_units}, "
+                             f"the CANDIDE model has {model.action_unit_keys}")
+
     def meta(self) -> dict:
         return {
             "format": FORMAT,

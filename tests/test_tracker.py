@@ -208,6 +208,8 @@ def test_residual_choice_is_measured(candide, trained, gl):
     (["track", "{video}", "--mode", "rgb"], "not rgb"),
     (["track", "{empty}"], "empty"),
     (["track", "{video}", "--max-frames", "0"], "max-frames"),
+    (["track", "{empty}", "--adapt"], "empty"),
+    (["track", "/nonexistent.mp4", "--adapt"], "not found"),
 ])
 def test_track_bad_input_exits_2(trained, sequences, tmp_path, capsys, argv, words):
     _, path = trained
@@ -217,3 +219,35 @@ def test_track_bad_input_exits_2(trained, sequences, tmp_path, capsys, argv, wor
     assert main(argv + ["--model", str(path), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and words in err[0]
+
+
+def test_track_adapt_bootstraps_a_person_model_first(candide, trained, sequences, tmp_path, capsys):
+    """--adapt: the person model is saved beside the outputs, carries the bootstrap's report, and
+    tracks the sequence within the synthetic criteria."""
+    from glaam.activemodel import load_active_model
+
+    _, path = trained
+    out = tmp_path / "adapted"
+    assert main(["track", str(sequences[0] / "video.avi"), "--model", str(path), "--out", str(out),
+                 "--backend", "cpu", "--adapt"]) == 0
+    person = load_active_model(out / "model.npz")
+    assert person.texture.n_components == 0 and len(person.training["bootstrap"]["rounds"]) == 3
+    assert "person-specific model" in capsys.readouterr().err
+    acc = evaluate_synthetic(out, sequences[0])
+    assert acc["lost"] == 0 and acc["median_vertex_error_px"] <= 1.0
+
+
+def test_track_adapt_without_a_face_falls_back_to_the_generic_model(trained, tmp_path, capsys):
+    _, path = trained
+    video = tmp_path / "blank.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 25, (160, 120))
+    for _ in range(6):
+        writer.write(np.full((120, 160, 3), 90, np.uint8))
+    writer.release()
+    out = tmp_path / "out"
+    assert main(["track", str(video), "--model", str(path), "--out", str(out), "--backend", "cpu",
+                 "--adapt"]) == 0
+    assert "tracking with the generic model" in capsys.readouterr().err
+    assert not (out / "model.npz").exists()
+    rows = (out / "params.csv").read_text().splitlines()[1:]
+    assert len(rows) == 6 and all(r.split(",")[2] == "0" for r in rows)

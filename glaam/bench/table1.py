@@ -396,9 +396,7 @@ def run_table1(model: CandideModel, video_path, actives: dict[str, ActiveModel],
     for mode, active in actives.items():
         if active.mode != mode:
             raise GlaamError(f"the {mode} model is a {active.mode} model")
-        if tuple(active.action_units) != tuple(model.action_unit_keys):
-            raise GlaamError(f"the {mode} model was trained for action units {active.action_units}, "
-                             f"the CANDIDE model has {model.action_unit_keys}")
+        active.require_action_units(model, f"the {mode} model")
     if not actives:
         raise GlaamError("Table 1 needs at least one active model (gray or rgb)")
     columns, unavailable = [], []

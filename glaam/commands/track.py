@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from glaam.activemodel import default_model_path
@@ -21,6 +22,10 @@ def add_parser(subparsers):
     p.add_argument("--backend", choices=("gl", "cpu"), default=None,
                    help="warp backend (default: gl if available, else cpu)")
     p.add_argument("--overlay", action="store_true", help="also write overlay.mp4")
+    p.add_argument("--adapt", action="store_true",
+                   help="first bootstrap a person-specific model from this video with --model as the "
+                        "generic one (as `glaam train --from-video`), save it as OUT/model.npz, and "
+                        "track with it; when the video has too few good fits, track with --model")
     p.add_argument("--max-frames", type=int, default=None, metavar="N")
     p.add_argument("--fps", type=float, default=None, help="frame rate of an image folder (default 25)")
     p.add_argument("--candide", metavar="PATH", help="CANDIDE-3 model file")
@@ -28,6 +33,8 @@ def add_parser(subparsers):
 
 
 def run(args) -> int:
+    import sys
+
     from glaam.activemodel import load_active_model
     from glaam.candide.locate import load_default_model
     from glaam.track.run import track_video
@@ -44,6 +51,8 @@ def run(args) -> int:
                          f"train one with `glaam train ... --mode {args.mode}`")
     model = load_default_model(args.candide)
     out = Path(args.out) if args.out else Path("glaam-out") / Path(args.video).stem
+    if args.adapt:
+        active = adapted_model(args, model, active, out)
     backend = make_backend(args.backend, NormalisedLayout(model))
     try:
         s = track_video(args.video, active, model, backend, out, overlay=args.overlay,
@@ -53,4 +62,32 @@ def run(args) -> int:
     print(f"{s.out}: {s.frames} frames, face found in {s.found} ({100 * s.found / max(s.frames, 1):.1f}%), "
           f"{s.frames / max(s.seconds, 1e-9):.1f} fps overall, mode {active.mode}, backend {backend.name}"
           + (" (interrupted)" if s.interrupted else ""))
+    if args.model is None and not args.adapt and not os.environ.get("GLAAM_MODEL"):  # the generic default
+        print(f"note: {model_path.name} is a generic model; --adapt first bootstraps a person-specific "
+              f"one from the video (closer fits, several passes over it)", file=sys.stderr)
     return 130 if s.interrupted else 0
+
+
+def adapted_model(args, model, generic, out: Path):
+    """The person-specific model bootstrapped from ``args.video`` (saved as ``out/model.npz``),
+    or ``generic`` with a warning when the video has too few well-converged frames."""
+    import sys
+
+    from glaam.commands.train import bootstrap_with_progress
+    from glaam.io.video import open_video
+
+    open_video(args.video, fps=args.fps).close()  # a missing or unreadable video: its one-line error now
+    if args.max_frames is not None and args.max_frames < 3:
+        raise GlaamError("--adapt needs --max-frames >= 3")
+    generic.require_action_units(model, str(args.model or "the generic model"))
+    try:
+        person, report = bootstrap_with_progress(model, generic, "the generic model", args.video, args.backend,
+                                                 max_frames=args.max_frames)
+    except GlaamError as exc:
+        print(f"warning: cannot adapt the model to this video ({exc}); tracking with the generic model",
+              file=sys.stderr)
+        return generic
+    out.mkdir(parents=True, exist_ok=True)
+    person.save(out / "model.npz")
+    print(f"{out / 'model.npz'}: person-specific model, {report.seconds:.1f} s ({report})", file=sys.stderr)
+    return person

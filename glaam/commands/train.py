@@ -119,20 +119,32 @@ def run_bootstrap(args) -> int:
     components = 0 if raw.strip() in ("0", "0.0") else _components(raw)
     generic = load_active_model(args.model)
     model = load_default_model(args.candide)
-    if tuple(model.action_unit_keys) != tuple(generic.action_units):
-        raise GlaamError(f"{args.model} was trained for action units {generic.action_units}, "
-                         f"the CANDIDE model has {model.action_unit_keys}")
-    backend = training_backend(args.backend, NormalisedLayout(model))
-    try:
-        active, report = bootstrap_person_model(
-            model, generic, backend, args.from_video, rounds=args.rounds, keep=args.keep,
-            components=components, max_frames=args.max_frames,
-            progress=lambda msg: print(msg, file=sys.stderr, flush=True))
-    finally:
-        backend.close()
+    active, report = bootstrap_with_progress(model, generic, args.model, args.from_video, args.backend,
+                                             rounds=args.rounds, keep=args.keep, components=components,
+                                             max_frames=args.max_frames)
     active.save(args.out)
     last = report.rounds[-1]
     print(f"{args.out}: person-specific model from {args.from_video}, {len(last.kept)} frames, "
           f"{args.rounds} round(s), {active.texture.n_components} eigentextures, mode {active.mode}, "
           f"{report.seconds:.1f} s ({report})")
     return 0
+
+
+def bootstrap_with_progress(model, generic, generic_name, video, backend_name, **options):
+    """:func:`~glaam.training.bootstrap.bootstrap_person_model` on a training backend
+    (``backend_name``), its progress on stderr; ``(person model, report)``.
+
+    Raises :class:`GlaamError` when ``generic`` (named ``generic_name`` in
+    the message) was trained for other action units than ``model`` has, or
+    when the bootstrap finds too few well-converged frames.
+    """
+    from glaam.training.bootstrap import bootstrap_person_model
+    from glaam.warp import NormalisedLayout, training_backend
+
+    generic.require_action_units(model, generic_name)
+    backend = training_backend(backend_name, NormalisedLayout(model))
+    try:
+        return bootstrap_person_model(model, generic, backend, video,
+                                      progress=lambda msg: print(msg, file=sys.stderr, flush=True), **options)
+    finally:
+        backend.close()

@@ -36,9 +36,7 @@ def track_video(video_path, active: ActiveModel, model: CandideModel, backend: W
     from glaam.track.result import TrackInfo
     from glaam.track.tracker import Tracker
 
-    if tuple(model.action_unit_keys) != tuple(active.action_units):
-        raise GlaamError(f"the active model was trained for action units {active.action_units}, "
-                         f"the CANDIDE model has {model.action_unit_keys}")
+    active.require_action_units(model)
     if max_frames is not None and max_frames < 1:
         raise GlaamError("--max-frames must be >= 1")
     video = open_video(video_path, fps=fps)
