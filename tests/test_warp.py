@@ -132,6 +132,36 @@ def test_identity_warp_returns_the_normalised_image(layout, backend, request):
     w.close()
 
 
+def _bilinear(img, x, y):
+    """Exact bilinear samples of a float image at frame positions, clamped to the edge."""
+    h, w = img.shape
+    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
+    fx, fy = x - x0, y - y0
+
+    def at(r, c):
+        return img[np.clip(r, 0, h - 1), np.clip(c, 0, w - 1)]
+
+    return ((at(y0, x0) * (1 - fx) + at(y0, x0 + 1) * fx) * (1 - fy)
+            + (at(y0 + 1, x0) * (1 - fx) + at(y0 + 1, x0 + 1) * fx) * fy)
+
+
+def test_cpu_samples_are_bilinear_at_positions_rounded_to_a_32nd_pixel(layout):
+    """What the CPU warp's docstring says of cv2.remap: bilinear, positions rounded to 1/32 px."""
+    w = make_backend("cpu", layout)
+    rng = np.random.default_rng(5)
+    frame = rng.integers(0, 256, (48, 64), dtype=np.uint8)
+    w.set_frame(frame)
+    xy = np.stack([rng.uniform(0, 63, layout.n_pixels), rng.uniform(0, 47, layout.n_pixels)]).astype(np.float32)
+    tex, valid = w.sample_at(xy)
+    img = frame.astype(np.float64) / 255
+    x, y = xy.astype(np.float64)
+    rounded = _bilinear(img, np.round(x * 32) / 32, np.round(y * 32) / 32)
+    assert valid.all()
+    np.testing.assert_allclose(tex, rounded, atol=1e-5)
+    assert np.abs(tex - _bilinear(img, x, y)).max() > 1e-3  # not the exact positions
+    w.close()
+
+
 @pytest.mark.parametrize("backend", BACKEND_NAMES)
 def test_off_frame_samples_are_invalid(layout, backend, request):
     w = _backend(backend, layout, request)

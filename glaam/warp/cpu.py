@@ -4,8 +4,14 @@ The sample position of every normalised pixel is a barycentric combination
 of three projected vertices, so all of them are ``B @ V`` for a constant
 ``(N, n)`` matrix ``B`` (three non-zeros a row).  A dense float32 ``B``
 multiplies faster here than any gather (NumPy call overhead dominates at
-N = 1280), and one ``cv2.remap`` on the float frame gives exact bilinear
-interpolation for a whole batch at once.
+N = 1280), and one ``cv2.remap`` on the float frame interpolates a whole
+batch at once.
+
+``cv2.remap`` rounds every sample position to 1/32 pixel (its interpolation
+table), even for a float frame; the float frame keeps the interpolated
+values from being rounded to 8 bits.  Exact bilinear weights (a compiled
+loop, slower here than ``cv2.remap``) changed the synthetic track's median
+vertex error from 0.049 to 0.048 px, so the rounding is kept.
 """
 
 from __future__ import annotations
@@ -32,7 +38,7 @@ class CpuWarp(WarpBackend):
 
     def set_frame(self, frame: np.ndarray) -> None:
         frame = self._check_frame(frame)
-        # float source: cv2.remap then interpolates exactly instead of in 1/32 px steps
+        # float source: cv2.remap's interpolated values are then not rounded to 8 bits
         self._frame = np.multiply(frame, np.float32(1.0 / 255.0), dtype=np.float32)  # one pass
         self._limits = (frame.shape[1] - 0.5, frame.shape[0] - 0.5)
 
