@@ -81,7 +81,7 @@ def adapted_model(args, model, generic, out: Path):
         raise GlaamError("--adapt needs --max-frames >= 3")
     generic.require_action_units(model, str(args.model or "the generic model"))
     try:
-        person, report = bootstrap_with_progress(model, generic, "the generic model", args.video, args.backend,
+        person, report = bootstrap_with_progress(model, generic, args.video, args.backend,
                                                  max_frames=args.max_frames)
     except GlaamError as exc:
         print(f"warning: cannot adapt the model to this video ({exc}); tracking with the generic model",

@@ -100,8 +100,6 @@ def run_bootstrap(args) -> int:
 
     from glaam.activemodel import load_active_model
     from glaam.candide.locate import load_default_model
-    from glaam.training.bootstrap import bootstrap_person_model
-    from glaam.warp import NormalisedLayout, training_backend
 
     if args.from_video is None or args.model is None:
         raise GlaamError("--from-video VIDEO and --model GENERIC.npz go together")
@@ -119,7 +117,8 @@ def run_bootstrap(args) -> int:
     components = 0 if raw.strip() in ("0", "0.0") else _components(raw)
     generic = load_active_model(args.model)
     model = load_default_model(args.candide)
-    active, report = bootstrap_with_progress(model, generic, args.model, args.from_video, args.backend,
+    generic.require_action_units(model, args.model)
+    active, report = bootstrap_with_progress(model, generic, args.from_video, args.backend,
                                              rounds=args.rounds, keep=args.keep, components=components,
                                              max_frames=args.max_frames)
     active.save(args.out)
@@ -130,18 +129,16 @@ def run_bootstrap(args) -> int:
     return 0
 
 
-def bootstrap_with_progress(model, generic, generic_name, video, backend_name, **options):
+def bootstrap_with_progress(model, generic, video, backend_name, **options):
     """:func:`~glaam.training.bootstrap.bootstrap_person_model` on a training backend
     (``backend_name``), its progress on stderr; ``(person model, report)``.
 
-    Raises :class:`GlaamError` when ``generic`` (named ``generic_name`` in
-    the message) was trained for other action units than ``model`` has, or
-    when the bootstrap finds too few well-converged frames.
+    Raises :class:`GlaamError` when the bootstrap finds too few
+    well-converged frames.
     """
     from glaam.training.bootstrap import bootstrap_person_model
     from glaam.warp import NormalisedLayout, training_backend
 
-    generic.require_action_units(model, generic_name)
     backend = training_backend(backend_name, NormalisedLayout(model))
     try:
         return bootstrap_person_model(model, generic, backend, video,

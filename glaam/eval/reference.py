@@ -238,6 +238,14 @@ def signed_opening(upper: np.ndarray, lower: np.ndarray, down: np.ndarray) -> np
 
     Linear in the points, so a constant offset of either point shifts the
     series by a constant (under a fixed ``down``) and leaves Pearson's r alone.
+
+    Convention: ``upper`` / ``lower`` ``(n, 2)`` frame pixels (x right, y
+    down) of the inner-lip points; ``down`` ``(n, 2)`` unit vectors
+    (:func:`face_down`).
+
+    >>> d = face_down(np.array([[60.0, 40.0]]), np.array([[20.0, 40.0]]))
+    >>> signed_opening(np.array([[40.0, 70.0]]), np.array([[40.0, 76.0]]), d)
+    array([6.])
     """
     return np.einsum("ij,ij->i", np.asarray(lower, float) - np.asarray(upper, float), down)
 

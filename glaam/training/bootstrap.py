@@ -25,8 +25,9 @@ reference metric: it is what the video itself can tell.
 Well-converged: the tracker reported success from the previous frame (not a
 re-initialisation), the error is in the lower part of that round's errors
 for frames of a similar yaw (:data:`YAW_BIN`), and the pose agrees with the
-two neighbouring frames' (no jump).  The kept frames are the best of equal stretches of the video, plus the candidates
-farthest from those in pose and action units (greedy farthest point).
+two neighbouring frames' (no jump).  The kept frames are the best of equal
+stretches of the video, plus the candidates farthest from those in pose and
+action units (greedy farthest point).
 
 Convention: frames are OpenCV BGR ``uint8``; parameters in frame pixels
 (:mod:`glaam.candide.pose`); errors ``|r|^2 / D`` of the model that tracked.
