@@ -210,6 +210,7 @@ def test_residual_choice_is_measured(candide, trained, gl):
     (["track", "{video}", "--max-frames", "0"], "max-frames"),
     (["track", "{empty}", "--adapt"], "empty"),
     (["track", "/nonexistent.mp4", "--adapt"], "not found"),
+    (["track", "{video}", "--adapt", "--adapt-frames", "2"], "adapt-frames"),
 ])
 def test_track_bad_input_exits_2(trained, sequences, tmp_path, capsys, argv, words):
     _, path = trained
@@ -232,9 +233,22 @@ def test_track_adapt_bootstraps_a_person_model_first(candide, trained, sequences
                  "--backend", "cpu", "--adapt"]) == 0
     person = load_active_model(out / "model.npz")
     assert person.texture.n_components == 0 and len(person.training["bootstrap"]["rounds"]) == 3
+    assert person.training["bootstrap"]["rounds"][0]["frames"] == 90
     assert "person-specific model" in capsys.readouterr().err
     acc = evaluate_synthetic(out, sequences[0])
     assert acc["lost"] == 0 and acc["median_vertex_error_px"] <= 1.0
+
+
+def test_track_adapt_frames_limits_the_bootstrap(trained, sequences, tmp_path):
+    from glaam.activemodel import load_active_model
+
+    _, path = trained
+    out = tmp_path / "adapted"
+    assert main(["track", str(sequences[0] / "video.avi"), "--model", str(path), "--out", str(out),
+                 "--backend", "cpu", "--adapt", "--adapt-frames", "40"]) == 0
+    rounds = load_active_model(out / "model.npz").training["bootstrap"]["rounds"]
+    assert all(r["frames"] == 40 for r in rounds)
+    assert len((out / "params.csv").read_text().splitlines()) == 1 + 90  # the whole video tracked
 
 
 def test_track_adapt_without_a_face_falls_back_to_the_generic_model(trained, tmp_path, capsys):

@@ -8,6 +8,11 @@ from pathlib import Path
 from glaam.activemodel import default_model_path
 from glaam.errors import GlaamError
 
+#: Frames ``--adapt`` bootstraps on by default: a minute at 25 fps.  The
+#: bootstrap tracks them 15 times (3 rounds, 12 mouth placements), so an
+#: hour-long video would otherwise take 15 times its tracking time to adapt.
+ADAPT_FRAMES = 1500
+
 
 def add_parser(subparsers):
     p = subparsers.add_parser("track", help="track a face through a video",
@@ -26,6 +31,9 @@ def add_parser(subparsers):
                    help="first bootstrap a person-specific model from this video with --model as the "
                         "generic one (as `glaam train --from-video`), save it as OUT/model.npz, and "
                         "track with it; when the video has too few good fits, track with --model")
+    p.add_argument("--adapt-frames", type=int, default=ADAPT_FRAMES, metavar="N",
+                   help=f"with --adapt: bootstrap on the first N frames only (default {ADAPT_FRAMES}; "
+                        "the bootstrap tracks them about 15 times)")
     p.add_argument("--max-frames", type=int, default=None, metavar="N")
     p.add_argument("--fps", type=float, default=None, help="frame rate of an image folder (default 25)")
     p.add_argument("--candide", metavar="PATH", help="CANDIDE-3 model file")
@@ -69,20 +77,21 @@ def run(args) -> int:
 
 
 def adapted_model(args, model, generic, out: Path):
-    """The person-specific model bootstrapped from ``args.video`` (saved as ``out/model.npz``),
-    or ``generic`` with a warning when the video has too few well-converged frames."""
+    """The person-specific model bootstrapped from the first ``--adapt-frames`` frames of
+    ``args.video`` (saved as ``out/model.npz``), or ``generic`` with a warning when they hold
+    too few well-converged fits."""
     import sys
 
     from glaam.commands.train import bootstrap_with_progress
     from glaam.io.video import open_video
 
     open_video(args.video, fps=args.fps).close()  # a missing or unreadable video: its one-line error now
-    if args.max_frames is not None and args.max_frames < 3:
-        raise GlaamError("--adapt needs --max-frames >= 3")
+    frames = min(args.adapt_frames, args.max_frames or args.adapt_frames)
+    if frames < 3:
+        raise GlaamError("--adapt needs --adapt-frames and --max-frames >= 3")
     generic.require_action_units(model, str(args.model or "the generic model"))
     try:
-        person, report = bootstrap_with_progress(model, generic, args.video, args.backend,
-                                                 max_frames=args.max_frames)
+        person, report = bootstrap_with_progress(model, generic, args.video, args.backend, max_frames=frames)
     except GlaamError as exc:
         print(f"warning: cannot adapt the model to this video ({exc}); tracking with the generic model",
               file=sys.stderr)
