@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 from glaam.activemodel import default_model_path
@@ -41,8 +42,6 @@ def add_parser(subparsers):
 
 
 def run(args) -> int:
-    import sys
-
     from glaam.activemodel import load_active_model
     from glaam.candide.locate import load_default_model
     from glaam.track.run import track_video
@@ -80,8 +79,6 @@ def adapted_model(args, model, generic, out: Path):
     """The person-specific model bootstrapped from the first ``--adapt-frames`` frames of
     ``args.video`` (saved as ``out/model.npz``), or ``generic`` with a warning when they hold
     too few well-converged fits."""
-    import sys
-
     from glaam.commands.train import bootstrap_with_progress
     from glaam.io.video import open_video
 
