@@ -18,6 +18,19 @@ def test_shrink_is_the_block_mean(shape, n):
     assert np.abs(out.astype(int) - ref.astype(int)).max() <= 1  # rounding only
 
 
+@pytest.mark.parametrize("n", [2, 3, 4, 6, 8])
+@pytest.mark.parametrize("channels", [1, 3])
+def test_shrink_has_the_box_filters_bits(n, channels):
+    """Every n takes the box filter's rounding, whichever path computes it (the tracks must not change)."""
+    shape = (n * 29 + n - 1, n * 17 + 1) + ((3,) if channels == 3 else ())
+    img = np.random.default_rng(10 * n + channels).integers(0, 256, shape, dtype=np.uint8)
+    h, w = shape[0] // n * n, shape[1] // n * n
+    box = cv2.boxFilter(img[:h, :w], -1, (n, n), anchor=(0, 0), normalize=True, borderType=cv2.BORDER_REPLICATE)
+    out = shrink(img[:, :], n)
+    assert out.dtype == np.uint8 and out.flags.c_contiguous
+    np.testing.assert_array_equal(out, box[::n, ::n])
+
+
 @pytest.mark.parametrize("scale", [40.0, 150.0, 260.0])
 def test_window_maps_frame_points_onto_window_pixels(scale):
     """A smooth blob lands where to_window() says its centre goes."""

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -36,15 +37,58 @@ CROP_HALF = 1.3
 def shrink(image: np.ndarray, n: int) -> np.ndarray:
     """Means of ``n x n`` blocks: pixel ``(i, j)`` averages rows ``[n i, n i + n)``, columns likewise.
 
-    The same result as ``cv2.resize(..., fx=1/n, interpolation=INTER_AREA)``
-    (rounded alike) at a third of its cost: a box filter anchored at the
-    block's corner, then every ``n``-th pixel.  Incomplete blocks at the
-    right and bottom edges are dropped.
+    Rounded as OpenCV's box filter rounds them (:func:`box_rounding`):
+    the result is the box filter anchored at the block's corner, then every
+    ``n``-th pixel.  Incomplete blocks at the right and bottom edges are
+    dropped.  For odd ``n`` that is how it is computed.  For even ``n`` the
+    box filter is the slower path (a 320x230 crop at ``n = 2``: about 3x
+    slower in gray, 1.5x in BGR; ``benchmarks/shrink.py``), so the means
+    come from ``cv2.resize`` with ``INTER_AREA`` on a float copy, rounded
+    alike: the same bits, so tracks and trained models do not change.  Plain
+    ``cv2.resize`` on the ``uint8`` crop is faster still but rounds to
+    nearest, and the bootstrap is sensitive to that: with it in training and
+    tracking, cap12's frames above 0.10 IOD went from 0.1-1.0% (5 draws) to
+    1.1-2.8% (6 draws) in ``benchmarks/real_clips.py --bootstrap``.
+
+    Convention: ``image`` ``(H, W)`` or ``(H, W, C)`` ``uint8``; the result
+    ``(H // n, W // n[, C])`` ``uint8``, contiguous; ``n >= 1`` (1 returns
+    ``image``).
     """
+    if n == 1:
+        return image
     h, w = (image.shape[0] // n) * n, (image.shape[1] // n) * n
+    offset = box_rounding(n) if n % 2 == 0 else None
+    if offset is not None:
+        mean = cv2.resize(image[:h, :w].astype(np.float32), (w // n, h // n), interpolation=cv2.INTER_AREA)
+        return cv2.convertScaleAbs(mean, alpha=1.0, beta=offset)
     box = cv2.boxFilter(image[:h, :w], -1, (n, n), anchor=(0, 0), normalize=True,
                         borderType=cv2.BORDER_REPLICATE)
     return np.ascontiguousarray(box[::n, ::n])
+
+
+@lru_cache(maxsize=None)
+def box_rounding(n: int) -> float | None:
+    """The offset ``b`` with ``round(s / n^2 + b) == box filter's mean`` for every ``uint8`` block sum ``s``.
+
+    OpenCV's box filter does not round a mean of ``N = n^2`` pixels to the
+    nearest: it gives ``floor((s + c) / N)`` for a ``c`` of its own (``c =
+    3`` for ``n = 2``: the ceiling).  ``c`` is read off a probe image that
+    has a block of every sum ``0 .. 255 N``; then ``b = (c + 1/2) / N - 1/2``
+    keeps every ``s / N + b`` at least ``1 / (2 N)`` from a rounding tie, far
+    beyond the float error of the mean.  None when no such ``c`` exists
+    (then :func:`shrink` uses the box filter itself).
+    """
+    N = n * n
+    sums = np.arange(255 * N + 1)
+    rank = np.arange(N).reshape(n, n)  # block pixel k gets the extra 1 when k < s mod N
+    blocks = sums[:, None, None] // N + (rank[None] < (sums % N)[:, None, None])
+    probe = np.ascontiguousarray(blocks.transpose(1, 0, 2).reshape(n, -1), np.uint8)
+    box = cv2.boxFilter(probe, -1, (n, n), anchor=(0, 0), normalize=True,
+                        borderType=cv2.BORDER_REPLICATE)[0, ::n].astype(np.int64)
+    for c in range(N):
+        if np.array_equal(box, (sums + c) // N):
+            return (c + 0.5) / N - 0.5
+    return None
 
 
 @dataclass(frozen=True)

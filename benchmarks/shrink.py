@@ -1,0 +1,84 @@
+"""The working window's block mean: which OpenCV path is faster for each shrink factor.
+
+Usage::
+
+    python benchmarks/shrink.py [--height 320] [--width 230] [--repeat 300]
+
+Times, on a random ``uint8`` crop (gray and BGR) whose sides are whole
+multiples of ``n``, the ways of taking ``n x n`` block means: a box filter
+anchored at the block's corner followed by every ``n``-th pixel (what
+:func:`glaam.warp.window.shrink` returns, bit for bit), ``cv2.resize`` with
+``INTER_AREA`` on a float copy rounded as the box filter rounds
+(:func:`~glaam.warp.window.box_rounding`; ``shrink``'s path for even
+``n``), and plain ``cv2.resize`` on the ``uint8`` crop (fast, but rounded
+differently: the last column).  Medians in µs.  The default crop is a face
+of about 140 pixels per model unit at ``n = 3`` (the synthetic Table 1
+sequence).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import timeit
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+
+def resize_area(image: np.ndarray, n: int) -> np.ndarray:
+    h, w = image.shape[:2]
+    return cv2.resize(image, (w // n, h // n), interpolation=cv2.INTER_AREA)
+
+
+def float_resize_rounded(image: np.ndarray, n: int) -> np.ndarray:
+    from glaam.warp.window import box_rounding
+
+    h, w = image.shape[:2]
+    mean = cv2.resize(image.astype(np.float32), (w // n, h // n), interpolation=cv2.INTER_AREA)
+    return cv2.convertScaleAbs(mean, alpha=1.0, beta=box_rounding(n))
+
+
+def box_then_subsample(image: np.ndarray, n: int) -> np.ndarray:
+    box = cv2.boxFilter(image, -1, (n, n), anchor=(0, 0), normalize=True, borderType=cv2.BORDER_REPLICATE)
+    return np.ascontiguousarray(box[::n, ::n])
+
+
+def median_us(fn, repeat: int) -> float:
+    runs = timeit.repeat(fn, number=1, repeat=repeat)
+    return float(np.median(runs) * 1e6)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--height", type=int, default=320)
+    ap.add_argument("--width", type=int, default=230)
+    ap.add_argument("--repeat", type=int, default=300)
+    args = ap.parse_args(argv)
+    rng = np.random.default_rng(0)
+    print(f"block means of a {args.height}x{args.width} crop, median of {args.repeat} calls, "
+          f"{cv2.getNumThreads()} OpenCV threads")
+    print("| n | channels | box filter (µs) | float resize, box rounding (µs) | same bits | uint8 resize (µs) | its means rounded differently |")
+    print("|---:|---:|---:|---:|---|---:|---:|")
+    for n in range(2, 7):
+        h, w = args.height // n * n, args.width // n * n
+        for channels in (1, 3):
+            shape = (h, w) if channels == 1 else (h, w, 3)
+            image = rng.integers(0, 256, shape, dtype=np.uint8)
+            box = box_then_subsample(image, n)
+            t_box = median_us(lambda: box_then_subsample(image, n), args.repeat)
+            t_float = median_us(lambda: float_resize_rounded(image, n), args.repeat)
+            same = "yes" if np.array_equal(float_resize_rounded(image, n), box) else "no"
+            t_resize = median_us(lambda: resize_area(image, n), args.repeat)
+            differ = float(np.mean(resize_area(image, n) != box))
+            print(f"| {n} | {channels} | {t_box:.1f} | {t_float:.1f} | {same} | {t_resize:.1f} | {differ:.1%} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
