@@ -1,10 +1,10 @@
 """Per-iteration residual, CPU against GL: median microseconds per call.
 
-Usage: ``.venv/bin/python benchmarks/residual.py [--repeat N] [--photo REL]``
+Usage: ``.venv/bin/python benchmarks/residual.py [--repeat N] [--photo REL] [--components K]``
 
 A 300-W photo scaled to 640x480 (the default one is 1024x768), a texture
-model of K = 20 eigentextures fitted on 36 warps of it, a random P = 12
-update matrix.  Columns: gray and rgb, with every sample on the image and
+model of K eigentextures (default 20; Table 1's person models have about
+70) fitted on K + 16 warps of it, a random P = 12 update matrix.  Columns: gray and rgb, with every sample on the image and
 with the face half off it (CpuResidual's slower path with invalid samples).
 Rows:
 
@@ -47,6 +47,7 @@ from glaam.warp.gl import GlWarp  # noqa: E402
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "faces-300w"
 SIZE = (640, 480)
 N_PARAMS, N_COMPONENTS = 12, 20
+EXTRA_WARPS = 16  # warps beyond K, so the K-th eigentexture is not the last of the sample
 
 
 def median_us(fns: list, repeat: int, block: int = 25) -> list[float]:
@@ -96,6 +97,7 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=500)
     ap.add_argument("--photo", default="afw/134212_1", help="path under faces-300w, without suffix")
+    ap.add_argument("--components", type=int, default=N_COMPONENTS, help="eigentextures K")
     args = ap.parse_args(argv)
 
     image = cv2.imread(str(DATA / f"{args.photo}.jpg"))
@@ -120,8 +122,8 @@ def main(argv=None) -> None:
         for w in (cpu_warp, gl_compute, gl_raster):
             w.set_frame(frame)
         rng = np.random.default_rng(0)
-        tex, valid = cpu_warp.warp_many(vertices(candide, centre, size, rng, 36))
-        model = TextureModel.fit(normalise_textures(tex, valid), mode, N_COMPONENTS)
+        tex, valid = cpu_warp.warp_many(vertices(candide, centre, size, rng, args.components + EXTRA_WARPS))
+        model = TextureModel.fit(normalise_textures(tex, valid), mode, args.components)
         U = rng.normal(size=(N_PARAMS, model.dim)) / np.sqrt(model.dim)
         cpu_res, gl_res = CpuResidual(model, U), GlResidual(model, U, ctx, layout)
         for off_image in (False, True):
@@ -140,7 +142,7 @@ def main(argv=None) -> None:
     print(f"renderer: {info['GL_RENDERER']} | {info['GL_VERSION']} | backend {info['backend']}"
           f" | LP_NUM_THREADS={os.environ.get('LP_NUM_THREADS')}")
     print(f"frame {SIZE[0]}x{SIZE[1]} ({args.photo}), N = {layout.n_pixels} pixels, P = {N_PARAMS}, "
-          f"K = {N_COMPONENTS}; median us per call over {args.repeat} calls")
+          f"K = {args.components}; median us per call over {args.repeat} calls")
     width = max(map(len, rows))
     print(f"{'path':<{width}}  " + "  ".join(f"{c:>16}" for c in columns))
     for name, values in rows.items():
