@@ -119,6 +119,9 @@ def main(argv=None) -> int:
     ap.add_argument("--keep", type=int, default=40, help="bootstrap frames kept")
     ap.add_argument("--no-placement", action="store_true",
                     help="bootstrap without adapting the mouth position and width (the generic shape)")
+    ap.add_argument("--placement-margin", type=float, default=None, metavar="F",
+                    help="how much lower (fraction) another mouth placement's mean error must be "
+                         "(default: glaam.training.bootstrap.PLACEMENT_MARGIN)")
     ap.add_argument("--no-yaw-bins", action="store_true",
                     help="bootstrap ranking every frame's error against all frames, not within its yaw bin")
     ap.add_argument("--perturb", type=int, default=None, metavar="SEED",
@@ -155,7 +158,9 @@ def main(argv=None) -> int:
                                                   rounds=args.rounds, keep=args.keep,
                                                   max_frames=args.max_frames, settings=settings,
                                                   yaw_bin=None if args.no_yaw_bins else YAW_BIN,
-                                                  **({"placements": ()} if args.no_placement else {}))
+                                                  **({"placements": ()} if args.no_placement else {}),
+                                                  **({"placement_margin": args.placement_margin}
+                                                     if args.placement_margin is not None else {}))
             print(f"{name}: bootstrap {time.perf_counter() - t0:.1f} s, {info}", file=sys.stderr)
             variants.append(("+boot", person))
         for tag, am in variants:
