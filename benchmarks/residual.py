@@ -4,8 +4,9 @@ Usage: ``.venv/bin/python benchmarks/residual.py [--repeat N] [--photo REL] [--c
 
 A 300-W photo scaled to 640x480 (the default one is 1024x768), a texture
 model of K eigentextures (default 20; Table 1's person models have about
-70) fitted on K + 16 warps of it, a random P = 12 update matrix.  Columns: gray and rgb, with every sample on the image and
-with the face half off it (CpuResidual's slower path with invalid samples).
+70) fitted on K + 16 warps of it, a random P = 12 update matrix.  Columns:
+gray and rgb, with every sample on the image and with the face half off it
+(CpuResidual's slower path with invalid samples).
 Rows:
 
 - ``cpu residual``: CpuResidual on a texture vector already on the host;

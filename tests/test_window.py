@@ -26,7 +26,7 @@ def test_shrink_has_the_box_filters_bits(n, channels):
     img = np.random.default_rng(10 * n + channels).integers(0, 256, shape, dtype=np.uint8)
     h, w = shape[0] // n * n, shape[1] // n * n
     box = cv2.boxFilter(img[:h, :w], -1, (n, n), anchor=(0, 0), normalize=True, borderType=cv2.BORDER_REPLICATE)
-    out = shrink(img[:, :], n)
+    out = shrink(img, n)
     assert out.dtype == np.uint8 and out.flags.c_contiguous
     np.testing.assert_array_equal(out, box[::n, ::n])
 

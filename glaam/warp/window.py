@@ -62,9 +62,12 @@ def shrink(image: np.ndarray, n: int) -> np.ndarray:
     if offset is not None:
         mean = cv2.resize(image[:h, :w].astype(np.float32), (w // n, h // n), interpolation=cv2.INTER_AREA)
         return cv2.convertScaleAbs(mean, alpha=1.0, beta=offset)
-    box = cv2.boxFilter(image[:h, :w], -1, (n, n), anchor=(0, 0), normalize=True,
-                        borderType=cv2.BORDER_REPLICATE)
-    return np.ascontiguousarray(box[::n, ::n])
+    return np.ascontiguousarray(_box_filter(image[:h, :w], n)[::n, ::n])
+
+
+def _box_filter(image: np.ndarray, n: int) -> np.ndarray:
+    """Every pixel's mean of the ``n x n`` block whose top-left corner it is (same size, same dtype)."""
+    return cv2.boxFilter(image, -1, (n, n), anchor=(0, 0), normalize=True, borderType=cv2.BORDER_REPLICATE)
 
 
 @lru_cache(maxsize=None)
@@ -84,8 +87,7 @@ def box_rounding(n: int) -> float | None:
     rank = np.arange(N).reshape(n, n)  # block pixel k gets the extra 1 when k < s mod N
     blocks = sums[:, None, None] // N + (rank[None] < (sums % N)[:, None, None])
     probe = np.ascontiguousarray(blocks.transpose(1, 0, 2).reshape(n, -1), np.uint8)
-    box = cv2.boxFilter(probe, -1, (n, n), anchor=(0, 0), normalize=True,
-                        borderType=cv2.BORDER_REPLICATE)[0, ::n].astype(np.int64)
+    box = _box_filter(probe, n)[0, ::n].astype(np.int64)
     for c in range(N):
         if np.array_equal(box, (sums + c) // N):
             return (c + 0.5) / N - 0.5
