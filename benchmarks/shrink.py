@@ -6,10 +6,10 @@ Usage::
 
 Times, on a random ``uint8`` crop (gray and BGR) whose sides are whole
 multiples of ``n``, the ways of taking ``n x n`` block means: a box filter
-anchored at the block's corner followed by every ``n``-th pixel (what
-:func:`glaam.warp.window.shrink` returns, bit for bit), ``cv2.resize`` with
-``INTER_AREA`` on a float copy rounded as the box filter rounds
-(:func:`~glaam.warp.window.box_rounding`; ``shrink``'s path for even
+anchored at the block's corner followed by every ``n``-th pixel
+(:func:`glaam.warp.window.box_means`: what ``shrink`` returns, bit for bit),
+``cv2.resize`` with ``INTER_AREA`` on a float copy rounded as the box filter
+rounds (:func:`~glaam.warp.window.area_means`; ``shrink``'s path for even
 ``n``), and plain ``cv2.resize`` on the ``uint8`` crop (fast, but rounded
 differently: the last column).  Medians in µs.  The default crop is a face
 of about 140 pixels per model unit at ``n = 3`` (the synthetic Table 1
@@ -26,27 +26,15 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+
+from glaam.warp.window import area_means, box_means  # noqa: E402
 
 
 def resize_area(image: np.ndarray, n: int) -> np.ndarray:
     h, w = image.shape[:2]
     return cv2.resize(image, (w // n, h // n), interpolation=cv2.INTER_AREA)
-
-
-def float_resize_rounded(image: np.ndarray, n: int) -> np.ndarray:
-    from glaam.warp.window import box_rounding
-
-    h, w = image.shape[:2]
-    mean = cv2.resize(image.astype(np.float32), (w // n, h // n), interpolation=cv2.INTER_AREA)
-    return cv2.convertScaleAbs(mean, alpha=1.0, beta=box_rounding(n))
-
-
-def box_then_subsample(image: np.ndarray, n: int) -> np.ndarray:
-    box = cv2.boxFilter(image, -1, (n, n), anchor=(0, 0), normalize=True, borderType=cv2.BORDER_REPLICATE)
-    return np.ascontiguousarray(box[::n, ::n])
 
 
 def median_us(fn, repeat: int) -> float:
@@ -70,10 +58,10 @@ def main(argv=None) -> int:
         for channels in (1, 3):
             shape = (h, w) if channels == 1 else (h, w, 3)
             image = rng.integers(0, 256, shape, dtype=np.uint8)
-            box = box_then_subsample(image, n)
-            t_box = median_us(lambda: box_then_subsample(image, n), args.repeat)
-            t_float = median_us(lambda: float_resize_rounded(image, n), args.repeat)
-            same = "yes" if np.array_equal(float_resize_rounded(image, n), box) else "no"
+            box = box_means(image, n)
+            t_box = median_us(lambda: box_means(image, n), args.repeat)
+            t_float = median_us(lambda: area_means(image, n), args.repeat)
+            same = "yes" if np.array_equal(area_means(image, n), box) else "no"
             t_resize = median_us(lambda: resize_area(image, n), args.repeat)
             differ = float(np.mean(resize_area(image, n) != box))
             print(f"| {n} | {channels} | {t_box:.1f} | {t_float:.1f} | {same} | {t_resize:.1f} | {differ:.1%} |")

@@ -58,16 +58,22 @@ def shrink(image: np.ndarray, n: int) -> np.ndarray:
     if n == 1:
         return image
     h, w = (image.shape[0] // n) * n, (image.shape[1] // n) * n
-    offset = box_rounding(n) if n % 2 == 0 else None
-    if offset is not None:
-        mean = cv2.resize(image[:h, :w].astype(np.float32), (w // n, h // n), interpolation=cv2.INTER_AREA)
-        return cv2.convertScaleAbs(mean, alpha=1.0, beta=offset)
-    return np.ascontiguousarray(_box_filter(image[:h, :w], n)[::n, ::n])
+    if n % 2 == 0 and box_rounding(n) is not None:
+        return area_means(image[:h, :w], n)
+    return box_means(image[:h, :w], n)
 
 
-def _box_filter(image: np.ndarray, n: int) -> np.ndarray:
-    """Every pixel's mean of the ``n x n`` block whose top-left corner it is (same size, same dtype)."""
-    return cv2.boxFilter(image, -1, (n, n), anchor=(0, 0), normalize=True, borderType=cv2.BORDER_REPLICATE)
+def box_means(image: np.ndarray, n: int) -> np.ndarray:
+    """:func:`shrink`'s result by the box filter; ``image``'s sides are whole multiples of ``n``."""
+    box = cv2.boxFilter(image, -1, (n, n), anchor=(0, 0), normalize=True, borderType=cv2.BORDER_REPLICATE)
+    return np.ascontiguousarray(box[::n, ::n])
+
+
+def area_means(image: np.ndarray, n: int) -> np.ndarray:
+    """The same bits from an area resize of a float copy; sides as :func:`box_means`, ``box_rounding(n)`` not None."""
+    h, w = image.shape[:2]
+    mean = cv2.resize(image.astype(np.float32), (w // n, h // n), interpolation=cv2.INTER_AREA)
+    return cv2.convertScaleAbs(mean, alpha=1.0, beta=box_rounding(n))
 
 
 @lru_cache(maxsize=None)
@@ -87,7 +93,7 @@ def box_rounding(n: int) -> float | None:
     rank = np.arange(N).reshape(n, n)  # block pixel k gets the extra 1 when k < s mod N
     blocks = sums[:, None, None] // N + (rank[None] < (sums % N)[:, None, None])
     probe = np.ascontiguousarray(blocks.transpose(1, 0, 2).reshape(n, -1), np.uint8)
-    box = _box_filter(probe, n)[0, ::n].astype(np.int64)
+    box = box_means(probe, n)[0].astype(np.int64)
     for c in range(N):
         if np.array_equal(box, (sums + c) // N):
             return (c + 0.5) / N - 0.5
