@@ -1,5 +1,5 @@
 #version 330
-// Sample the frame (R8, clamp to edge, bilinear) at the interpolated frame
+// Sample the frame (R32F, clamp to edge, bilinear) at the interpolated frame
 // position; the second channel says whether that position is on the image.
 
 uniform sampler2D frame;

@@ -1,5 +1,5 @@
 #version 330
-// As warp_gray.frag for an RGBA8 frame: rgb sampled, alpha = on the image.
+// As warp_gray.frag for an RGBA32F frame: rgb sampled, alpha = on the image.
 
 uniform sampler2D frame;
 uniform vec2 frame_size;   // (W, H) pixels

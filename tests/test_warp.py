@@ -62,7 +62,8 @@ def test_gl_matches_cpu_on_real_photos(shared_dir, candide, layout, gl_warp, gl,
         assert a.shape == b.shape == ((layout.n_pixels,) if mode == "gray" else (layout.n_pixels, 3))
         np.testing.assert_array_equal(va, vb)
         d = np.abs(a - b)[va]
-        assert d.mean() <= 1 / 255 and np.percentile(d, 99) <= 4 / 255
+        # GL filters exactly (float texels); cv2.remap rounds positions to 1/32 px
+        assert d.mean() <= 0.25 / 255 and np.percentile(d, 99) <= 1.5 / 255, (d.mean() * 255, np.percentile(d, 99) * 255)
     # batches equal single warps, on both backends
     A, vA = cpu.warp_many(verts)
     B, vB = gl_warp.warp_many(verts)
@@ -103,7 +104,7 @@ def test_sampling_at_positions_equals_warping(shared_dir, candide, layout, gl_wa
         c, vc = gl_warp.sample_at(xy)
         np.testing.assert_array_equal(vb, vc)
         d = np.abs(b - c)[vb]
-        assert d.mean() <= 1 / 255 and np.percentile(d, 99) <= 4 / 255
+        assert d.mean() <= 0.25 / 255 and np.percentile(d, 99) <= 1.5 / 255, (d.mean() * 255, np.percentile(d, 99) * 255)
 
 
 def _backend(name, layout, request):
@@ -159,6 +160,30 @@ def test_cpu_samples_are_bilinear_at_positions_rounded_to_a_32nd_pixel(layout):
     assert valid.all()
     np.testing.assert_allclose(tex, rounded, atol=1e-5)
     assert np.abs(tex - _bilinear(img, x, y)).max() > 1e-3  # not the exact positions
+    w.close()
+
+
+@pytest.mark.parametrize("backend", ["gl-compute", "gl-raster"])
+def test_gl_samples_are_bilinear_to_a_fraction_of_a_gray_level(layout, backend, request):
+    """The float frame texture: GL's filter is bilinear in float, not in 8 bits.
+
+    An 8-bit texture on Mesa llvmpipe is filtered with 8-bit weights and an
+    8-bit result: 0.3 gray levels off exact bilinear on average here, up to
+    1.  Hardware that quantises the weights (1/256 texel) stays far below
+    these bounds on a smooth frame.
+    """
+    w = _backend(backend, layout, request)
+    rng = np.random.default_rng(6)
+    frame = cv2.GaussianBlur(rng.integers(0, 256, (96, 128), dtype=np.uint8), (0, 0), 2.0)
+    w.set_frame(frame)
+    # the standard shape moved by a random sub-pixel offset and scaled: samples fall between texels
+    v = layout.vertices * 1.7 + rng.uniform(5.0, 9.0, 2)
+    tex, valid = w.warp(v)
+    x, y = layout.source_coords(v).T
+    expected = _bilinear(frame.astype(np.float64) / 255, x, y)
+    d = np.abs(tex - expected)[valid] * 255
+    assert valid.all()
+    assert d.mean() <= 0.05 and d.max() <= 0.5, (d.mean(), d.max())
     w.close()
 
 

@@ -9,8 +9,12 @@ and samples the frame there; on Mesa llvmpipe it avoids the per-triangle
 setup and runs about twice as fast.  ``compute`` is the default where the
 context has compute shaders (GL 4.3); both are tested against the CPU.
 
-Per frame the image is uploaded once (R8 for gray, RGBA8 for colour: RGB8
-uploads are 5-10x slower on Mesa).  Per warp only the projected vertices
+Per frame the image is uploaded once, as floats (R32F for gray, RGBA32F for
+colour: RGB uploads are 5-10x slower on Mesa).  Float texels make the
+bilinear filter exact on Mesa llvmpipe, where an 8-bit texture is filtered
+with 8-bit weights and results (up to 1 gray level off exact bilinear, 0.3
+on average, against 0 for R32F), and llvmpipe samples R32F faster (about
+13 against 17 us for 1280 samples).  Per warp only the projected vertices
 travel (a ``113 x K`` RG32F texture), one instanced, depth-tested draw
 renders K tiles of 40x42 into a float framebuffer, and one read brings them
 back.  The depth test uses the standard shape's own depth, so where
@@ -121,11 +125,11 @@ class GlWarp(WarpBackend):
         if tex is None or tex.size != (w, h) or tex.components != comps:
             if tex is not None:
                 tex.release()
-            tex = self.ctx.texture((w, h), comps, dtype="f1", alignment=1)
+            tex = self.ctx.texture((w, h), comps, dtype="f4")
             tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
             tex.repeat_x = tex.repeat_y = False  # clamp to edge, as the CPU border mode
             self._frame_tex = tex
-        tex.write(np.ascontiguousarray(data))
+        tex.write(np.multiply(data, np.float32(1.0 / 255.0), dtype=np.float32))  # [0, 1], as the CPU frame
         for prog in (*self._programs.values(), *getattr(self, "_kernels", {}).values(),
                      *getattr(self, "_samplers", {}).values()):
             prog["frame_size"].value = (w, h)
