@@ -63,7 +63,7 @@ def test_gl_matches_cpu_on_real_photos(shared_dir, candide, layout, gl_warp, gl,
         np.testing.assert_array_equal(va, vb)
         d = np.abs(a - b)[va]
         # GL filters exactly (float texels); cv2.remap rounds positions to 1/32 px
-        assert d.mean() <= 0.25 / 255 and np.percentile(d, 99) <= 1.5 / 255, (d.mean() * 255, np.percentile(d, 99) * 255)
+        assert d.mean() <= 0.25 / 255 and np.percentile(d, 99) <= 1.5 / 255, d.mean() * 255
     # batches equal single warps, on both backends
     A, vA = cpu.warp_many(verts)
     B, vB = gl_warp.warp_many(verts)
@@ -104,7 +104,7 @@ def test_sampling_at_positions_equals_warping(shared_dir, candide, layout, gl_wa
         c, vc = gl_warp.sample_at(xy)
         np.testing.assert_array_equal(vb, vc)
         d = np.abs(b - c)[vb]
-        assert d.mean() <= 0.25 / 255 and np.percentile(d, 99) <= 1.5 / 255, (d.mean() * 255, np.percentile(d, 99) * 255)
+        assert d.mean() <= 0.25 / 255 and np.percentile(d, 99) <= 1.5 / 255, d.mean() * 255
 
 
 def _backend(name, layout, request):

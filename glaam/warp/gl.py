@@ -12,15 +12,15 @@ context has compute shaders (GL 4.3); both are tested against the CPU.
 Per frame the image is uploaded once, as floats (R32F for gray, RGBA32F for
 colour: RGB uploads are 5-10x slower on Mesa).  Float texels make the
 bilinear filter exact on Mesa llvmpipe, where an 8-bit texture is filtered
-with 8-bit weights and results (up to 1 gray level off exact bilinear, 0.3
-on average, against 0 for R32F), and llvmpipe samples R32F faster (about
-13 against 17 us for 1280 samples).  Per warp only the projected vertices
-travel (a ``113 x K`` RG32F texture), one instanced, depth-tested draw
-renders K tiles of 40x42 into a float framebuffer, and one read brings them
-back.  The depth test uses the standard shape's own depth, so where
-triangles overlap in the frontal view (eyeballs behind the lids) the front
-one wins, exactly as :class:`~glaam.warp.layout.NormalisedLayout` decides
-for the CPU backend.
+with 8-bit weights into an 8-bit result (up to 1 gray level off exact
+bilinear, 0.3 on average, against 0 for R32F).  llvmpipe samples R32F no
+slower than R8 (13 against 17 us for 1280 gray samples in a bare kernel).
+Per warp only the projected vertices travel (a ``113 x K`` RG32F texture),
+one instanced, depth-tested draw renders K tiles of 40x42 into a float
+framebuffer, and one read brings them back.  The depth test uses the
+standard shape's own depth, so where triangles overlap in the frontal view
+(eyeballs behind the lids) the front one wins, exactly as
+:class:`~glaam.warp.layout.NormalisedLayout` decides for the CPU backend.
 """
 
 from __future__ import annotations
