@@ -160,6 +160,17 @@ def test_bench_warp_still_runs(capsys, candide):
     assert "| cpu | gray |" in capsys.readouterr().out
 
 
+def test_bench_warp_reports_gl_samples_near_the_cpu_reference(candide, gl):
+    from glaam.bench.warp import run_warp_benchmark
+
+    rows = {(r["backend"], r["mode"]): r for r in run_warp_benchmark(candide, repeats=5) if "error" not in r}
+    assert rows[("cpu", "gray")]["vs_cpu_levels_mean"] is None  # the reference itself
+    for mode in ("gray", "rgb"):
+        r = rows[("gl", mode)]
+        # float textures: only cv2.remap's 1/32-px rounding of the positions is left
+        assert 0 < r["vs_cpu_levels_mean"] <= 0.25 and r["vs_cpu_levels_p99"] <= 1.5
+
+
 def test_convergence_helpers():
     np.testing.assert_allclose(displacements("ty", 4), [0.125, 0.25, 0.375, 0.5])
     dp = perturbation("au", 0.5, 12, signs=[1, -1, 1, -1, 1, -1])

@@ -7,6 +7,8 @@ then ``repeats`` warps are timed one by one; medians (and 90th percentiles)
 are reported, warm-up excluded.  Two per-warp figures: ``warp`` from the
 projected vertices, and ``sample_at`` from the sample positions the search
 computes straight from ``p`` (what one search iteration pays for sampling).
+A backend other than the CPU reference also reports how far its samples are
+from the reference's, in gray levels, at eight sub-pixel shifts of that pose.
 """
 
 from __future__ import annotations
@@ -61,7 +63,11 @@ def run_warp_benchmark(model: CandideModel, repeats: int = 2000) -> list[dict]:
     layout = NormalisedLayout(model)
     frame, _ = benchmark_frame()
     verts = typical_vertices(model)
-    positions = PersonGeometry(model, layout).samples.rows(typical_params(model))
+    geometry = PersonGeometry(model, layout)
+    positions = geometry.samples.rows(typical_params(model))
+    # the agreement check: the typical pose moved by sub-pixel steps, so samples fall between texels
+    shifts = np.random.default_rng(0).uniform(-0.5, 0.5, (8, 2, 1)).astype(np.float32)
+    reference = make_backend("cpu", layout)
     rows = []
     for name in BACKENDS:
         try:
@@ -75,27 +81,45 @@ def run_warp_benchmark(model: CandideModel, repeats: int = 2000) -> list[dict]:
             backend.set_frame(img)
             warp = time_calls(lambda: backend.warp(verts), repeats)
             sample = time_calls(lambda: backend.sample_at(positions), repeats) if backend.samples_positions else None
+            levels = None
+            if name != "cpu" and backend.samples_positions:
+                reference.set_frame(img)
+                levels = _levels_apart(backend, reference, [positions + d for d in shifts])
             rows.append({
                 "backend": name, "mode": mode, "frame": f"{SIZE[0]}x{SIZE[1]}",
                 "warp_us_median": float(np.median(warp) * 1e6),
                 "warp_us_p90": float(np.percentile(warp, 90) * 1e6),
                 "sample_at_us_median": None if sample is None else float(np.median(sample) * 1e6),
                 "upload_us_median": float(np.median(upload) * 1e6),
+                "vs_cpu_levels_mean": None if levels is None else float(levels.mean()),
+                "vs_cpu_levels_p99": None if levels is None else float(np.percentile(levels, 99)),
                 "repeats": repeats,
             })
         backend.close()
+    reference.close()
     return rows
+
+
+def _levels_apart(backend, reference, positions) -> np.ndarray:
+    """``|backend - reference|`` in gray levels (1/255) over the valid samples at each ``(2, N)`` of ``positions``."""
+    out = []
+    for xy in positions:
+        (a, valid), (b, _) = backend.sample_at(xy), reference.sample_at(xy)
+        out.append((np.abs(a - b)[valid] * 255).ravel())
+    return np.concatenate(out)
 
 
 def format_rows(rows: list[dict]) -> str:
     lines = ["| backend | mode | warp median (µs) | warp p90 (µs) | sample_at median (µs) "
-             "| frame upload median (µs) |",
-             "|---|---|---:|---:|---:|---:|"]
+             "| frame upload median (µs) | sample_at vs cpu, mean / p99 (gray levels) |",
+             "|---|---|---:|---:|---:|---:|---:|"]
     for r in rows:
         if "error" in r:
-            lines.append(f"| {r['backend']} | unavailable: {r['error']} | | | | |")
+            lines.append(f"| {r['backend']} | unavailable: {r['error']} | | | | | |")
         else:
             sample = "—" if r["sample_at_us_median"] is None else f"{r['sample_at_us_median']:.1f}"
+            apart = ("—" if r["vs_cpu_levels_mean"] is None
+                     else f"{r['vs_cpu_levels_mean']:.3f} / {r['vs_cpu_levels_p99']:.3f}")
             lines.append(f"| {r['backend']} | {r['mode']} | {r['warp_us_median']:.1f} | "
-                         f"{r['warp_us_p90']:.1f} | {sample} | {r['upload_us_median']:.1f} |")
+                         f"{r['warp_us_p90']:.1f} | {sample} | {r['upload_us_median']:.1f} | {apart} |")
     return "\n".join(lines)

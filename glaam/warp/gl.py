@@ -13,8 +13,9 @@ Per frame the image is uploaded once, as floats (R32F for gray, RGBA32F for
 colour: RGB uploads are 5-10x slower on Mesa).  Float texels make the
 bilinear filter exact on Mesa llvmpipe, where an 8-bit texture is filtered
 with 8-bit weights into an 8-bit result (up to 1 gray level off exact
-bilinear, 0.3 on average, against 0 for R32F).  llvmpipe samples R32F no
-slower than R8 (13 against 17 us for 1280 gray samples in a bare kernel).
+bilinear, 0.3 on average, against 0 for R32F), and samples R32F no slower
+(``glaam bench warp``, gray ``sample_at``: 19-35 us, against 37-39 us for R8
+in runs alternating with the 8-bit code).
 Per warp only the projected vertices travel (a ``113 x K`` RG32F texture),
 one instanced, depth-tested draw renders K tiles of 40x42 into a float
 framebuffer, and one read brings them back.  The depth test uses the

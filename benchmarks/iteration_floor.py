@@ -1,0 +1,200 @@
+"""Table 1's time per iteration taken apart: the tracker's calls timed warm, one by one.
+
+Usage: ``.venv/bin/python benchmarks/iteration_floor.py BENCH_DIR [--frame F] [--repeat N]``
+
+``BENCH_DIR`` is what ``glaam bench --out BENCH_DIR`` wrote: its person
+models (``models/person-<mode>.npz``), its synthetic sequence with the truth
+(``sequence/``) and ``table1.json``.  On frame ``F`` of that sequence, at its
+true parameters, every call a tracked frame makes is timed alone, warm (each
+``N`` times, median):
+
+- per iteration: the sample positions from ``p`` (``PersonGeometry.samples.rows``),
+  the backend's ``sample_at`` (sampling and, on gl, the readback), the CPU
+  residual with its error and ``dp``, and a step's bookkeeping (``compose``
+  and the lip contact);
+- per frame: the working window (the face's extent, crop, gray conversion,
+  shrink: ``Tracker.window``) and its upload (``set_frame``).
+
+Their sum per iteration, the per-frame calls spread over Table 1's
+iterations per frame, is what an iteration would cost if the search loop
+added nothing and every call found its data in the cache.  The table sets it
+beside the per-iteration target of issue 5 and Table 1's measured mean: the
+difference is the search loop's own Python and the caches the decoder
+leaves cold (``benchmarks/decode_cache.py``).
+
+A second table times the bare library calls inside those (NumPy, OpenCV,
+moderngl; no glaam Python around them) on the same data: the positions
+product, the sampling (``cv2.remap``, or on gl the whole ``sample_at``, whose
+Python is a few lines), the residual's matrix product, the crop's gray
+conversion (rgb: the channel swap of the shrunk window), the block mean, and
+the frame's conversion to float.  Their sum per iteration is what a search
+loop compiled around the same libraries could reach.  Exit status 2 with
+one line on a folder without those files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("LP_NUM_THREADS", "0")
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+from glaam.activemodel import load_active_model  # noqa: E402
+from glaam.bench.timing import time_calls  # noqa: E402
+from glaam.candide import load_default_model  # noqa: E402
+from glaam.candide.pose import compose  # noqa: E402
+from glaam.errors import GlaamError  # noqa: E402
+from glaam.io.images import to_mode  # noqa: E402
+from glaam.texture import CpuResidual  # noqa: E402
+from glaam.track.tracker import Tracker  # noqa: E402
+from glaam.warp import NormalisedLayout, make_backend  # noqa: E402
+from glaam.warp.window import shrink  # noqa: E402
+
+#: issue 5's per-iteration targets on llvmpipe, ms: (mode, backend) -> target
+TARGETS = {("gray", "gl"): 0.06, ("gray", "cpu"): 0.08, ("rgb", "gl"): 0.08, ("rgb", "cpu"): 0.13}
+
+
+def truth_params(sequence: Path, frame: int) -> np.ndarray:
+    """The true parameters of ``frame`` from ``truth.csv`` (frame pixels)."""
+    with open(sequence / "truth.csv", newline="", encoding="utf-8") as f:
+        for row in csv.DictReader(f):
+            if int(row["frame"]) == frame:
+                return np.array([float(v) for k, v in row.items() if k != "frame"])
+    raise GlaamError(f"{sequence / 'truth.csv'} has no frame {frame}")
+
+
+def read_frame(video: Path, frame: int) -> np.ndarray:
+    cap = cv2.VideoCapture(str(video))
+    cap.set(cv2.CAP_PROP_POS_FRAMES, frame)
+    ok, image = cap.read()
+    cap.release()
+    if not ok:
+        raise GlaamError(f"cannot read frame {frame} of {video}")
+    return image
+
+
+def median_us(fn, repeat: int) -> float:
+    return float(np.median(time_calls(fn, repeat, warmup=50)) * 1e6)
+
+
+def parts(model, active, backend_name: str, frame: np.ndarray, p: np.ndarray, repeat: int) -> dict:
+    """Median µs of each call, for one column."""
+    backend = make_backend(backend_name, NormalisedLayout(model))
+    try:
+        residual = CpuResidual(active.texture, active.update)
+        tracker = Tracker(model, active, backend, detector=lambda f: [], residual=residual)
+        window = tracker.window(frame, p)
+        backend.set_frame(window.image)
+        q = window.to_window(p)
+        geometry = tracker.search.geometry(tracker.shape_levels)
+        xy = geometry.samples.rows(q)
+        sampled = backend.sample_at(xy)
+        dp, _ = residual(*sampled)
+        return {
+            "positions": median_us(lambda: geometry.samples.rows(q), repeat),
+            "sample_at": median_us(lambda: backend.sample_at(xy), repeat),
+            "residual": median_us(lambda: residual(*sampled), repeat),
+            "step": median_us(lambda: geometry.lips.project(compose(q, 0.5 * dp)), repeat),
+            "window": median_us(lambda: tracker.window(frame, p), repeat),
+            "upload": median_us(lambda: backend.set_frame(window.image), repeat),
+        }
+    finally:
+        backend.close()
+
+
+def bare(model, active, backend_name: str, frame: np.ndarray, p: np.ndarray, repeat: int) -> dict:
+    """Median µs of the library calls inside :func:`parts`' calls, for one column."""
+    backend = make_backend(backend_name, NormalisedLayout(model))
+    try:
+        residual = CpuResidual(active.texture, active.update)
+        tracker = Tracker(model, active, backend, detector=lambda f: [], residual=residual)
+        window = tracker.window(frame, p)
+        backend.set_frame(window.image)
+        geometry = tracker.search.geometry(tracker.shape_levels)
+        xy = geometry.samples.rows(window.to_window(p))
+        j = backend.sample_at(xy)[0].reshape(-1)
+        n = round(1.0 / window.factor)
+        h, w = window.image.shape[:2]
+        crop = frame[window.y0 : window.y0 + n * h, window.x0 : window.x0 + n * w]
+        mode = active.mode
+        converted = to_mode(crop, "gray") if mode == "gray" else crop
+        floats = window.image.astype(np.float32)
+        rng = np.random.default_rng(0)
+        coefficients = rng.normal(size=(2, 4 * (1 + model.n_action_units))).astype(np.float32)
+        sample_points = rng.normal(size=(coefficients.shape[1], xy.shape[1])).astype(np.float32)
+        if backend_name == "cpu":
+            def sample():
+                return cv2.remap(floats, xy[0:1], xy[1:2], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        else:
+            def sample():
+                return backend.sample_at(xy)
+        small = window.image
+        return {
+            "positions": median_us(lambda: coefficients @ sample_points, repeat),
+            "sampling": median_us(sample, repeat),
+            "matrix product": median_us(lambda: residual.matrix @ j, repeat),
+            "conversion": median_us((lambda: to_mode(crop, "gray")) if mode == "gray"
+                                    else (lambda: to_mode(small, "rgb")), repeat),
+            "block mean": median_us(lambda: shrink(converted, n), repeat),
+            "to float": median_us(lambda: np.multiply(small, np.float32(1 / 255), dtype=np.float32), repeat),
+        }
+    finally:
+        backend.close()
+
+
+def table(title: str, rows: list[tuple[str, dict, float]], per_iteration_keys, report_columns) -> None:
+    names = list(rows[0][1])
+    print(title)
+    print("| column | " + " | ".join(names) + " | per iteration (ms) | Table 1 mean (ms) | target (ms) |")
+    print("|---|" + "---:|" * (len(names) + 3))
+    for (label, us, iterations), col in zip(rows, report_columns):
+        per_frame = sum(v for k, v in us.items() if k not in per_iteration_keys)
+        per_iteration = (sum(us[k] for k in per_iteration_keys) + per_frame / iterations) / 1e3
+        cells = " | ".join(f"{us[k]:.1f}" for k in names)
+        print(f"| {label} | {cells} | {per_iteration:.3f} | {col['mean']['ms_iteration']:.3f} | "
+              f"{TARGETS[(col['mode'], col['backend'])]:.2f} |")
+    print()
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("bench_dir", type=Path, help="a `glaam bench --out` folder")
+    ap.add_argument("--frame", type=int, default=100, help="frame of the sequence (default 100)")
+    ap.add_argument("--repeat", type=int, default=2000, help="calls timed per part (default 2000)")
+    args = ap.parse_args(argv)
+    try:
+        report = json.loads((args.bench_dir / "table1.json").read_text(encoding="utf-8"))
+        sequence = args.bench_dir / "sequence"
+        p = truth_params(sequence, args.frame)
+        frame = read_frame(sequence / "video.avi", args.frame)
+        model = load_default_model()
+        actives = {m: load_active_model(args.bench_dir / "models" / f"person-{m}.npz") for m in ("rgb", "gray")}
+    except (OSError, ValueError, KeyError, GlaamError) as exc:
+        print(f"iteration_floor.py: {exc}", file=sys.stderr)
+        return 2
+
+    print(f"{args.bench_dir}: frame {args.frame}, median µs per call over {args.repeat} calls, warm; "
+          "per iteration = the per-iteration calls + the per-frame ones / Table 1's iterations per frame")
+    print()
+    columns = report["columns"]
+    calls, library = [], []
+    for col in columns:
+        active, iterations = actives[col["mode"]], col["mean"]["iterations"]
+        calls.append((col["label"], parts(model, active, col["backend"], frame, p, args.repeat), iterations))
+        library.append((col["label"], bare(model, active, col["backend"], frame, p, args.repeat), iterations))
+    table("The tracker's calls (per iteration: positions, sample_at, residual, step; per frame: window, upload)",
+          calls, ("positions", "sample_at", "residual", "step"), columns)
+    table("The library calls inside them (per iteration: positions, sampling, matrix product; per frame: the rest)",
+          library, ("positions", "sampling", "matrix product"), columns)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
