@@ -84,8 +84,8 @@ def median_us(fn, repeat: int) -> float:
     return float(np.median(time_calls(fn, repeat, warmup=50)) * 1e6)
 
 
-def parts(model, active, backend_name: str, frame: np.ndarray, p: np.ndarray, repeat: int) -> dict:
-    """Median µs of each call, for one column."""
+def time_column(model, active, backend_name: str, frame: np.ndarray, p: np.ndarray, repeat: int):
+    """``(calls, library)``: median µs of each of the tracker's calls, and of the library calls inside them."""
     backend = make_backend(backend_name, NormalisedLayout(model))
     try:
         residual = CpuResidual(active.texture, active.update)
@@ -97,7 +97,7 @@ def parts(model, active, backend_name: str, frame: np.ndarray, p: np.ndarray, re
         xy = geometry.samples.rows(q)
         sampled = backend.sample_at(xy)
         dp, _ = residual(*sampled)
-        return {
+        calls = {
             "positions": median_us(lambda: geometry.samples.rows(q), repeat),
             "sample_at": median_us(lambda: backend.sample_at(xy), repeat),
             "residual": median_us(lambda: residual(*sampled), repeat),
@@ -105,46 +105,36 @@ def parts(model, active, backend_name: str, frame: np.ndarray, p: np.ndarray, re
             "window": median_us(lambda: tracker.window(frame, p), repeat),
             "upload": median_us(lambda: backend.set_frame(window.image), repeat),
         }
-    finally:
-        backend.close()
 
-
-def bare(model, active, backend_name: str, frame: np.ndarray, p: np.ndarray, repeat: int) -> dict:
-    """Median µs of the library calls inside :func:`parts`' calls, for one column."""
-    backend = make_backend(backend_name, NormalisedLayout(model))
-    try:
-        residual = CpuResidual(active.texture, active.update)
-        tracker = Tracker(model, active, backend, detector=lambda f: [], residual=residual)
-        window = tracker.window(frame, p)
-        backend.set_frame(window.image)
-        geometry = tracker.search.geometry(tracker.shape_levels)
-        xy = geometry.samples.rows(window.to_window(p))
-        j = backend.sample_at(xy)[0].reshape(-1)
+        # the same data through the bare calls: the crop the window shrank (whole blocks), its
+        # conversion, the block mean, the float frame; a product of the Projector's shapes
         n = round(1.0 / window.factor)
-        h, w = window.image.shape[:2]
+        small = window.image
+        h, w = small.shape[:2]
         crop = frame[window.y0 : window.y0 + n * h, window.x0 : window.x0 + n * w]
-        mode = active.mode
-        converted = to_mode(crop, "gray") if mode == "gray" else crop
-        floats = window.image.astype(np.float32)
+        gray = active.mode == "gray"
+        shrunk_input = to_mode(crop, "gray") if gray else crop  # rgb: the swap follows the shrink
+        floats = small.astype(np.float32)
         rng = np.random.default_rng(0)
         coefficients = rng.normal(size=(2, 4 * (1 + model.n_action_units))).astype(np.float32)
-        sample_points = rng.normal(size=(coefficients.shape[1], xy.shape[1])).astype(np.float32)
+        points = rng.normal(size=(coefficients.shape[1], xy.shape[1])).astype(np.float32)
+        j = sampled[0].reshape(-1)
         if backend_name == "cpu":
             def sample():
                 return cv2.remap(floats, xy[0:1], xy[1:2], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         else:
-            def sample():
+            def sample():  # moderngl's write, dispatch and read, and two small NumPy steps
                 return backend.sample_at(xy)
-        small = window.image
-        return {
-            "positions": median_us(lambda: coefficients @ sample_points, repeat),
+        library = {
+            "positions": median_us(lambda: coefficients @ points, repeat),
             "sampling": median_us(sample, repeat),
             "matrix product": median_us(lambda: residual.matrix @ j, repeat),
-            "conversion": median_us((lambda: to_mode(crop, "gray")) if mode == "gray"
-                                    else (lambda: to_mode(small, "rgb")), repeat),
-            "block mean": median_us(lambda: shrink(converted, n), repeat),
+            "conversion": median_us((lambda: to_mode(crop, "gray")) if gray else (lambda: to_mode(small, "rgb")),
+                                    repeat),
+            "block mean": median_us(lambda: shrink(shrunk_input, n), repeat),
             "to float": median_us(lambda: np.multiply(small, np.float32(1 / 255), dtype=np.float32), repeat),
         }
+        return calls, library
     finally:
         backend.close()
 
@@ -187,8 +177,9 @@ def main(argv=None) -> int:
     calls, library = [], []
     for col in columns:
         active, iterations = actives[col["mode"]], col["mean"]["iterations"]
-        calls.append((col["label"], parts(model, active, col["backend"], frame, p, args.repeat), iterations))
-        library.append((col["label"], bare(model, active, col["backend"], frame, p, args.repeat), iterations))
+        mine, theirs = time_column(model, active, col["backend"], frame, p, args.repeat)
+        calls.append((col["label"], mine, iterations))
+        library.append((col["label"], theirs, iterations))
     table("The tracker's calls (per iteration: positions, sample_at, residual, step; per frame: window, upload)",
           calls, ("positions", "sample_at", "residual", "step"), columns)
     table("The library calls inside them (per iteration: positions, sampling, matrix product; per frame: the rest)",
