@@ -22,10 +22,10 @@ beside the per-iteration target of issue 5 and Table 1's measured mean: the
 difference is the search loop's own Python and the caches the decoder
 leaves cold (``benchmarks/decode_cache.py``).
 
-A second table times the bare library calls inside those (NumPy, OpenCV,
-moderngl; no glaam Python around them) on the same data: the positions
-product, the sampling (``cv2.remap``, or on gl the whole ``sample_at``, whose
-Python is a few lines), the residual's matrix product, the crop's gray
+A second table times the library calls inside those (NumPy, OpenCV,
+moderngl, through glaam's few-line wrappers where it has them: ``to_mode``,
+``shrink``, the gl ``sample_at``) on the same data: the positions
+product, the sampling (``cv2.remap`` on cpu), the residual's matrix product, the crop's gray
 conversion (rgb: the channel swap of the shrunk window), the block mean, and
 the frame's conversion to float.  Their sum per iteration is what a search
 loop compiled around the same libraries could reach.  Exit status 2 with
@@ -35,10 +35,10 @@ one line on a folder without those files.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import sys
+from itertools import islice
 from pathlib import Path
 
 os.environ.setdefault("LP_NUM_THREADS", "0")
@@ -52,6 +52,7 @@ from glaam.candide import load_default_model  # noqa: E402
 from glaam.candide.pose import compose  # noqa: E402
 from glaam.errors import GlaamError  # noqa: E402
 from glaam.io.images import to_mode  # noqa: E402
+from glaam.synth.sequence import load_sequence  # noqa: E402
 from glaam.texture import CpuResidual  # noqa: E402
 from glaam.track.tracker import Tracker  # noqa: E402
 from glaam.warp import NormalisedLayout, make_backend  # noqa: E402
@@ -59,25 +60,6 @@ from glaam.warp.window import shrink  # noqa: E402
 
 #: issue 5's per-iteration targets on llvmpipe, ms: (mode, backend) -> target
 TARGETS = {("gray", "gl"): 0.06, ("gray", "cpu"): 0.08, ("rgb", "gl"): 0.08, ("rgb", "cpu"): 0.13}
-
-
-def truth_params(sequence: Path, frame: int) -> np.ndarray:
-    """The true parameters of ``frame`` from ``truth.csv`` (frame pixels)."""
-    with open(sequence / "truth.csv", newline="", encoding="utf-8") as f:
-        for row in csv.DictReader(f):
-            if int(row["frame"]) == frame:
-                return np.array([float(v) for k, v in row.items() if k != "frame"])
-    raise GlaamError(f"{sequence / 'truth.csv'} has no frame {frame}")
-
-
-def read_frame(video: Path, frame: int) -> np.ndarray:
-    cap = cv2.VideoCapture(str(video))
-    cap.set(cv2.CAP_PROP_POS_FRAMES, frame)
-    ok, image = cap.read()
-    cap.release()
-    if not ok:
-        raise GlaamError(f"cannot read frame {frame} of {video}")
-    return image
 
 
 def median_us(fn, repeat: int) -> float:
@@ -161,12 +143,14 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     try:
         report = json.loads((args.bench_dir / "table1.json").read_text(encoding="utf-8"))
-        sequence = args.bench_dir / "sequence"
-        p = truth_params(sequence, args.frame)
-        frame = read_frame(sequence / "video.avi", args.frame)
+        sequence = load_sequence(args.bench_dir / "sequence")
+        if not 0 <= args.frame < len(sequence.params):
+            raise GlaamError(f"--frame must be in 0..{len(sequence.params) - 1}")
+        p = sequence.params[args.frame]
+        frame = next(islice(sequence.read_frames(rgb=False), args.frame, None))  # BGR, as the tracker's
         model = load_default_model()
         actives = {m: load_active_model(args.bench_dir / "models" / f"person-{m}.npz") for m in ("rgb", "gray")}
-    except (OSError, ValueError, KeyError, GlaamError) as exc:
+    except (OSError, ValueError, KeyError, StopIteration, GlaamError) as exc:
         print(f"iteration_floor.py: {exc}", file=sys.stderr)
         return 2
 
