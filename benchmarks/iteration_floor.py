@@ -56,6 +56,7 @@ from glaam.synth.sequence import load_sequence  # noqa: E402
 from glaam.texture import CpuResidual  # noqa: E402
 from glaam.track.tracker import Tracker  # noqa: E402
 from glaam.warp import NormalisedLayout, make_backend  # noqa: E402
+from glaam.warp.base import unit_floats  # noqa: E402
 from glaam.warp.window import shrink  # noqa: E402
 
 #: issue 5's per-iteration targets on llvmpipe, ms: (mode, backend) -> target
@@ -114,7 +115,7 @@ def time_column(model, active, backend_name: str, frame: np.ndarray, p: np.ndarr
             "conversion": median_us((lambda: to_mode(crop, "gray")) if gray else (lambda: to_mode(small, "rgb")),
                                     repeat),
             "block mean": median_us(lambda: shrink(shrunk_input, n), repeat),
-            "to float": median_us(lambda: np.multiply(small, np.float32(1 / 255), dtype=np.float32), repeat),
+            "to float": median_us(lambda: unit_floats(small), repeat),
         }
         return calls, library
     finally:

@@ -63,8 +63,7 @@ def run_warp_benchmark(model: CandideModel, repeats: int = 2000) -> list[dict]:
     layout = NormalisedLayout(model)
     frame, _ = benchmark_frame()
     verts = typical_vertices(model)
-    geometry = PersonGeometry(model, layout)
-    positions = geometry.samples.rows(typical_params(model))
+    positions = PersonGeometry(model, layout).samples.rows(typical_params(model))
     # the agreement check: the typical pose moved by sub-pixel steps, so samples fall between texels
     shifts = np.random.default_rng(0).uniform(-0.5, 0.5, (8, 2, 1)).astype(np.float32)
     reference = make_backend("cpu", layout)

@@ -28,6 +28,14 @@ import numpy as np
 from glaam.warp.layout import NormalisedLayout
 
 
+def unit_floats(image: np.ndarray) -> np.ndarray:
+    """``image / 255`` as ``float32`` in [0, 1], in one pass: what both backends sample.
+
+    Convention: ``image`` ``uint8`` of any shape; the result has its shape.
+    """
+    return np.multiply(image, np.float32(1.0 / 255.0), dtype=np.float32)
+
+
 class WarpBackend(ABC):
     """Renders the normalised texture j(p) of the current frame."""
 

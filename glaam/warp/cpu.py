@@ -19,7 +19,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from glaam.warp.base import WarpBackend, valid_samples
+from glaam.warp.base import WarpBackend, unit_floats, valid_samples
 from glaam.warp.layout import NormalisedLayout
 
 
@@ -39,7 +39,7 @@ class CpuWarp(WarpBackend):
     def set_frame(self, frame: np.ndarray) -> None:
         frame = self._check_frame(frame)
         # float source: cv2.remap's interpolated values are then not rounded to 8 bits
-        self._frame = np.multiply(frame, np.float32(1.0 / 255.0), dtype=np.float32)  # one pass
+        self._frame = unit_floats(frame)
         self._limits = (frame.shape[1] - 0.5, frame.shape[0] - 0.5)
 
     def sample_positions(self, frame_vertices: np.ndarray) -> np.ndarray:

@@ -34,7 +34,7 @@ import numpy as np
 
 from glaam.gl.context import get_context
 from glaam.gl.shaders import load_program, shader_source
-from glaam.warp.base import WarpBackend
+from glaam.warp.base import WarpBackend, unit_floats
 from glaam.warp.layout import NormalisedLayout
 
 #: Tiles per atlas row: 16 x 40 = 640 px wide, any K fits in ceil(K/16) rows.
@@ -130,7 +130,7 @@ class GlWarp(WarpBackend):
             tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
             tex.repeat_x = tex.repeat_y = False  # clamp to edge, as the CPU border mode
             self._frame_tex = tex
-        tex.write(np.multiply(data, np.float32(1.0 / 255.0), dtype=np.float32))  # [0, 1], as the CPU frame
+        tex.write(unit_floats(data))  # as the CPU backend's frame
         for prog in (*self._programs.values(), *getattr(self, "_kernels", {}).values(),
                      *getattr(self, "_samplers", {}).values()):
             prog["frame_size"].value = (w, h)
