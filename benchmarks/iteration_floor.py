@@ -28,8 +28,11 @@ moderngl, through glaam's few-line wrappers where it has them: ``to_mode``,
 product, the sampling (``cv2.remap`` on cpu), the residual's matrix product, the crop's gray
 conversion (rgb: the channel swap of the shrunk window), the block mean, and
 the frame's conversion to float.  Their sum per iteration is what a search
-loop compiled around the same libraries could reach.  Exit status 2 with
-one line on a folder without those files.
+loop compiled around the same libraries could reach.  For the gl columns a
+third table times ``sample_at`` against the same call with the sampling
+left out of its kernel (``DISPATCH_ONLY`` in ``shaders/sample.comp``): what
+is left is llvmpipe's dispatch and the round trip.  Exit status 2 with one
+line on a folder without those files.
 """
 
 from __future__ import annotations
@@ -117,9 +120,30 @@ def time_column(model, active, backend_name: str, frame: np.ndarray, p: np.ndarr
             "block mean": median_us(lambda: shrink(shrunk_input, n), repeat),
             "to float": median_us(lambda: unit_floats(small), repeat),
         }
-        return calls, library
+        return calls, library, (dispatch_only_us(model, backend, window.image, xy, repeat)
+                                if backend_name == "gl" else None)
     finally:
         backend.close()
+
+
+def dispatch_only_us(model, backend, image, xy, repeat: int, blocks: int = 20) -> tuple[float, float]:
+    """Median µs of the gl ``sample_at``, and of the same with ``sample.comp``'s sampling left out.
+
+    The two differ by a few µs and the host's speed drifts by more within
+    seconds, so they are timed in alternating blocks of ``repeat / blocks`` calls.
+    """
+    from glaam.warp.gl import GlWarp
+
+    bare = GlWarp(NormalisedLayout(model), ctx=backend.ctx, sampler_defines="#define DISPATCH_ONLY")
+    try:
+        bare.set_frame(image)
+        times = {"full": [], "bare": []}
+        for _ in range(blocks):
+            for name, warp in (("full", backend), ("bare", bare)):
+                times[name].extend(time_calls(lambda: warp.sample_at(xy), max(1, repeat // blocks), warmup=10))
+        return float(np.median(times["full"]) * 1e6), float(np.median(times["bare"]) * 1e6)
+    finally:
+        bare.close()
 
 
 def table(title: str, rows: list[tuple[str, dict, float]], per_iteration_keys, report_columns) -> None:
@@ -159,16 +183,26 @@ def main(argv=None) -> int:
           "per iteration = the per-iteration calls + the per-frame ones / Table 1's iterations per frame")
     print()
     columns = report["columns"]
-    calls, library = [], []
+    calls, library, bare = [], [], []
     for col in columns:
         active, iterations = actives[col["mode"]], col["mean"]["iterations"]
-        mine, theirs = time_column(model, active, col["backend"], frame, p, args.repeat)
+        mine, theirs, dispatch = time_column(model, active, col["backend"], frame, p, args.repeat)
         calls.append((col["label"], mine, iterations))
         library.append((col["label"], theirs, iterations))
+        if dispatch is not None:
+            bare.append((col["label"], *dispatch))
     table("The tracker's calls (per iteration: positions, sample_at, residual, step; per frame: window, upload)",
           calls, ("positions", "sample_at", "residual", "step"), columns)
     table("The library calls inside them (per iteration: positions, sampling, matrix product; per frame: the rest)",
           library, ("positions", "sampling", "matrix product"), columns)
+    if bare:
+        print("The gl sampling without its samples (sample.comp with DISPATCH_ONLY: the positions' write, "
+              "the same dispatch, the read), both timed in alternating blocks")
+        print("| column | sample_at (µs) | without the samples (µs) |")
+        print("|---|---:|---:|")
+        for label, sampling, dispatch in bare:
+            print(f"| {label} | {sampling:.1f} | {dispatch:.1f} |")
+        print()
     return 0
 
 

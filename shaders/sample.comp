@@ -1,37 +1,50 @@
 #version 430
 // j(p) at sample positions the CPU already computed from p (one small
-// product, glaam.candide.projector): each invocation reads its position and
-// samples the frame.  The positions arrive in a uniform block, not a storage
-// buffer: on Mesa llvmpipe a uniform read is a plain load where a storage
-// read is a bounds-checked gather, which made the vertex-gathering kernel
-// (warp.comp) three times slower per iteration.  N_VEC4 (ceil(N / 4)) and
-// CHANNELS (1 or 3) are defined by the loader.
+// product, glaam.candide.projector): each invocation reads four positions
+// and samples the frame there.  The positions arrive in a uniform block, not
+// a storage buffer: on Mesa llvmpipe a uniform read is a plain load where a
+// storage read is a bounds-checked gather, which made the vertex-gathering
+// kernel (warp.comp) three times slower per iteration.  Four samples an
+// invocation: on llvmpipe the dispatch and round trip cost more than the
+// gray sampling itself (benchmarks/iteration_floor.py, its DISPATCH_ONLY
+// table), and a quarter of the invocations made gray sample_at 14% faster
+// and RGB 7% (both kernels timed alternately in one process; the same
+// samples, bit for bit).  N_VEC4 (ceil(N / 4)), GROUP
+// (local_size_x) and CHANNELS (1 or 3) are defined by the loader;
+// DISPATCH_ONLY (benchmarks/iteration_floor.py) leaves the sampling out, to
+// time what the rest of the kernel and its round trip cost.
 
-layout(local_size_x = 128) in;
+layout(local_size_x = GROUP) in;
 
 layout(std140, binding = 0) uniform Positions {
     vec4 xs[N_VEC4];  // frame x of sample 4 i + c in xs[i][c]
     vec4 ys[N_VEC4];  // ... and y
 };
 #if CHANNELS == 1
-layout(std430, binding = 3) writeonly buffer Samples { vec2 samples[]; };  // N: (gray, valid)
+layout(std430, binding = 3) writeonly buffer Samples { vec2 samples[]; };  // 4 N_VEC4: (gray, valid)
 #else
-layout(std430, binding = 3) writeonly buffer Samples { vec4 samples[]; };  // N: (r, g, b, valid)
+layout(std430, binding = 3) writeonly buffer Samples { vec4 samples[]; };  // 4 N_VEC4: (r, g, b, valid)
 #endif
 
 uniform sampler2D frame;
 uniform vec2 frame_size;   // (W, H) pixels
-uniform int n_pixels;
 
 void main() {
-    int i = int(gl_GlobalInvocationID.x);
-    if (i >= n_pixels) return;
-    vec2 s = vec2(xs[i >> 2][i & 3], ys[i >> 2][i & 3]);
-    bool on_image = all(greaterThanEqual(s, vec2(-0.5))) && all(lessThanEqual(s, frame_size - 0.5));
-    vec4 texel = textureLod(frame, (s + 0.5) / frame_size, 0.0);
-#if CHANNELS == 1
-    samples[i] = vec2(texel.r, on_image ? 1.0 : 0.0);
+    int q = int(gl_GlobalInvocationID.x);
+    if (q >= N_VEC4) return;
+    vec4 x = xs[q], y = ys[q];
+    vec4 on_image = vec4(greaterThanEqual(x, vec4(-0.5))) * vec4(greaterThanEqual(y, vec4(-0.5)))
+                  * vec4(lessThanEqual(x, vec4(frame_size.x - 0.5))) * vec4(lessThanEqual(y, vec4(frame_size.y - 0.5)));
+    for (int c = 0; c < 4; ++c) {
+#ifdef DISPATCH_ONLY
+        vec4 texel = vec4(float(textureSize(frame, 0).x == 0));  // 0; the size query keeps the sampler
 #else
-    samples[i] = vec4(texel.rgb, on_image ? 1.0 : 0.0);
+        vec4 texel = textureLod(frame, (vec2(x[c], y[c]) + 0.5) / frame_size, 0.0);
 #endif
+#if CHANNELS == 1
+        samples[4 * q + c] = vec2(texel.r, on_image[c]);
+#else
+        samples[4 * q + c] = vec4(texel.rgb, on_image[c]);
+#endif
+    }
 }

@@ -202,6 +202,29 @@ def test_off_frame_samples_are_invalid(layout, backend, request):
     w.close()
 
 
+def test_dispatch_only_sampler_samples_nothing_and_keeps_validity(layout, gl):
+    """The kernel ``benchmarks/iteration_floor.py`` times against ``sample_at``: same work but the samples."""
+    from glaam.warp.gl import GlWarp
+
+    full, bare = GlWarp(layout, gl), GlWarp(layout, gl, sampler_defines="#define DISPATCH_ONLY")
+    try:
+        if not full.samples_positions:
+            pytest.skip("this context has no compute shaders")
+        frame = np.full((60, 80), 200, np.uint8)
+        xy = np.ascontiguousarray(layout.source_coords(layout.vertices + [60.0, 0.0]).T, np.float32)
+        for w in (full, bare):
+            w.set_frame(frame)
+        (a, va), (b, vb) = full.sample_at(xy), bare.sample_at(xy)
+        np.testing.assert_array_equal(va, xy[0] <= 79.5)
+        np.testing.assert_array_equal(vb, va)
+        assert 0 < va.sum() < layout.n_pixels
+        np.testing.assert_allclose(a, 200 / 255, atol=1e-6)
+        assert not b.any()
+    finally:
+        full.close()
+        bare.close()
+
+
 def test_bad_inputs(layout):
     with pytest.raises(GlaamError):
         make_backend("vulkan", layout)

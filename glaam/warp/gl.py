@@ -41,7 +41,7 @@ from glaam.warp.layout import NormalisedLayout
 TILES_PER_ROW = 16
 METHODS = ("compute", "raster")
 _COMPUTE_GROUP = 256  # local_size_x in warp.comp (256 measured ~10% faster than 64 on llvmpipe)
-_SAMPLE_GROUP = 128  # local_size_x in sample.comp
+_SAMPLE_GROUP = 128  # local_size_x in sample.comp (each invocation samples four positions)
 
 
 class GlWarp(WarpBackend):
@@ -50,7 +50,8 @@ class GlWarp(WarpBackend):
     name = "gl"
 
     def __init__(self, layout: NormalisedLayout, ctx: moderngl.Context | None = None,
-                 method: str | None = None):
+                 method: str | None = None, sampler_defines: str = ""):
+        """``sampler_defines``: extra ``#define`` lines for ``sample.comp`` (benchmarks only)."""
         super().__init__(layout)
         self.ctx = ctx or get_context()
         if method is None:
@@ -80,9 +81,9 @@ class GlWarp(WarpBackend):
         self._bound_raster: tuple[int, int] | None = None  # ... and the raster program's
         self._mask_flat = np.flatnonzero(layout.mask)  # take() is 10x faster than 2-D fancy indexing
         if method == "compute":
-            self._init_compute()
+            self._init_compute(sampler_defines)
 
-    def _init_compute(self) -> None:
+    def _init_compute(self, sampler_defines: str) -> None:
         source = shader_source("warp.comp")
         self._kernels = {}
         for channels in (1, 3):
@@ -108,13 +109,15 @@ class GlWarp(WarpBackend):
         self._samplers = {}
         for channels in ((1, 3) if self._uniform_positions else ()):
             head, _, body = shader_source("sample.comp").partition("\n")
-            kernel = self.ctx.compute_shader(f"{head}\n#define N_VEC4 {n4}\n#define CHANNELS {channels}\n{body}")
-            kernel["n_pixels"].value = n
+            kernel = self.ctx.compute_shader(
+                f"{head}\n#define N_VEC4 {n4}\n#define GROUP {_SAMPLE_GROUP}\n#define CHANNELS {channels}\n"
+                f"{sampler_defines}\n{body}")
             kernel["frame"].value = 0
             self._samplers[channels] = kernel
-        self._sampled = {c: (self.ctx.buffer(reserve=n * (2 if c == 1 else 4) * 4),
+        # the kernel writes all 4 n4 samples (the padding too); only the first n are read
+        self._sampled = {c: (self.ctx.buffer(reserve=4 * n4 * (2 if c == 1 else 4) * 4),
                              np.empty((n, 2 if c == 1 else 4), np.float32)) for c in (1, 3)}
-        self._sample_groups = -(-n // _SAMPLE_GROUP)
+        self._sample_groups = -(-n4 // _SAMPLE_GROUP)
 
     # -- per frame -----------------------------------------------------------------
     def set_frame(self, frame: np.ndarray) -> None:
@@ -306,7 +309,7 @@ class GlWarp(WarpBackend):
         out.bind_to_storage_buffer(3)
         self._frame_tex.use(0)
         self._samplers[channels].run(self._sample_groups)
-        out.read_into(plan)
+        out.read_into(plan, size=plan.nbytes)
         tex = plan[:, 0].copy() if channels == 1 else plan[:, :3].copy()
         return tex, plan[:, -1] > 0.5
 
