@@ -1,7 +1,8 @@
 """The tracker on the real clips, against the MediaPipe reference keypoints.
 
     python benchmarks/real_clips.py --model MODEL.npz [--clip NAME]... [--max-frames N]
-                                    [--bootstrap [--rounds N] [--keep N] [--no-placement] [--no-yaw-bins]]
+                                    [--bootstrap [--rounds N] [--keep N] [--no-placement] [--no-yaw-bins]
+                                                 [--no-restarts | --restarts SPEC]]
                                     [--backend cpu] [--detector auto|haar|glaam]
                                     [--perturb SEED] [--no-lip-contact]
 
@@ -22,6 +23,9 @@ result; the table then shows generic and person-specific rows side by side.
 ``--no-yaw-bins`` ranks each frame's error against all frames' when the
 bootstrap picks its training frames, not against its yaw bin's
 (:data:`glaam.training.bootstrap.YAW_BIN`), for comparison.
+``--no-restarts`` bootstraps without the tracker's mouth restarts
+(:data:`glaam.training.bootstrap.MOUTH_RESTARTS`), ``--restarts SPEC``
+with others, for comparison.
 
 ``--perturb SEED`` multiplies every entry of the generic model's update
 matrix by ``1 + 1e-5 n`` (``n`` standard normal, seeded): a change the size
@@ -50,6 +54,15 @@ def make_detector(model, which: str):
     from glaam.track.tracker import default_detector, haar_detector
 
     return haar_detector(model) if which == "haar" else default_detector(model)
+
+
+def parse_restarts(text: str):
+    """``'a:0.3;b:-0.2,c:1'`` -> ``((("a", 0.3),), (("b", -0.2), ("c", 1.0)))`` (TrackerSettings.restarts)."""
+    try:
+        return tuple(tuple((unit.strip(), float(change)) for unit, change in (pair.split(":") for pair in r.split(",")))
+                     for r in text.split(";") if r.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected 'unit:change[,unit:change][;...]', got {text!r}") from None
 
 
 def perturbed(active, seed: int, size: float = 1e-5):
@@ -127,6 +140,11 @@ def main(argv=None) -> int:
     ap.add_argument("--perturb", type=int, default=None, metavar="SEED",
                     help="scale the generic update matrix's entries by 1 + 1e-5 N(0, 1) (seeded)")
     ap.add_argument("--no-lip-contact", action="store_true", help="let the inner lips cross")
+    ap.add_argument("--no-restarts", action="store_true",
+                    help="bootstrap without the tracker's mouth restarts (glaam.training.bootstrap.MOUTH_RESTARTS)")
+    ap.add_argument("--restarts", type=parse_restarts, default=None, metavar="SPEC",
+                    help="the bootstrap's restarts instead of MOUTH_RESTARTS: 'unit:change[,unit:change][;...]', "
+                         "e.g. 'upper_lip_raiser:0.3;jaw_drop:-0.2'")
     args = ap.parse_args(argv)
 
     from glaam.activemodel import load_active_model
@@ -158,6 +176,8 @@ def main(argv=None) -> int:
                                                   rounds=args.rounds, keep=args.keep,
                                                   max_frames=args.max_frames, settings=settings,
                                                   yaw_bin=None if args.no_yaw_bins else YAW_BIN,
+                                                  **({"restarts": ()} if args.no_restarts else
+                                                     {"restarts": args.restarts} if args.restarts else {}),
                                                   **({"placements": ()} if args.no_placement else {}),
                                                   **({"placement_margin": args.placement_margin}
                                                      if args.placement_margin is not None else {}))

@@ -193,6 +193,30 @@ def test_prediction_and_the_retry_from_the_last_fit(candide, trained, sequences)
     np.testing.assert_array_equal(result.params, now)
 
 
+def test_restarts_search_again_from_moved_action_units(candide, trained, sequences):
+    """With restarts a fit is searched again from its result with the units moved; the lowest error wins."""
+    from glaam.synth.sequence import load_sequence
+    from glaam.track.tracker import TrackerSettings
+
+    active, _ = trained
+    warp = CpuWarp(NormalisedLayout(candide))
+    seq = load_sequence(sequences[0])
+    frame = next(f for i, f in enumerate(seq.read_frames(rgb=False)) if i == 40)
+    truth = seq.params[40]
+    jaw = 6 + candide.action_unit_keys.index("jaw_drop")
+    start = truth.copy()
+    start[jaw] += 1.0  # the mouth far open: beyond what one search from here undoes
+    plain = Tracker(candide, active, warp, detector=lambda f: [])
+    settings = TrackerSettings(restarts=((("jaw_drop", -1.0),), (("no_such_unit", 1.0),)))
+    restarting = Tracker(candide, active, warp, detector=lambda f: [], settings=settings)
+    assert len(restarting._restarts) == 1  # units the model lacks are left out
+    stats = [{"iterations": 0, "ms_window": 0.0, "ms_warp": 0.0, "ms_delta_p": 0.0} for _ in range(2)]
+    (p1, r1), (p2, r2) = plain._fit(frame, start, stats[0]), restarting._fit(frame, start, stats[1])
+    assert stats[1]["iterations"] > stats[0]["iterations"]
+    assert r2.error < 0.9 * r1.error
+    assert abs(p2[jaw] - truth[jaw]) < 0.5 * abs(p1[jaw] - truth[jaw])
+
+
 def test_residual_choice_is_measured(candide, trained, gl):
     from glaam.track.residual_choice import choose_residual
     from glaam.warp.gl import GlWarp

@@ -100,6 +100,33 @@ class TrackerSettings:
     #: after losing the face, the last good fit is tried as a start (beside the
     #: detector's) for this many frames: the face rarely moves far meanwhile
     recall_frames: int = 25
+    #: after each search, search again from its result with these action units
+    #: moved (one restart per entry, each a tuple of ``(action unit, change)``;
+    #: units the model lacks are ignored) and keep the lowest error.  The
+    #: fixed update matrix is a local predictor, and a mouth whose lips part
+    #: over the teeth can hold it in a worse minimum.  Off by default: each
+    #: restart is another search.  The bootstrap uses them
+    #: (:data:`glaam.training.bootstrap.MOUTH_RESTARTS`)
+    restarts: tuple[tuple[tuple[str, float], ...], ...] = ()
+
+
+def restart_offsets(model: CandideModel, restarts) -> list[np.ndarray]:
+    """:attr:`TrackerSettings.restarts` as parameter offsets ``(6 + k,)``, skipping units ``model`` lacks.
+
+    >>> from glaam.candide.locate import load_default_model
+    >>> restart_offsets(load_default_model(), [[("jaw_drop", -0.2)], [("eyes_closed", 1.0)]])[0][6:].tolist()
+    [-0.2, 0.0, 0.0, 0.0, 0.0, 0.0]
+    """
+    keys = list(model.action_unit_keys)
+    out = []
+    for restart in restarts:
+        offset = np.zeros(6 + len(keys))
+        for name, change in restart:
+            if name in keys:
+                offset[6 + keys.index(name)] += change
+        if offset.any():
+            out.append(offset)
+    return out
 
 
 def default_detector(model: CandideModel) -> Detector:
@@ -162,6 +189,7 @@ class Tracker:
         p90 = float(active.training.get("error_p90", 0.0))
         self.max_error = max(self.settings.max_error_factor * p90, self.settings.min_max_error)
         self._face_width = float(np.ptp(model.standard_shape[:, 0]))  # model units (~1.22)
+        self._restarts = restart_offsets(model, self.settings.restarts)
         self.reset()
 
     def reset(self) -> None:
@@ -262,6 +290,15 @@ class Tracker:
         return working_window(frame_bgr, p0, mode=self.active.mode, bounds=bounds)
 
     def _fit(self, frame_bgr: np.ndarray, p0: np.ndarray, stats: dict):
+        """Search from ``p0``, then from each restart of the best so far; returns (p in frame pixels, result)."""
+        best = self._search_from(frame_bgr, p0, stats)
+        for offset in self._restarts:
+            cand = self._search_from(frame_bgr, best[0] + offset, stats)
+            if cand[1].error < best[1].error:
+                best = cand
+        return best
+
+    def _search_from(self, frame_bgr: np.ndarray, p0: np.ndarray, stats: dict):
         """Search from ``p0`` inside its working window; returns (p in frame pixels, result)."""
         t0 = time.perf_counter()
         window = self.window(frame_bgr, p0)

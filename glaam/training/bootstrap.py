@@ -27,7 +27,9 @@ re-initialisation), the error is in the lower part of that round's errors
 for frames of a similar yaw (:data:`YAW_BIN`), and the pose agrees with the
 two neighbouring frames' (no jump).  The kept frames are the best of equal
 stretches of the video, plus the candidates farthest from those in pose and
-action units (greedy farthest point).
+action units (greedy farthest point).  While it bootstraps, the tracker
+searches every fit again from its result with the mouth's action units moved
+(:data:`MOUTH_RESTARTS`), so the labels are the best of those fits.
 
 Convention: frames are OpenCV BGR ``uint8``; parameters in frame pixels
 (:mod:`glaam.candide.pose`); errors ``|r|^2 / D`` of the model that tracked.
@@ -35,6 +37,7 @@ Convention: frames are OpenCV BGR ``uint8``; parameters in frame pixels
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from functools import partial
 from pathlib import Path
@@ -115,6 +118,22 @@ PLACEMENT_MARGIN = 0.2
 YAW_BIN = 0.1
 #: Found frames a yaw bin needs to rank its own errors.
 MIN_BIN_FRAMES = 5
+
+#: The bootstrap's tracker restarts every search from its result once with
+#: the upper-lip raiser raised by 0.3 and once with the jaw drop lowered by
+#: 0.2 (:attr:`glaam.track.tracker.TrackerSettings.restarts`), so that its
+#: training labels are the best of three fits.  Without them, fits of lips
+#: parted over the teeth held the mesh's mouth nearly closed, its inner lips
+#: on the teeth (benchmarks/lip_frames.py on GRID lwbsza and pwij3p), a
+#: minimum the update matrix does not leave, and the person model learned
+#: those labels.  With the restarts in the bootstrap only (the final track
+#: has none and costs the same), the GRID clips at lip r >= 0.85 went from
+#: 8 / 10 / 9 / 10 to 11 / 11 / 10 / 9 of 11 over four draws of the generic
+#: model, swiz3n from 0.64-0.78 to 0.91, with cap12 at 0.7-1.0% of its
+#: frames above 0.10 IOD (benchmarks/real_clips.py --bootstrap [--perturb
+#: 1|2|3] [--no-restarts]).  Four restarts, each unit moved both ways,
+#: cost twice as much and left swiz3n under 0.85 in all four draws.
+MOUTH_RESTARTS = ((("upper_lip_raiser", 0.3),), (("jaw_drop", -0.2),))
 
 
 @dataclass
@@ -360,6 +379,7 @@ def bootstrap_person_model(
     placements=PLACEMENTS,
     placement_margin: float = PLACEMENT_MARGIN,
     yaw_bin: float | None = YAW_BIN,
+    restarts=MOUTH_RESTARTS,
 ) -> tuple[ActiveModel, BootstrapReport]:
     """Track with ``generic``, retrain on well-converged frames, repeat ``rounds`` times.
 
@@ -368,7 +388,9 @@ def bootstrap_person_model(
     and track of the video; empty keeps the generic model's shape (one
     model per round, as the paper's adaptation without shape).
     ``placement_margin``: see :func:`choose_placement`; ``yaw_bin``: see
-    :func:`select_frames`.
+    :func:`select_frames`.  ``restarts``: the tracker's restarts while it
+    bootstraps (:data:`MOUTH_RESTARTS`; ``()`` for none), over ``settings``
+    (default :class:`~glaam.track.tracker.TrackerSettings`).
 
     ``components``: eigentextures of the person's model; the default 0 (the
     mean texture alone, no projection) tracked the GRID clips' lips best:
@@ -383,6 +405,9 @@ def bootstrap_person_model(
         raise GlaamError("bootstrap rounds must be >= 1")
     if keep < 2:
         raise GlaamError("bootstrap needs to keep at least 2 frames")
+    from glaam.track.tracker import TrackerSettings
+
+    settings = dataclasses.replace(settings or TrackerSettings(), restarts=tuple(restarts))
     t0 = time.perf_counter()
     report = BootstrapReport()
     active = generic
