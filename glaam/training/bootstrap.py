@@ -131,8 +131,8 @@ MIN_BIN_FRAMES = 5
 #: 8 / 10 / 9 / 10 to 11 / 11 / 10 / 9 of 11 over four draws of the generic
 #: model, swiz3n from 0.64-0.78 to 0.91, with cap12 at 0.7-1.0% of its
 #: frames above 0.10 IOD (benchmarks/real_clips.py --bootstrap [--perturb
-#: 1|2|3] [--no-restarts]).  Four restarts, each unit moved both ways,
-#: cost twice as much and left swiz3n under 0.85 in all four draws.
+#: 1|2|3] [--no-restarts]).  Four restarts, each unit moved both ways
+#: (twice the searches), left swiz3n under 0.85 in all four draws.
 MOUTH_RESTARTS = ((("upper_lip_raiser", 0.3),), (("jaw_drop", -0.2),))
 
 
