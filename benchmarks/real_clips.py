@@ -140,11 +140,13 @@ def main(argv=None) -> int:
     ap.add_argument("--perturb", type=int, default=None, metavar="SEED",
                     help="scale the generic update matrix's entries by 1 + 1e-5 N(0, 1) (seeded)")
     ap.add_argument("--no-lip-contact", action="store_true", help="let the inner lips cross")
-    ap.add_argument("--no-restarts", action="store_true",
-                    help="bootstrap without the tracker's mouth restarts (glaam.training.bootstrap.MOUTH_RESTARTS)")
-    ap.add_argument("--restarts", type=parse_restarts, default=None, metavar="SPEC",
-                    help="the bootstrap's restarts instead of MOUTH_RESTARTS: 'unit:change[,unit:change][;...]', "
-                         "e.g. 'upper_lip_raiser:0.3;jaw_drop:-0.2'")
+    restarts = ap.add_mutually_exclusive_group()
+    restarts.add_argument("--no-restarts", dest="restarts", action="store_const", const=(),
+                          help="bootstrap without the tracker's mouth restarts "
+                               "(glaam.training.bootstrap.MOUTH_RESTARTS)")
+    restarts.add_argument("--restarts", type=parse_restarts, default=None, metavar="SPEC",
+                          help="the bootstrap's restarts instead of MOUTH_RESTARTS: "
+                               "'unit:change[,unit:change][;...]', e.g. 'upper_lip_raiser:0.3;jaw_drop:-0.2'")
     args = ap.parse_args(argv)
 
     from glaam.activemodel import load_active_model
@@ -176,8 +178,7 @@ def main(argv=None) -> int:
                                                   rounds=args.rounds, keep=args.keep,
                                                   max_frames=args.max_frames, settings=settings,
                                                   yaw_bin=None if args.no_yaw_bins else YAW_BIN,
-                                                  **({"restarts": ()} if args.no_restarts else
-                                                     {"restarts": args.restarts} if args.restarts else {}),
+                                                  **({} if args.restarts is None else {"restarts": args.restarts}),
                                                   **({"placements": ()} if args.no_placement else {}),
                                                   **({"placement_margin": args.placement_margin}
                                                      if args.placement_margin is not None else {}))
