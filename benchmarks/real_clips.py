@@ -2,9 +2,9 @@
 
     python benchmarks/real_clips.py --model MODEL.npz [--clip NAME]... [--max-frames N]
                                     [--bootstrap [--rounds N] [--keep N] [--no-placement] [--no-yaw-bins]
-                                                 [--no-restarts | --restarts SPEC]]
+                                                 [--no-restarts | --restarts SPEC] [--placement=M,W ...]]
                                     [--backend cpu] [--detector auto|haar|glaam]
-                                    [--perturb SEED] [--no-lip-contact]
+                                    [--perturb SEED] [--no-lip-contact] [--track-restarts SPEC]
 
 Runs :class:`glaam.track.tracker.Tracker` in-process over each clip of
 ``../shared/data/video`` (``cap12_edit``, ``cap13_edit2``, ``grid_<stem>``;
@@ -23,6 +23,12 @@ result; the table then shows generic and person-specific rows side by side.
 ``--no-yaw-bins`` ranks each frame's error against all frames' when the
 bootstrap picks its training frames, not against its yaw bin's
 (:data:`glaam.training.bootstrap.YAW_BIN`), for comparison.
+``--placement=M,W`` (with the ``=``: M is usually negative), repeated, gives
+the mouth placements to try instead of
+:data:`glaam.training.bootstrap.PLACEMENTS` (the first is the prior; one
+alone skips the choice).  Each clip's log line also gives where the mesh's
+mouth sits against the reference's (:func:`mouth_registration`), which the
+error metric does not see.
 ``--no-restarts`` bootstraps without the tracker's mouth restarts
 (:data:`glaam.training.bootstrap.MOUTH_RESTARTS`), ``--restarts SPEC``
 with others, for comparison.
@@ -32,12 +38,14 @@ matrix by ``1 + 1e-5 n`` (``n`` standard normal, seeded): a change the size
 of what another CPU's BLAS and OpenCV kernels make of the same training.
 Runs with a few seeds show how much of a clip's result is chance.
 ``--no-lip-contact`` lets the inner lips cross (:mod:`glaam.candide.lips`),
-for comparison.
+for comparison.  ``--track-restarts SPEC`` gives the tracking itself (every
+row, not only the bootstrap) restarts, SPEC as for ``--restarts``.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import fnmatch
 import sys
 import time
@@ -109,6 +117,37 @@ def clips(patterns):
     return out
 
 
+#: Reference keypoints whose mean offsets locate the mesh's eyes and mouth (:func:`mouth_registration`).
+EYE_KEYPOINTS = ("eye_outer_l", "eye_inner_l", "eye_inner_r", "eye_outer_r")
+LIP_MIDDLE_KEYPOINTS = ("upper_lip_outer", "upper_lip_inner", "lower_lip_inner", "lower_lip_outer")
+
+
+def mouth_registration(ev) -> tuple[float, float]:
+    """Where the mesh's mouth sits against the reference's, as the error metric cannot see it.
+
+    The metric removes each keypoint's mean offset, so a mouth placed too low
+    or too wide over the whole clip costs nothing there.  Returns ``(dy, dw)``
+    in inter-ocular distances (median over the clip): the lip middles' mean
+    offset minus the eyes' (y down, positive: the mesh's mouth lower), and
+    how much wider the mesh's mouth corners are than the reference's.
+    """
+    names = [k.name for k in ev.keypoints]
+    off = dict(zip(names, ev.offsets))
+    iod = float(np.nanmedian(ev.iod))
+    dy = np.mean([off[n][1] for n in LIP_MIDDLE_KEYPOINTS]) - np.mean([off[n][1] for n in EYE_KEYPOINTS])
+    dw = off["mouth_corner_l"][0] - off["mouth_corner_r"][0]
+    return float(dy / iod), float(dw / iod)
+
+
+def parse_placement(text: str):
+    """``'-1,2'`` -> ``(-1.0, 2.0)``: one placement's offsets, in PLACEMENT_UNITS order."""
+    try:
+        m, w = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected M,W (two numbers), got {text!r}") from None
+    return m, w
+
+
 def evaluate_track(name, track, ref_csv, max_frames=None):
     from glaam.eval.reference import evaluate, load_keypoints, load_reference
 
@@ -132,6 +171,9 @@ def main(argv=None) -> int:
     ap.add_argument("--keep", type=int, default=40, help="bootstrap frames kept")
     ap.add_argument("--no-placement", action="store_true",
                     help="bootstrap without adapting the mouth position and width (the generic shape)")
+    ap.add_argument("--placement", type=parse_placement, action="append", metavar="M,W",
+                    help="a mouth placement to try (mouth_vertical_position, mouth_width offsets), "
+                         "instead of PLACEMENTS; repeat for several, the first is the prior")
     ap.add_argument("--placement-margin", type=float, default=None, metavar="F",
                     help="how much lower (fraction) another mouth placement's mean error must be "
                          "(default: glaam.training.bootstrap.PLACEMENT_MARGIN)")
@@ -140,6 +182,8 @@ def main(argv=None) -> int:
     ap.add_argument("--perturb", type=int, default=None, metavar="SEED",
                     help="scale the generic update matrix's entries by 1 + 1e-5 N(0, 1) (seeded)")
     ap.add_argument("--no-lip-contact", action="store_true", help="let the inner lips cross")
+    ap.add_argument("--track-restarts", type=parse_restarts, default=(), metavar="SPEC",
+                    help="restarts for the tracking itself (default none), SPEC as for --restarts")
     restarts = ap.add_mutually_exclusive_group()
     restarts.add_argument("--no-restarts", dest="restarts", action="store_const", const=(),
                           help="bootstrap without the tracker's mouth restarts "
@@ -162,6 +206,7 @@ def main(argv=None) -> int:
     if args.perturb is not None:
         active = perturbed(active, args.perturb)
     settings = TrackerSettings(search=SearchSettings(lip_contact=not args.no_lip_contact))
+    track_settings = dataclasses.replace(settings, restarts=args.track_restarts)
     backend = make_backend(args.backend, NormalisedLayout(model))
     detector = make_detector(model, args.detector)
     rows, evals, extra = [], {}, []
@@ -180,12 +225,13 @@ def main(argv=None) -> int:
                                                   yaw_bin=None if args.no_yaw_bins else YAW_BIN,
                                                   **({} if args.restarts is None else {"restarts": args.restarts}),
                                                   **({"placements": ()} if args.no_placement else {}),
+                                                  **({"placements": tuple(args.placement)} if args.placement else {}),
                                                   **({"placement_margin": args.placement_margin}
                                                      if args.placement_margin is not None else {}))
             print(f"{name}: bootstrap {time.perf_counter() - t0:.1f} s, {info}", file=sys.stderr)
             variants.append(("+boot", person))
         for tag, am in variants:
-            track, st = run_clip(video, am, model, backend, detector, args.max_frames, settings)
+            track, st = run_clip(video, am, model, backend, detector, args.max_frames, track_settings)
             ev = evaluate_track(name + tag, track, ref, args.max_frames)
             evals[name + tag] = ev
             if name.startswith("grid"):
@@ -193,7 +239,9 @@ def main(argv=None) -> int:
             rows.append((name + tag, ev.summary()))
             extra.append(f"{name + tag}: it/frame mean {st['it_mean']:.2f} max {st['it_max']}, "
                          f"reinit {st['reinit']}, found {st['found']}/{st['n']}, {st['ms']:.1f} ms/frame, "
-                         f"lip r of the offset-removed distance {ev.lip_r_distance:.3f}")
+                         f"lip r of the offset-removed distance {ev.lip_r_distance:.3f}, "
+                         "mouth registration dy {:+.3f} IOD (+: lower), width {:+.3f} IOD (+: wider)".format(
+                             *mouth_registration(ev)))
             print(extra[-1], file=sys.stderr, flush=True)
     per_clip = dict(rows)
     pooled = {}

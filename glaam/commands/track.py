@@ -10,8 +10,8 @@ from glaam.activemodel import default_model_path
 from glaam.errors import GlaamError
 
 #: Frames ``--adapt`` bootstraps on by default: a minute at 25 fps.  The
-#: bootstrap tracks them 15 times (3 rounds, 12 mouth placements), so an
-#: hour-long video would otherwise take 15 times its tracking time to adapt.
+#: bootstrap tracks them 12 times (3 rounds, 9 mouth placements), so an
+#: hour-long video would otherwise take 12 times its tracking time to adapt.
 ADAPT_FRAMES = 1500
 
 
@@ -34,7 +34,7 @@ def add_parser(subparsers):
                         "track with it; when the video has too few good fits, track with --model")
     p.add_argument("--adapt-frames", type=int, default=ADAPT_FRAMES, metavar="N",
                    help=f"with --adapt: bootstrap on the first N frames only (default {ADAPT_FRAMES}; "
-                        "the bootstrap tracks them about 15 times)")
+                        "the bootstrap tracks them about 12 times)")
     p.add_argument("--max-frames", type=int, default=None, metavar="N")
     p.add_argument("--fps", type=float, default=None, help="frame rate of an image folder (default 25)")
     p.add_argument("--candide", metavar="PATH", help="CANDIDE-3 model file")

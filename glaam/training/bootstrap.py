@@ -91,8 +91,15 @@ PLACEMENT_UNITS = ("mouth_vertical_position", "mouth_width")
 #: on swiz3n the mouth corners also sat well inside the real ones (measured
 #: against the MediaPipe references).  The chin height (head_height +0.5,
 #: tried before) changed no GRID clip's lip r beyond noise under the mean
-#: error criterion, so it is not searched (half the tracks).
-PLACEMENTS = tuple((m, w) for w in (0.0, 1.0, 2.0) for m in (0.0, -1.0, -2.0, -2.5))
+#: error criterion, so it is not searched (half the tracks).  A fourth
+#: vertical step, -2.5, half a step beyond -2, is not searched either.  It
+#: won on GRID lwbsza in 4 of 6 draws of the generic model and on lbax4n in
+#: 2, by little (lwbsza, default draw: a mean error 1.9% under the next
+#: placement's), and those wins gave all 4 lip r misses (r < 0.85) of the 6
+#: draws.  Without it: 1 miss in the same draws, lwbsza at r 0.88-0.91
+#: in every one, and a quarter fewer tracks (benchmarks/real_clips.py
+#: --bootstrap [--perturb 1..5] [--placement=M,W ...]).
+PLACEMENTS = tuple((m, w) for w in (0.0, 1.0, 2.0) for m in (0.0, -1.0, -2.0))
 #: How much lower (a fraction) another placement's mean error must be to
 #: replace the generic shape.  Near-ties are noise: measured on the GRID
 #: clips (benchmarks/real_clips.py), the best other placement lowered the
