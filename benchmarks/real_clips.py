@@ -127,9 +127,9 @@ def mouth_registration(ev) -> tuple[float, float]:
 
     The metric removes each keypoint's mean offset, so a mouth placed too low
     or too wide over the whole clip costs nothing there.  Returns ``(dy, dw)``
-    in inter-ocular distances (median over the clip): the lip middles' mean
-    offset minus the eyes' (y down, positive: the mesh's mouth lower), and
-    how much wider the mesh's mouth corners are than the reference's.
+    over the clip's median inter-ocular distance: the lip middles' mean offset
+    minus the eyes' (frame pixels, y down; positive: the mesh's mouth lower),
+    and how much wider the mesh's mouth corners are than the reference's.
     """
     names = [k.name for k in ev.keypoints]
     off = dict(zip(names, ev.offsets))
@@ -169,11 +169,12 @@ def main(argv=None) -> int:
     ap.add_argument("--bootstrap", action="store_true", help="also track with a per-clip bootstrapped model")
     ap.add_argument("--rounds", type=int, default=3, help="bootstrap rounds")
     ap.add_argument("--keep", type=int, default=40, help="bootstrap frames kept")
-    ap.add_argument("--no-placement", action="store_true",
-                    help="bootstrap without adapting the mouth position and width (the generic shape)")
-    ap.add_argument("--placement", type=parse_placement, action="append", metavar="M,W",
-                    help="a mouth placement to try (mouth_vertical_position, mouth_width offsets), "
-                         "instead of PLACEMENTS; repeat for several, the first is the prior")
+    placement = ap.add_mutually_exclusive_group()
+    placement.add_argument("--no-placement", action="store_true",
+                           help="bootstrap without adapting the mouth position and width (the generic shape)")
+    placement.add_argument("--placement", type=parse_placement, action="append", metavar="M,W",
+                           help="a mouth placement to try (mouth_vertical_position, mouth_width offsets), "
+                                "instead of PLACEMENTS; repeat for several, the first is the prior")
     ap.add_argument("--placement-margin", type=float, default=None, metavar="F",
                     help="how much lower (fraction) another mouth placement's mean error must be "
                          "(default: glaam.training.bootstrap.PLACEMENT_MARGIN)")
