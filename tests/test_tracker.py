@@ -214,7 +214,10 @@ def test_restarts_search_again_from_moved_action_units(candide, trained, sequenc
     (p1, r1), (p2, r2) = plain._fit(frame, start, stats[0]), restarting._fit(frame, start, stats[1])
     assert stats[1]["iterations"] > stats[0]["iterations"]
     assert r2.error < 0.9 * r1.error
-    assert abs(p2[jaw] - truth[jaw]) < 0.5 * abs(p1[jaw] - truth[jaw])
+    # Where the plain search also undoes the displacement (it can, on another BLAS),
+    # both land within the tracker's AU accuracy of the truth; 0.05 levels is 5% of the
+    # displacement and three times the synthetic AU RMSE (about 0.016).
+    assert abs(p2[jaw] - truth[jaw]) < max(0.5 * abs(p1[jaw] - truth[jaw]), 0.05)
 
 
 def test_residual_choice_is_measured(candide, trained, gl):

@@ -54,7 +54,7 @@ def test_gl_matches_cpu_on_real_photos(shared_dir, candide, layout, gl_warp, gl,
     cpu = CpuWarp(layout)
     cpu.set_frame(frame)
     gl_warp.set_frame(frame)
-    rng = np.random.default_rng(abs(hash(photo)) % 2**32)
+    rng = np.random.default_rng(PHOTOS.index(photo))
     verts = _poses(candide, frame, rng, 8)
     for v in verts:
         a, va = cpu.warp(v)
@@ -67,7 +67,13 @@ def test_gl_matches_cpu_on_real_photos(shared_dir, candide, layout, gl_warp, gl,
     # batches equal single warps, on both backends
     A, vA = cpu.warp_many(verts)
     B, vB = gl_warp.warp_many(verts)
-    np.testing.assert_array_equal(A[3], cpu.warp(verts[3])[0])
+    # A batched and a single matrix product may round a sample position 1 ulp apart
+    # (another BLAS kernel), and cv2.remap quantises positions to 1/32 px: a rare
+    # position then lands in the neighbouring 1/32 step, moving its sample by at most
+    # 1/32 px times the local gradient (<= 1 per px in [0, 1] units).
+    single = cpu.warp(verts[3])[0]
+    np.testing.assert_allclose(A[3], single, rtol=0, atol=1 / 32)
+    assert np.mean(np.abs(A[3] - single) > 1e-6) <= 0.01
     # another tile of the atlas: same samples up to float rounding of the rasteriser
     np.testing.assert_allclose(B[5], gl_warp.warp(verts[5])[0], atol=4 / 255)
     np.testing.assert_array_equal(vA, vB)
