@@ -38,17 +38,18 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=200, help="frames decoded (default 200)")
     args = ap.parse_args(argv)
 
-    from glaam.bench.table1 import synthesize_astronaut, train_person_models
+    from glaam.synth.astronaut import synthesize_astronaut
+    from glaam.training.sequence import train_on_sequence
     from glaam.candide import load_default_model
     from glaam.io.video import open_video
     from glaam.synth.sequence import load_sequence
-    from glaam.track.tracker import Tracker
+    from glaam.tracking.tracker import Tracker
     from glaam.warp import NormalisedLayout, make_backend
 
     model = load_default_model()
     with tempfile.TemporaryDirectory() as tmp:
         seq_dir = synthesize_astronaut(Path(tmp) / "seq", model, n_frames=max(args.frames, 30))
-        active = train_person_models(model, seq_dir, modes=(args.mode,))[args.mode]
+        active = train_on_sequence(model, seq_dir, modes=(args.mode,))[args.mode]
         seq = load_sequence(seq_dir)
         with open_video(seq.video_path) as v:
             _, _, frame0 = next(iter(v))

@@ -6,7 +6,7 @@
                                     [--backend cpu] [--detector auto|haar|glaam]
                                     [--perturb SEED] [--no-lip-contact] [--track-restarts SPEC]
 
-Runs :class:`glaam.track.tracker.Tracker` in-process over each clip of
+Runs :class:`glaam.tracking.tracker.Tracker` in-process over each clip of
 ``../shared/data/video`` (``cap12_edit``, ``cap13_edit2``, ``grid_<stem>``;
 ``--clip`` takes names or shell patterns, default every clip) and prints the
 ``glaam eval`` table (:mod:`glaam.commands.eval`: median / p90 error over the
@@ -16,21 +16,21 @@ Nothing is written; ``glaam eval --clips --model M.npz`` is the same
 measurement through the command line (subprocesses, full clips, files).
 
 ``--bootstrap`` first adapts the model to each clip's person
-(:func:`glaam.training.bootstrap.bootstrap_person_model`: track, keep
+(:func:`glaam.person.bootstrap.bootstrap_person_model`: track, keep
 well-converged frames, retrain; in the last round also choose the mouth
 position and width, unless ``--no-placement``) and tracks with the
 result; the table then shows generic and person-specific rows side by side.
 ``--no-yaw-bins`` ranks each frame's error against all frames' when the
 bootstrap picks its training frames, not against its yaw bin's
-(:data:`glaam.training.bootstrap.YAW_BIN`), for comparison.
+(:data:`glaam.person.bootstrap.YAW_BIN`), for comparison.
 ``--placement=M,W`` (with the ``=``: M is usually negative), repeated, gives
 the mouth placements to try instead of
-:data:`glaam.training.bootstrap.PLACEMENTS` (the first is the prior; one
+:data:`glaam.person.bootstrap.PLACEMENTS` (the first is the prior; one
 alone skips the choice).  Each clip's log line also gives where the mesh's
 mouth sits against the reference's (:func:`mouth_registration`), which the
 error metric does not see.
 ``--no-restarts`` bootstraps without the tracker's mouth restarts
-(:data:`glaam.training.bootstrap.MOUTH_RESTARTS`), ``--restarts SPEC``
+(:data:`glaam.person.bootstrap.MOUTH_RESTARTS`), ``--restarts SPEC``
 with others, for comparison.
 
 ``--perturb SEED`` multiplies every entry of the generic model's update
@@ -59,7 +59,7 @@ DATA = REPO.parent / "shared" / "data" / "video"
 
 
 def make_detector(model, which: str):
-    from glaam.track.tracker import default_detector, haar_detector
+    from glaam.detect.detectors import default_detector, haar_detector
 
     return haar_detector(model) if which == "haar" else default_detector(model)
 
@@ -85,7 +85,7 @@ def run_clip(video, active, model, backend, detector, max_frames=None, settings=
     """Track one clip in memory: ``(Track, stats dict)``."""
     from glaam.eval.reference import Track
     from glaam.io.video import open_video
-    from glaam.track.tracker import Tracker
+    from glaam.tracking.tracker import Tracker
 
     tracker = Tracker(model, active, backend, detector=detector, settings=settings)
     frames, lms, ok, its, reinits, ms = [], [], [], [], 0, []
@@ -177,7 +177,7 @@ def main(argv=None) -> int:
                                 "instead of PLACEMENTS; repeat for several, the first is the prior")
     ap.add_argument("--placement-margin", type=float, default=None, metavar="F",
                     help="how much lower (fraction) another mouth placement's mean error must be "
-                         "(default: glaam.training.bootstrap.PLACEMENT_MARGIN)")
+                         "(default: glaam.person.bootstrap.PLACEMENT_MARGIN)")
     ap.add_argument("--no-yaw-bins", action="store_true",
                     help="bootstrap ranking every frame's error against all frames, not within its yaw bin")
     ap.add_argument("--perturb", type=int, default=None, metavar="SEED",
@@ -188,7 +188,7 @@ def main(argv=None) -> int:
     restarts = ap.add_mutually_exclusive_group()
     restarts.add_argument("--no-restarts", dest="restarts", action="store_const", const=(),
                           help="bootstrap without the tracker's mouth restarts "
-                               "(glaam.training.bootstrap.MOUTH_RESTARTS)")
+                               "(glaam.person.bootstrap.MOUTH_RESTARTS)")
     restarts.add_argument("--restarts", type=parse_restarts, default=None, metavar="SPEC",
                           help="the bootstrap's restarts instead of MOUTH_RESTARTS: "
                                "'unit:change[,unit:change][;...]', e.g. 'upper_lip_raiser:0.3;jaw_drop:-0.2'")
@@ -198,8 +198,8 @@ def main(argv=None) -> int:
     from glaam.candide.locate import load_default_model
     from glaam.commands.eval import _acceptance_text, acceptance, table
     from glaam.eval.reference import pooled_summary
-    from glaam.track.search import SearchSettings
-    from glaam.track.tracker import TrackerSettings
+    from glaam.tracking.search import SearchSettings
+    from glaam.tracking.tracker import TrackerSettings
     from glaam.warp import NormalisedLayout, make_backend
 
     model = load_default_model()
@@ -217,7 +217,7 @@ def main(argv=None) -> int:
             grid.add(name)
         variants = [("", active)]
         if args.bootstrap:
-            from glaam.training.bootstrap import YAW_BIN, bootstrap_person_model
+            from glaam.person.bootstrap import YAW_BIN, bootstrap_person_model
 
             t0 = time.perf_counter()
             person, info = bootstrap_person_model(model, active, backend, video, detector=detector,

@@ -3,7 +3,7 @@
 Usage::
 
     python benchmarks/train_skin.py [--data ../shared/data/faces-300w]
-                                    [--out assets/skin_model.json] [--no-write]
+                                    [--out glaam/assets/skin_model.json] [--no-write]
 
 Split (by photo): AFW and HELEN-train photos train, HELEN-test photos
 test; photos are first shrunk to at most 800 pixels.  Per photo: skin =

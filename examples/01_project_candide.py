@@ -15,7 +15,6 @@ import numpy as np
 
 from glaam.candide.locate import load_default_model
 from glaam.candide.projector import Projector
-from glaam.track.outputs import wireframe_edges
 
 
 def main(argv=None):
@@ -31,7 +30,7 @@ def main(argv=None):
 
     vertices = Projector(model)(p)  # (113, 2) frame pixels
     frame = np.full((480, 640, 3), 40, np.uint8)
-    segments = np.round(vertices[wireframe_edges(model)] * 16).astype(np.int32)  # 4 fractional bits
+    segments = np.round(vertices[model.edges] * 16).astype(np.int32)  # 4 fractional bits
     cv2.polylines(frame, segments, False, (90, 230, 255), 1, cv2.LINE_AA, 4)
     cv2.imwrite(args.out, frame)
     print(f"wrote {args.out}: {len(vertices)} vertices, x {vertices[:, 0].min():.0f}..{vertices[:, 0].max():.0f} px")

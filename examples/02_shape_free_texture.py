@@ -3,7 +3,7 @@
     python examples/02_shape_free_texture.py [--out texture.png]
 
 The astronaut of scikit-image with glaam's own adaptation of CANDIDE-3 to it
-(``assets/astronaut.adaptation.json``).  The CPU backend is the reference;
+(``glaam/assets/astronaut.adaptation.json``).  The CPU backend is the reference;
 the GL one (EGL, or OSMesa) samples the same positions in a shader.
 """
 
@@ -12,7 +12,7 @@ import argparse
 import cv2
 import numpy as np
 
-from glaam.adaptation import load_adaptation
+from glaam.candide.adaptation import load_adaptation
 from glaam.candide.locate import load_default_model
 from glaam.candide.projector import PersonGeometry
 from glaam.errors import BackendUnavailableError

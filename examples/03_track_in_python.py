@@ -3,8 +3,8 @@
     python examples/03_track_in_python.py [--frames 60] [--work DIR]
 
 What ``glaam synth``, ``glaam train`` and ``glaam track`` do, through the
-library: :class:`glaam.track.tracker.Tracker` takes OpenCV BGR frames and
-returns a :class:`glaam.track.result.FrameResult` per frame (parameters in
+library: :class:`glaam.tracking.tracker.Tracker` takes OpenCV BGR frames and
+returns a :class:`glaam.tracking.result.FrameResult` per frame (parameters in
 frame pixels, the 113 projected vertices, iterations, error, timings).
 """
 
@@ -14,11 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
-from glaam.bench.table1 import synthesize_astronaut, train_person_models, truth_start_detector
+from glaam.detect.detectors import truth_start_detector
+from glaam.synth.astronaut import synthesize_astronaut
+from glaam.training.sequence import train_on_sequence
 from glaam.candide.locate import load_default_model
 from glaam.io.video import open_video
 from glaam.synth import load_sequence
-from glaam.track.tracker import Tracker
+from glaam.tracking.tracker import Tracker
 from glaam.warp import NormalisedLayout, make_backend
 
 
@@ -33,7 +35,7 @@ def main(argv=None):
         work = Path(args.work or tmp)
         train_dir = synthesize_astronaut(work / "train", model, args.frames, seed=1)
         test_dir = synthesize_astronaut(work / "test", model, args.frames, seed=0)
-        active = train_person_models(model, train_dir, modes=("gray",))["gray"]
+        active = train_on_sequence(model, train_dir, modes=("gray",))["gray"]
         print(f"trained: {active.texture.n_components} eigentextures, U {active.update.shape}")
 
         truth = load_sequence(test_dir)

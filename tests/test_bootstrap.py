@@ -1,4 +1,4 @@
-"""Bootstrapping a person-specific model from a video (glaam.training.bootstrap, glaam train --from-video)."""
+"""Bootstrapping a person-specific model from a video (glaam.person.bootstrap, glaam train --from-video)."""
 
 from pathlib import Path
 
@@ -7,7 +7,7 @@ import pytest
 
 from glaam.cli import main
 from glaam.errors import GlaamError
-from glaam.training.bootstrap import (PLACEMENT_UNITS, PLACEMENTS, FrameFit, bootstrap_person_model,
+from glaam.person.bootstrap import (PLACEMENT_UNITS, PLACEMENTS, FrameFit, bootstrap_person_model,
                                      choose_placement, placement_shape, read_frames, select_frames)
 from glaam.warp import CpuWarp, NormalisedLayout
 
@@ -152,7 +152,7 @@ def test_bootstrap_on_a_synthetic_sequence(candide, sequence, tmp_path):
     path = tmp_path / "person.npz"
     person.save(path)
     from glaam.activemodel import load_active_model
-    from glaam.training.bootstrap import track_fits
+    from glaam.person.bootstrap import track_fits
 
     fits, its = track_fits(seq.video_path, load_active_model(path), candide, warp, detector=lambda f: [start])
     found = [f for f in fits if f.success]

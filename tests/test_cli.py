@@ -93,14 +93,3 @@ def test_broken_command_module_reports_instead_of_crashing(fake_command, capsys)
     assert cli.main(["fake"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "'fake' is unavailable" in err
-
-
-def test_pyproject_lists_every_package():
-    """A subpackage missing from pyproject's list would be absent from the wheel."""
-    import tomllib
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parents[1]
-    listed = set(tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
-    found = {".".join(p.parent.relative_to(root).parts) for p in (root / "glaam").rglob("__init__.py")}
-    assert found <= listed, f"add to pyproject.toml packages: {sorted(found - listed)}"

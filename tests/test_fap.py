@@ -7,7 +7,7 @@ import pytest
 
 from glaam.candide.model import CandideModel
 from glaam.errors import GlaamError
-from glaam.fap import (
+from glaam.fap.encode import (
     HEAD_FAPS,
     N_FAPS,
     TRACKED_FAPS,

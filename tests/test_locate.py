@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from glaam.candide import locate
+from glaam.io.paths import user_dir
 from glaam.candide.locate import ENV_VAR, candidate_paths, find_model_file, load_default_model
 from glaam.candide.model import DEFAULT_ACTION_UNITS, CandideModel
 from glaam.errors import GlaamError, ModelNotFoundError
@@ -23,13 +23,15 @@ TINY = "3\n0 0 0\n1 0 0\n0 1 0\n1\n0 1 2\n0\n0\n0\n0\n0\n0 0 0\n1 1 1\n0 0 0\n"
 
 @pytest.fixture
 def fake_repo(tmp_path, monkeypatch):
-    """An empty repo directory with an empty shared/ beside it; no env var."""
-    repo = tmp_path / "work" / "main"
-    (repo / "assets").mkdir(parents=True)
+    """An empty user data folder ($GLAAM_HOME) with an empty shared data folder
+    ($GLAAM_SHARED) beside it; no $GLAAM_CANDIDE."""
+    home = tmp_path / "work" / "home"
+    home.mkdir(parents=True)
     (tmp_path / "work" / "shared" / "assets").mkdir(parents=True)
-    monkeypatch.setattr(locate, "_REPO", repo)
+    monkeypatch.setenv("GLAAM_HOME", str(home))
+    monkeypatch.setenv("GLAAM_SHARED", str(tmp_path / "work" / "shared"))
     monkeypatch.delenv(ENV_VAR, raising=False)
-    return repo
+    return home
 
 
 def _wfm(path: Path) -> Path:
@@ -38,9 +40,13 @@ def _wfm(path: Path) -> Path:
     return path
 
 
-def test_repo_root_is_the_checkout():
-    assert (locate._REPO / "glaam" / "candide" / "locate.py").is_file()
-    assert locate._REPO.parent / "shared" / "assets" / "candide3.wfm" == CANDIDE_PATH
+def test_shared_folder_of_the_checkout(monkeypatch):
+    from glaam.io import paths
+
+    monkeypatch.delenv("GLAAM_SHARED", raising=False)
+    assert paths.CHECKOUT_DIR is not None and (paths.CHECKOUT_DIR / "glaam" / "candide" / "locate.py").is_file()
+    if CANDIDE_PATH.is_file():
+        assert (paths.shared_dir() / "assets" / "candide3.wfm").resolve() == CANDIDE_PATH.resolve()
 
 
 def test_error_types():
@@ -59,7 +65,7 @@ def test_explicit_path_missing(tmp_path, monkeypatch):
 
 
 def test_explicit_path_missing_even_when_others_exist(fake_repo, tmp_path, monkeypatch):
-    _wfm(fake_repo / "assets" / "candide3.wfm")
+    _wfm(fake_repo / "candide3.wfm")
     monkeypatch.setenv(ENV_VAR, str(_wfm(tmp_path / "env.wfm")))
     with pytest.raises(ModelNotFoundError):
         find_model_file(tmp_path / "typo.wfm")
@@ -68,7 +74,7 @@ def test_explicit_path_missing_even_when_others_exist(fake_repo, tmp_path, monke
 def test_explicit_path_wins(fake_repo, tmp_path, monkeypatch):
     explicit = _wfm(tmp_path / "mine.wfm")
     monkeypatch.setenv(ENV_VAR, str(_wfm(tmp_path / "env.wfm")))
-    _wfm(fake_repo / "assets" / "candide3.wfm")
+    _wfm(fake_repo / "candide3.wfm")
     assert find_model_file(explicit) == explicit
     assert find_model_file(str(explicit)) == explicit
 
@@ -76,15 +82,15 @@ def test_explicit_path_wins(fake_repo, tmp_path, monkeypatch):
 def test_env_var_used(fake_repo, tmp_path, monkeypatch):
     env = _wfm(tmp_path / "from_env.wfm")
     monkeypatch.setenv(ENV_VAR, str(env))
-    _wfm(fake_repo / "assets" / "candide3.wfm")  # the env var comes first
+    _wfm(fake_repo / "candide3.wfm")  # the env var comes first
     assert find_model_file() == env
     assert find_model_file(None) == env
 
 
-def test_repo_assets_then_shared(fake_repo):
+def test_user_folder_then_shared(fake_repo):
     shared = _wfm(fake_repo.parent / "shared" / "assets" / "candide3.wfm")
     assert find_model_file() == shared
-    local = _wfm(fake_repo / "assets" / "candide3.wfm")
+    local = _wfm(fake_repo / "candide3.wfm")
     assert find_model_file() == local
 
 
@@ -93,12 +99,12 @@ def test_candidate_order(fake_repo, tmp_path, monkeypatch):
     assert candidate_paths(tmp_path / "x.wfm") == [
         tmp_path / "x.wfm",
         tmp_path / "env.wfm",
-        fake_repo / "assets" / "candide3.wfm",
+        fake_repo / "candide3.wfm",
         fake_repo.parent / "shared" / "assets" / "candide3.wfm",
     ]
     monkeypatch.delenv(ENV_VAR)
     assert candidate_paths() == [
-        fake_repo / "assets" / "candide3.wfm",
+        fake_repo / "candide3.wfm",
         fake_repo.parent / "shared" / "assets" / "candide3.wfm",
     ]
 
@@ -109,7 +115,7 @@ def test_nothing_found(fake_repo, tmp_path, monkeypatch):
     msg = str(info.value)
     assert "Linköping" in msg and "--candide" in msg
     assert "GLAAM_CANDIDE" in msg and "candide3.wfm" in msg
-    assert str(fake_repo / "assets" / "candide3.wfm") in msg  # says where it looked
+    assert str(fake_repo / "candide3.wfm") in msg  # says where it looked
     # an env var pointing nowhere is listed among the places tried
     monkeypatch.setenv(ENV_VAR, str(tmp_path / "gone.wfm"))
     with pytest.raises(ModelNotFoundError) as info:
@@ -131,5 +137,5 @@ def test_default_search_finds_the_shared_file(monkeypatch):
     monkeypatch.delenv(ENV_VAR, raising=False)
     found = find_model_file()
     assert found.name == "candide3.wfm" and found.is_file()
-    if not (locate._REPO / "assets" / "candide3.wfm").is_file():
-        assert found == CANDIDE_PATH
+    if not (user_dir() / "candide3.wfm").is_file():
+        assert found.resolve() == CANDIDE_PATH.resolve()

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from glaam.candide.pose import pose_points
-from glaam.fap import read_fap
-from glaam.track.outputs import PARAMS_HEADER, TrackOutputs
-from glaam.track.result import FrameResult, TrackInfo
+from glaam.fap.encode import read_fap
+from glaam.outputs.files import PARAMS_HEADER, TrackOutputs
+from glaam.tracking.result import FrameResult, TrackInfo
 
 W, H = 160, 120
 

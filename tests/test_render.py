@@ -5,12 +5,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from glaam.adaptation import Adaptation, load_adaptation
+from glaam.candide.adaptation import Adaptation, load_adaptation
 from glaam.candide.pose import pose_points
 from glaam.errors import GlaamError
 from glaam.render import composite, cpu, make_renderer
 
-ASSET = Path(__file__).resolve().parents[1] / "assets" / "astronaut.adaptation.json"
+ASSET = Path(__file__).resolve().parents[1] / "glaam" / "assets" / "astronaut.adaptation.json"
 #: A hand-placed fit (eyes at y = 102, chin at y = 172) for when the asset is absent.
 ROUGH = {"rx": 0.0, "ry": 0.0, "rz": 0.0, "tx": 225.0, "ty": 112.0, "scale": 68.0}
 

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from glaam.adaptation import Adaptation
+from glaam.candide.adaptation import Adaptation
 from glaam.candide.pose import pose_points
 from glaam.cli import main
 from glaam.errors import GlaamError
@@ -14,7 +14,7 @@ from glaam.synth import load_sequence, synthesize
 from glaam.synth import motion as motion_mod
 from glaam.synth.sequence import choose_codec, default_background, read_video
 
-ASSET = Path(__file__).resolve().parents[1] / "assets" / "astronaut.adaptation.json"
+ASSET = Path(__file__).resolve().parents[1] / "glaam" / "assets" / "astronaut.adaptation.json"
 SIZE = (128, 96)
 FRAMES = 12
 
@@ -37,7 +37,7 @@ def adaptation_file(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def adaptation(adaptation_file):
-    from glaam.adaptation import load_adaptation
+    from glaam.candide.adaptation import load_adaptation
 
     return load_adaptation(adaptation_file)
 
@@ -189,7 +189,7 @@ def test_synth_is_deterministic_given_the_seed(tmp_path, adaptation_file):
     assert len(va) == FRAMES and all(np.array_equal(x, y) for x, y in zip(va, vb))
 
 
-@pytest.mark.skipif(not ASSET.is_file(), reason="assets/astronaut.adaptation.json not written yet")
+@pytest.mark.skipif(not ASSET.is_file(), reason="glaam/assets/astronaut.adaptation.json missing")
 def test_synth_defaults_to_the_astronaut(tmp_path):
     assert synth(tmp_path / "d") == 0
     meta = json.loads((tmp_path / "d" / "sequence.json").read_text())

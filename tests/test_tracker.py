@@ -9,8 +9,8 @@ import pytest
 from glaam.candide.pose import compose
 from glaam.cli import main
 from glaam.eval.synthetic import evaluate_synthetic
-from glaam.track.search import FixedUpdateSearch
-from glaam.track.tracker import Tracker
+from glaam.tracking.search import FixedUpdateSearch
+from glaam.tracking.tracker import Tracker
 from glaam.training.faces import collect_faces
 from glaam.training.trainer import train_active_model
 from glaam.warp import CpuWarp, NormalisedLayout
@@ -165,7 +165,7 @@ def test_prediction_and_the_retry_from_the_last_fit(candide, trained, sequences)
     """The start is the constant-velocity prediction; when the search from it ends well
     above the last frame's error, the last fit itself is tried too and the better kept."""
     from glaam.synth.sequence import load_sequence
-    from glaam.track.search import SearchResult
+    from glaam.tracking.search import SearchResult
 
     active, _ = trained
     tracker = Tracker(candide, active, CpuWarp(NormalisedLayout(candide)), detector=lambda f: [])
@@ -196,7 +196,7 @@ def test_prediction_and_the_retry_from_the_last_fit(candide, trained, sequences)
 def test_restarts_search_again_from_moved_action_units(candide, trained, sequences):
     """With restarts a fit is searched again from its result with the units moved; the lowest error wins."""
     from glaam.synth.sequence import load_sequence
-    from glaam.track.tracker import TrackerSettings
+    from glaam.tracking.tracker import TrackerSettings
 
     active, _ = trained
     warp = CpuWarp(NormalisedLayout(candide))
@@ -221,7 +221,7 @@ def test_restarts_search_again_from_moved_action_units(candide, trained, sequenc
 
 
 def test_residual_choice_is_measured(candide, trained, gl):
-    from glaam.track.residual_choice import choose_residual
+    from glaam.tracking.residual_choice import choose_residual
     from glaam.warp.gl import GlWarp
 
     active, _ = trained

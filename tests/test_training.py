@@ -14,7 +14,7 @@ from glaam.training.perturbation import PerturbationProtocol, perturbed_params
 from glaam.training.trainer import train_active_model
 from glaam.warp import CpuWarp, NormalisedLayout
 
-ASSET = Path(__file__).resolve().parents[1] / "assets" / "astronaut.adaptation.json"
+ASSET = Path(__file__).resolve().parents[1] / "glaam" / "assets" / "astronaut.adaptation.json"
 
 
 @pytest.fixture(scope="module")

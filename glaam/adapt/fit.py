@@ -94,7 +94,7 @@ class FitResult:
     image_size: tuple[int, int] | None = None
 
     def fit_summary(self) -> dict:
-        """A JSON-ready summary for :attr:`glaam.adaptation.Adaptation.fit`."""
+        """A JSON-ready summary for :attr:`glaam.candide.adaptation.Adaptation.fit`."""
         r = self.residuals
         ok = np.isfinite(r)
         return {

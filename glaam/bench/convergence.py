@@ -97,7 +97,7 @@ def run_convergence(model: CandideModel, frames: dict[int, np.ndarray], truth_pa
     ``frames``: ``{index: BGR frame}`` of the test faces; ``truth_params``
     and ``truth_landmarks`` indexed by frame; ``actives`` ``{mode: model}``.
     """
-    from glaam.track.search import FixedUpdateSearch
+    from glaam.tracking.search import FixedUpdateSearch
     from glaam.warp import NormalisedLayout, make_backend
     from glaam.warp.window import working_window
 
@@ -203,7 +203,8 @@ def prepare(model: CandideModel, work_dir, n_frames: int = DEFAULT_FRAMES, size=
 
     Returns ``(actives, frames, sequence)``.
     """
-    from glaam.bench.table1 import synthesize_astronaut, train_person_models
+    from glaam.synth.astronaut import synthesize_astronaut
+    from glaam.training.sequence import train_on_sequence
     from glaam.synth import load_sequence
     from glaam.training.faces import collect_faces
 
@@ -214,7 +215,7 @@ def prepare(model: CandideModel, work_dir, n_frames: int = DEFAULT_FRAMES, size=
     seq_dir = synthesize_astronaut(Path(work_dir), model, n_frames, size, seed, progress)
     seq = load_sequence(seq_dir)
     sources = collect_faces(model, [seq_dir], stride=2).sources  # frames 0, 2, 4, ...
-    actives = train_person_models(model, seq_dir, modes, backend=train_backend, sources=sources,
+    actives = train_on_sequence(model, seq_dir, modes, backend=train_backend, sources=sources,
                                   progress=progress)
     wanted = set(held_out_indices(len(seq.frames), n_faces))
     frames = {i: f for i, f in enumerate(seq.read_frames(rgb=False)) if i in wanted}
@@ -228,7 +229,7 @@ def run_experiment(model: CandideModel, out_dir, n_faces: int = DEFAULT_FACES, n
                    threshold_px: float = THRESHOLD_PX, backend: str = "cpu", seed: int = 0,
                    keep_sequence: bool = False, progress: bool = False) -> tuple[dict, list[Path]]:
     """The whole experiment: prepare, run, write ``convergence.json`` and the plot."""
-    from glaam.bench.timing import machine_description
+    from glaam.bench.machine import machine_description
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

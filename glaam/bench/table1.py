@@ -54,6 +54,7 @@ import numpy as np
 from glaam.activemodel import ActiveModel
 from glaam.candide.model import CandideModel
 from glaam.errors import BackendUnavailableError, GlaamError
+from glaam.detect.detectors import default_detector, truth_start_detector
 from glaam.io.atomic import atomic_path, atomic_write_text
 
 #: Frames at the start of every column left out of the statistics.
@@ -74,100 +75,14 @@ ROWS = (
 MODE_LABEL = {"rgb": "RGB", "gray": "Grayscale"}
 MODES = ("rgb", "gray")  # the paper's column order
 PEERS = ("mediapipe",)
-DEFAULT_FRAMES = 300
-DEFAULT_SIZE = (640, 480)
-TRAIN_STRIDE = 3
 
 
 # ------------------------------------------------------------------ inputs
-
-def default_adaptation_path() -> Path:
-    from glaam.synth.sequence import DEFAULT_ADAPTATION
-
-    return DEFAULT_ADAPTATION
-
-
-def synthesize_astronaut(out_dir, model: CandideModel, n_frames: int = DEFAULT_FRAMES,
-                         size=DEFAULT_SIZE, seed: int = 0, progress: bool = False) -> Path:
-    """Write the default synthetic sequence (astronaut, default motion) into ``out_dir``.
-
-    The same as ``glaam synth --out OUT_DIR --frames N --size WxH --seed S``.
-    """
-    from glaam.adaptation import load_adaptation
-    from glaam.synth import synthesize, write_sequence
-    from glaam.synth.sequence import adaptation_image_spec, load_face_image, resolve_backend
-
-    path = default_adaptation_path()
-    if not path.is_file():
-        raise GlaamError(f"default adaptation {path} is missing (the synthetic benchmark video needs it)")
-    adaptation = load_adaptation(path)
-    spec = adaptation_image_spec(adaptation)
-    face = load_face_image(spec)
-    backend = resolve_backend("auto")
-    frames = synthesize(model, face, adaptation, n_frames, tuple(size), seed, backend=backend)
-    if progress:
-        from tqdm import tqdm
-
-        frames = tqdm(frames, total=n_frames, unit="frame", desc="synth", disable=None)
-    out_dir = Path(out_dir)
-    write_sequence(out_dir, frames, model, adaptation.shape_levels(model), tuple(size),
-                   meta={"seed": seed, "noise": 0.0, "lighting": False, "backend": backend,
-                         "face": spec, "adaptation": str(path)})
-    return out_dir
-
-
-def train_person_models(model: CandideModel, seq_dir, modes=MODES, stride: int = TRAIN_STRIDE,
-                        backend: str = "cpu", components=0.95, sources=None,
-                        progress: bool = False) -> dict[str, ActiveModel]:
-    """Person-specific models trained on a synthetic sequence itself (every ``stride``-th
-    frame, or the given ``sources``), no mirroring; one per mode."""
-    from glaam.training.faces import collect_faces
-    from glaam.training.trainer import train_active_model
-    from glaam.warp import NormalisedLayout, make_backend
-
-    if sources is None:
-        sources = collect_faces(model, [seq_dir], stride=stride).sources
-    warp = make_backend(backend, NormalisedLayout(model))
-    out = {}
-    try:
-        for mode in modes:
-            bar = None
-            if progress:
-                from tqdm import tqdm
-
-                bar = tqdm(total=len(sources), unit="face", desc=f"train {mode}", disable=None)
-            try:
-                out[mode], _ = train_active_model(model, sources, mode, warp, components, mirror=False,
-                                                  progress=bar.update if bar else None)
-            finally:
-                if bar:
-                    bar.close()
-    finally:
-        warp.close()
-    return out
-
-
-def truth_start_detector(p0, fallback=None):
-    """A detector whose first call returns ``[p0]`` (the truth of frame 0) and whose
-    later calls (re-initialisation after a loss) go to ``fallback`` (or find nothing)."""
-    state = {"first": True}
-    p0 = np.array(p0, float)
-
-    def detect(frame_bgr):
-        if state["first"]:
-            state["first"] = False
-            return [p0.copy()]
-        return fallback(frame_bgr) if fallback is not None else []
-
-    return detect
-
 
 def colour_detector(model: CandideModel, required: bool):
     """The tracker's default (colour, then Haar) detector, guarded: when glaam's
     detector cannot be imported it raises a :class:`GlaamError` if ``required``,
     else it finds nothing."""
-    from glaam.track.tracker import default_detector
-
     inner = default_detector(model)
 
     def detect(frame_bgr):
@@ -272,7 +187,7 @@ def track_column(model: CandideModel, active: ActiveModel, backend_name: str, vi
                  progress: bool = False) -> Column:
     """Track ``video_path`` once with ``active`` on ``backend_name``, timing every frame."""
     from glaam.io.video import open_video
-    from glaam.track.tracker import Tracker
+    from glaam.tracking.tracker import Tracker
     from glaam.warp import NormalisedLayout, make_backend
 
     backend = make_backend(backend_name, NormalisedLayout(model))
@@ -389,7 +304,7 @@ def run_table1(model: CandideModel, video_path, actives: dict[str, ActiveModel],
     """
     if runs < 1:
         raise GlaamError(f"runs must be >= 1, got {runs}")
-    from glaam.bench.timing import machine_description
+    from glaam.bench.machine import machine_description
 
     check_peer(peer)
     load_before = _load_average()

@@ -18,11 +18,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from glaam.bench.timing import time_calls
+from glaam.tracking.timing import time_calls
 from glaam.candide.model import CandideModel
 from glaam.candide.projector import PersonGeometry
 from glaam.candide.pose import pose_points
 from glaam.errors import BackendUnavailableError
+from glaam.io.paths import shared_dir
 from glaam.io.images import to_mode
 from glaam.warp import BACKENDS, NormalisedLayout, make_backend
 
@@ -31,7 +32,7 @@ SIZE = (640, 480)
 
 def benchmark_frame(size=SIZE) -> tuple[np.ndarray, str]:
     """A BGR test frame of ``size`` and where it came from."""
-    shared = Path(__file__).resolve().parents[3] / "shared" / "data" / "faces-300w" / "afw" / "134212_1.jpg"
+    shared = shared_dir() / "data" / "faces-300w" / "afw" / "134212_1.jpg"
     img = cv2.imread(str(shared)) if shared.is_file() else None
     source = str(shared)
     if img is None:

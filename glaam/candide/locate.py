@@ -10,21 +10,22 @@ import os
 from pathlib import Path
 
 from glaam.errors import ModelNotFoundError
+from glaam.io.paths import shared_dir, user_dir
 
 ENV_VAR = "GLAAM_CANDIDE"
-_REPO = Path(__file__).resolve().parents[2]
 
 
 def candidate_paths(explicit: str | os.PathLike | None = None) -> list[Path]:
-    """Places searched, in order: ``--candide``, ``$GLAAM_CANDIDE``,
-    ``assets/candide3.wfm``, ``../shared/assets/candide3.wfm``."""
+    """Places searched, in order: ``--candide``, ``$GLAAM_CANDIDE``, ``candide3.wfm`` in the
+    user data folder (:func:`glaam.io.paths.user_dir`), ``assets/candide3.wfm`` of the shared
+    data (:func:`glaam.io.paths.shared_dir`)."""
     paths = []
     if explicit:
         paths.append(Path(explicit))
     if os.environ.get(ENV_VAR):
         paths.append(Path(os.environ[ENV_VAR]))
-    paths.append(_REPO / "assets" / "candide3.wfm")
-    paths.append(_REPO.parent / "shared" / "assets" / "candide3.wfm")
+    paths.append(user_dir() / "candide3.wfm")
+    paths.append(shared_dir() / "assets" / "candide3.wfm")
     return paths
 
 
@@ -40,7 +41,7 @@ def find_model_file(explicit: str | os.PathLike | None = None) -> Path:
         "no CANDIDE-3 model file (candide3.wfm) found; tried " + tried + ". "
         "Download CANDIDE-3 from its author's CANDIDE page (Jörgen Ahlberg, "
         "Linköping University) and pass --candide PATH, set $GLAAM_CANDIDE, "
-        "or put it at assets/candide3.wfm."
+        f"or put it at {user_dir() / 'candide3.wfm'}."
     )
 
 

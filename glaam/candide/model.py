@@ -82,6 +82,13 @@ class CandideModel:
 
         return cls(read_wfm(path), tuple(action_units))
 
+    @cached_property
+    def edges(self) -> np.ndarray:
+        """The unique triangle edges of the wireframe, ``(E, 2)`` ``int64`` vertex indices."""
+        f = np.asarray(self.wireframe.faces, np.int64)
+        e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+        return np.unique(e, axis=0)
+
     @property
     def n_vertices(self) -> int:
         return self.wireframe.n_vertices

@@ -5,7 +5,7 @@
 INPUT: landmark files (``.pts``, ``.ljson``), images (their ``.pts`` beside
 them) or folders (a 300-W style folder is listed from its ``faces.csv``);
 see :func:`glaam.adapt.landmarks.find_faces`.  For each face it writes
-``DIR/<face>.adaptation.json`` (:class:`glaam.adaptation.Adaptation`:
+``DIR/<face>.adaptation.json`` (:class:`glaam.candide.adaptation.Adaptation`:
 image path, pose and action units by name, shape units, and the fit's
 residuals under ``fit``) and, with ``--overlay``, ``DIR/<face>.overlay.jpg``
 (landmarks and the fitted mesh).  ``<face>`` is the landmark file's stem,
@@ -150,7 +150,7 @@ def run(args) -> int:
     from tqdm import tqdm
 
     from glaam.adapt.landmarks import find_faces
-    from glaam.adaptation import Adaptation
+    from glaam.candide.adaptation import Adaptation
     from glaam.candide.locate import load_default_model
     from glaam.io.atomic import atomic_path
 

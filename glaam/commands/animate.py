@@ -1,7 +1,7 @@
 """``glaam animate``: replay a FAP file on the CANDIDE-3 model (MPEG-4 decoder side).
 
 Renders the model deformed by each frame's FAPs and turned by the head
-FAPs 48-50 (see :mod:`glaam.animate`) into a video, optionally with the
+FAPs 48-50 (see :mod:`glaam.fap.animate`) into a video, optionally with the
 source video beside it (frames paired by index; a shorter video pads with
 black).  The output appears under its final name only when complete.
 """
@@ -15,7 +15,7 @@ from glaam.errors import GlaamError
 
 
 def add_parser(subparsers):
-    from glaam.animate import TEXTURES
+    from glaam.fap.animate import TEXTURES
 
     p = subparsers.add_parser(
         "animate", help="render the CANDIDE-3 model driven by a FAP file (optionally beside the video)",
@@ -42,7 +42,7 @@ def add_parser(subparsers):
 def run(args) -> int:
     from tqdm import tqdm
 
-    from glaam.animate import write_animation
+    from glaam.fap.animate import write_animation
     from glaam.candide.locate import load_default_model
     from glaam.synth.sequence import resolve_backend
 

@@ -88,7 +88,7 @@ def run(args) -> int:
 # ------------------------------------------------------------------ warp
 
 def run_warp(args) -> int:
-    from glaam.bench.timing import machine_description
+    from glaam.bench.machine import machine_description
     from glaam.bench.warp import format_rows, run_warp_benchmark
     from glaam.candide.locate import load_default_model
     from glaam.io.atomic import atomic_write_text
@@ -127,6 +127,8 @@ def _load_models(args, model) -> dict:
 
 def run_table1(args) -> int:
     from glaam.bench import table1
+    from glaam.synth.astronaut import DEFAULT_FRAMES, synthesize_astronaut
+    from glaam.training.sequence import TRAIN_STRIDE, train_on_sequence
     from glaam.candide.locate import load_default_model
 
     table1.check_peer(args.peer)  # before any work: a missing peer is reported at once
@@ -142,8 +144,8 @@ def run_table1(args) -> int:
     if args.target is None:
         if args.frames is not None and args.frames <= args.warmup:
             raise GlaamError(f"--frames must exceed --warmup ({args.warmup})")
-        n = args.frames or table1.DEFAULT_FRAMES
-        seq_dir = table1.synthesize_astronaut(out / "sequence", model, n, args.size, args.seed, progress=True)
+        n = args.frames or DEFAULT_FRAMES
+        seq_dir = synthesize_astronaut(out / "sequence", model, n, args.size, args.seed, progress=True)
         max_frames = None
         source = (f"a synthesized astronaut sequence ({out / 'sequence'}, glaam synth --frames {n} "
                   f"--size {args.size[0]}x{args.size[1]} --seed {args.seed})")
@@ -163,14 +165,14 @@ def run_table1(args) -> int:
         else:
             # trained on a second sequence (another seed): the tracked frames are never training data
             train_seed = truth.meta.get("seed", args.seed) + 1
-            train_dir = table1.synthesize_astronaut(out / "sequence-train", model, len(truth.frames),
+            train_dir = synthesize_astronaut(out / "sequence-train", model, len(truth.frames),
                                                     tuple(truth.meta.get("size", args.size)), train_seed,
                                                     progress=True)
-            actives = table1.train_person_models(model, train_dir, progress=True)
+            actives = train_on_sequence(model, train_dir, progress=True)
             for mode, active in actives.items():
                 active.save(out / "models" / f"person-{mode}.npz")
             source += (f"; person-specific models trained on a second sequence (seed {train_seed}, "
-                       f"every {table1.TRAIN_STRIDE} frames, no mirroring)")
+                       f"every {TRAIN_STRIDE} frames, no mirroring)")
     else:
         video = target
         actives = _load_models(args, model)

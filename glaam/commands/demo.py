@@ -12,7 +12,7 @@ def add_parser(subparsers):
 
 
 def run(args) -> int:
-    from glaam.demo import run_demo
+    from glaam.pipeline.demo import run_demo
     from glaam.errors import GlaamError
 
     if args.frames < 30:

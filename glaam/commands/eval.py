@@ -33,9 +33,9 @@ import time
 from pathlib import Path
 
 from glaam.errors import GlaamError
+from glaam.io.paths import shared_dir
 
-REPO = Path(__file__).resolve().parents[2]
-DEFAULT_DATA = REPO.parent / "shared" / "data" / "video"
+DEFAULT_DATA = shared_dir() / "data" / "video"
 VIDEO_SUFFIXES = (".mp4", ".mpg", ".avi", ".mov", ".mkv")
 #: (summary key, bound, "max" | "min", which clips) -- the issue's acceptance criteria.
 CRITERIA = (("median_error", 0.05, "max", "all"), ("frac_above_0.10", 0.02, "max", "all"),

@@ -21,7 +21,6 @@ from glaam.commands.argtypes import frame_size, non_negative_float, positive_int
 from glaam.errors import GlaamError
 from glaam.synth.sequence import DEFAULT_ADAPTATION
 
-REPO = Path(__file__).resolve().parents[2]
 ASTRONAUT = "skimage:astronaut"
 
 
@@ -34,7 +33,7 @@ def add_parser(subparsers):
     p.add_argument("--face", metavar="IMAGE",
                    help="face photo (file, or skimage:NAME); default: the adaptation's image")
     p.add_argument("--adaptation", metavar="FILE",
-                   help=f"adaptation of the model to that photo; default: {DEFAULT_ADAPTATION.relative_to(REPO)}")
+                   help=f"adaptation of the model to that photo; default: the astronaut's, shipped with glaam")
     p.add_argument("--out", metavar="DIR", required=True, help="output folder (created)")
     p.add_argument("--frames", type=positive_int, default=300, metavar="N", help="frames (default 300)")
     p.add_argument("--seed", type=int, default=0, help="motion, background and noise seed (default 0)")
@@ -52,7 +51,7 @@ def add_parser(subparsers):
 
 def _inputs(args):
     """(face spec, adaptation) from the arguments and their defaults."""
-    from glaam.adaptation import load_adaptation
+    from glaam.candide.adaptation import load_adaptation
     from glaam.synth.sequence import adaptation_image_spec
 
     if args.adaptation is None:

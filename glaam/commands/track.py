@@ -44,7 +44,7 @@ def add_parser(subparsers):
 def run(args) -> int:
     from glaam.activemodel import load_active_model
     from glaam.candide.locate import load_default_model
-    from glaam.track.run import track_video
+    from glaam.tracking.video import track_video
     from glaam.warp import NormalisedLayout, make_backend
 
     model_path = Path(args.model) if args.model else default_model_path(args.mode or "gray")

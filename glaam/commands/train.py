@@ -130,13 +130,13 @@ def run_bootstrap(args) -> int:
 
 
 def bootstrap_with_progress(model, generic, video, backend_name, **options):
-    """:func:`~glaam.training.bootstrap.bootstrap_person_model` on a training backend
+    """:func:`~glaam.person.bootstrap.bootstrap_person_model` on a training backend
     (``backend_name``), its progress on stderr; ``(person model, report)``.
 
     Raises :class:`GlaamError` when the bootstrap finds too few
     well-converged frames.
     """
-    from glaam.training.bootstrap import bootstrap_person_model
+    from glaam.person.bootstrap import bootstrap_person_model
     from glaam.warp import NormalisedLayout, training_backend
 
     backend = training_backend(backend_name, NormalisedLayout(model))

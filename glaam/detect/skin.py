@@ -58,12 +58,13 @@ import numpy as np
 
 from glaam.errors import GlaamError
 from glaam.io.atomic import atomic_write_text
+from glaam.io.paths import package_file
 
 SPACES = ("crcb", "rg")
 FORMAT = "glaam-skin-model"
 VERSION = 1
 #: The shipped default model, trained by ``benchmarks/train_skin.py``.
-DEFAULT_MODEL_PATH = Path(__file__).resolve().parents[2] / "assets" / "skin_model.json"
+DEFAULT_MODEL_PATH = package_file("assets", "skin_model.json")
 
 
 def chroma_bytes(image_bgr: np.ndarray, space: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

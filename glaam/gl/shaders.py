@@ -1,49 +1,32 @@
-"""GLSL sources live as files in the repository's ``shaders/`` directory.
+"""GLSL sources live as files in the package's ``shaders/`` folder (package data).
 
 Keeping them as files (not Python strings) lets editors highlight them and
-lets the GL and CPU implementations be reviewed side by side. An installed
-wheel ships them as the data package ``glaam.shaders`` (pyproject maps it to
-``shaders/``); a checkout reads ``shaders/`` next to the package directly.
+lets the GL and CPU implementations be reviewed side by side.
 """
 
 from __future__ import annotations
 
-import importlib.resources
 import weakref
-from pathlib import Path
 
 import moderngl
 
 from glaam.errors import GlaamError
+from glaam.io.paths import package_file
 
-SHADER_DIR = Path(__file__).resolve().parents[2] / "shaders"
+SHADER_DIR = package_file("shaders")
 
 # ctx -> {(vertex, fragment, compute): program}; weak so a released context
 # does not keep its programs (or a recycled id()) alive.
 _programs: "weakref.WeakKeyDictionary[moderngl.Context, dict]" = weakref.WeakKeyDictionary()
 
 
-def _packaged_source(name: str) -> str | None:
-    """The file from the installed ``glaam.shaders`` package, if there is one."""
-    try:
-        resource = importlib.resources.files("glaam.shaders").joinpath(name)
-        if resource.is_file():
-            return resource.read_text(encoding="utf-8")
-    except (ImportError, TypeError, OSError, ValueError):  # no such package / namespace quirks
-        pass
-    return None
-
-
 def shader_source(name: str) -> str:
     """The text of shader file ``name`` (e.g. ``"warp.vert"``)."""
-    text = _packaged_source(name)
-    if text is not None:
-        return text
     path = SHADER_DIR / name
     try:
         return path.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise GlaamError(f"shader file not found: {name} (looked in glaam.shaders and {SHADER_DIR})") from None
+        raise GlaamError(f"shader file not found: {path}") from None
     except OSError as exc:
         raise GlaamError(f"cannot read shader file {path}: {exc}") from None
 

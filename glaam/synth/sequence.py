@@ -32,16 +32,17 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from glaam.adaptation import Adaptation
+from glaam.candide.adaptation import Adaptation
 from glaam.candide.model import CandideModel
 from glaam.candide.pose import POSE_KEYS, pose_points
 from glaam.errors import BackendUnavailableError, GlaamError
 from glaam.io.atomic import atomic_path, atomic_write_text
+from glaam.io.paths import package_file
 from glaam.render import composite, make_renderer, match_channels
 from glaam.synth import motion as motion_mod
 
 #: The project's own adaptation of CANDIDE-3 to the astronaut (the default face).
-DEFAULT_ADAPTATION = Path(__file__).resolve().parents[2] / "assets" / "astronaut.adaptation.json"
+DEFAULT_ADAPTATION = package_file("assets", "astronaut.adaptation.json")
 
 FORMAT = "glaam-synth"
 VERSION = 1

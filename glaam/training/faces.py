@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from glaam.adaptation import load_adaptation
+from glaam.candide.adaptation import load_adaptation
 from glaam.candide.model import CandideModel
 from glaam.errors import GlaamError
 from glaam.candide.pose import resample_params

@@ -22,11 +22,10 @@ import numpy as np
 
 from glaam.errors import GlaamError
 from glaam.io.atomic import atomic_path
+from glaam.io.paths import user_dir
 from glaam.texture.model import TextureModel
-from glaam.training.perturbation import PerturbationProtocol
+from glaam.activemodel.protocol import PerturbationProtocol
 
-#: Where ``make demo`` puts the generic model that ``glaam track`` uses by default.
-MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
 
 FORMAT = "glaam-active-model"
 VERSION = 1
@@ -87,10 +86,17 @@ class ActiveModel:
             np.savez(tmp, **arrays)
 
 
+def models_dir() -> Path:
+    """Where ``make demo`` (``glaam demo``) puts the generic models: ``models/`` in the user data
+    folder (:func:`glaam.io.paths.user_dir`)."""
+    return user_dir() / "models"
+
+
 def default_model_path(mode: str) -> Path:
-    """``$GLAAM_MODEL``, else ``models/generic-<mode>.npz`` in the checkout."""
+    """The model ``glaam track`` uses without ``--model``: ``$GLAAM_MODEL``, else
+    ``generic-<mode>.npz`` in :func:`models_dir`."""
     env = os.environ.get("GLAAM_MODEL")
-    return Path(env) if env else MODELS_DIR / f"generic-{mode}.npz"
+    return Path(env) if env else models_dir() / f"generic-{mode}.npz"
 
 
 def load_active_model(path: str | os.PathLike) -> ActiveModel:

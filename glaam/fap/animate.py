@@ -1,6 +1,6 @@
 """The decoder side of MPEG-4 Face Animation: CANDIDE-3 driven by a FAP stream.
 
-``glaam track`` encodes a face as FAPs (:mod:`glaam.fap`); this module plays
+``glaam track`` encodes a face as FAPs (:mod:`glaam.fap.encode`); this module plays
 them back on the model, so a user sees the tracked expression replayed, and
 optionally beside the source video (``glaam animate``).
 
@@ -46,7 +46,7 @@ import numpy as np
 from glaam.candide.model import CandideModel
 from glaam.candide.pose import pose_points
 from glaam.errors import GlaamError
-from glaam.fap import FAPU_NAMES, N_FAPS, fap_animation_units, fap_units, head_angles
+from glaam.fap.encode import FAPU_NAMES, N_FAPS, fap_animation_units, fap_units, head_angles
 from glaam.render import composite
 from glaam.render.cpu import rasterise
 
@@ -183,7 +183,7 @@ def skin_texture(model: CandideModel, width: int = 256) -> tuple[np.ndarray, np.
 def astronaut_texture(model: CandideModel) -> tuple[np.ndarray, np.ndarray]:
     """The astronaut photo (``skimage.data.astronaut()``, BGR) and its adapted
     model's vertices in it (``assets/astronaut.adaptation.json``)."""
-    from glaam.adaptation import load_adaptation
+    from glaam.candide.adaptation import load_adaptation
     from glaam.synth.sequence import load_face_image, texture_vertices
 
     from glaam.synth.sequence import DEFAULT_ADAPTATION
@@ -254,7 +254,6 @@ class FapAnimator:
 
     def __init__(self, model: CandideModel, size=(480, 480), backend: str = "cpu", texture: str = "auto",
                  neutral=None, wireframe: bool = True):
-        from glaam.track.outputs import wireframe_edges
 
         self.model = model
         self.neutral = model.standard_shape if neutral is None else np.asarray(neutral, float)
@@ -266,7 +265,7 @@ class FapAnimator:
         self.renderer = shape_renderer(backend, model, image, tv, self.size)
         self.backend = backend
         self.background = _background(self.size)
-        self.edges = wireframe_edges(model) if wireframe else None
+        self.edges = model.edges if wireframe else None
 
     def frame_shape(self, faps: dict) -> np.ndarray:
         """``(n, 3)`` model units: the neutral shape deformed by ``faps``."""
@@ -363,7 +362,7 @@ def write_animation(fap_path, out, model: CandideModel, size=(480, 480), fps: fl
     ``out`` is written under a temporary name and renamed when complete.
     ``progress``: an optional wrapper for the frame iterator (e.g. ``tqdm``).
     """
-    from glaam.fap import read_fap
+    from glaam.fap.encode import read_fap
     from glaam.io.atomic import atomic_path
     from glaam.io.video import open_video
 

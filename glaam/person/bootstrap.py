@@ -128,7 +128,7 @@ MIN_BIN_FRAMES = 5
 
 #: The bootstrap's tracker restarts every search from its result once with
 #: the upper-lip raiser raised by 0.3 and once with the jaw drop lowered by
-#: 0.2 (:attr:`glaam.track.tracker.TrackerSettings.restarts`), so that its
+#: 0.2 (:attr:`glaam.tracking.tracker.TrackerSettings.restarts`), so that its
 #: training labels are the best of three fits.  Without them, fits of lips
 #: parted over the teeth held the mesh's mouth nearly closed, its inner lips
 #: on the teeth (benchmarks/lip_frames.py on GRID lwbsza and pwij3p), a
@@ -198,7 +198,7 @@ def track_fits(video, active: ActiveModel, model: CandideModel, backend: WarpBac
     The tracker uses ``active.shape_levels`` (the person's shape a model was trained with).
     """
     from glaam.io.video import open_video
-    from glaam.track.tracker import Tracker
+    from glaam.tracking.tracker import Tracker
 
     tracker = Tracker(model, active, backend, detector=detector, settings=settings)
     fits, iterations = [], 0
@@ -397,7 +397,7 @@ def bootstrap_person_model(
     ``placement_margin``: see :func:`choose_placement`; ``yaw_bin``: see
     :func:`select_frames`.  ``restarts``: the tracker's restarts while it
     bootstraps (:data:`MOUTH_RESTARTS`; ``()`` for none), over ``settings``
-    (default :class:`~glaam.track.tracker.TrackerSettings`).
+    (default :class:`~glaam.tracking.tracker.TrackerSettings`).
 
     ``components``: eigentextures of the person's model; the default 0 (the
     mean texture alone, no projection) tracked the GRID clips' lips best:
@@ -412,7 +412,7 @@ def bootstrap_person_model(
         raise GlaamError("bootstrap rounds must be >= 1")
     if keep < 2:
         raise GlaamError("bootstrap needs to keep at least 2 frames")
-    from glaam.track.tracker import TrackerSettings
+    from glaam.tracking.tracker import TrackerSettings
 
     settings = dataclasses.replace(settings or TrackerSettings(), restarts=tuple(restarts))
     t0 = time.perf_counter()

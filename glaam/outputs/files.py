@@ -9,7 +9,7 @@ Convention (files in ``out_dir``, one row / frame per :meth:`TrackOutputs.write`
     frame has no parameters, ``error`` is empty when not finite.
     ``landmarks.csv``: ``frame,x_0..x_{n-1},y_0..y_{n-1}``, the projected
     CANDIDE-3 vertices in frame pixels; empty fields where ``success`` is 0.
-    ``track.fap``: MPEG-4 FAPs (:mod:`glaam.fap`), an all-zero mask for
+    ``track.fap``: MPEG-4 FAPs (:mod:`glaam.fap.encode`), an all-zero mask for
     frames without success; its frame numbers count the frames written.
     ``overlay.mp4`` (``overlay=True``, codec mp4v): the wireframe over the
     frame, green when tracked, orange on a re-initialised frame, red when
@@ -42,9 +42,9 @@ import numpy as np
 
 from glaam.candide.model import CandideModel
 from glaam.errors import GlaamError
-from glaam.fap import AuToFap, FapWriter
+from glaam.fap.encode import AuToFap, FapWriter
 from glaam.io.atomic import atomic_path, atomic_write_text
-from glaam.track.result import FrameResult, TrackInfo
+from glaam.tracking.result import FrameResult, TrackInfo
 
 PARAMS_HEADER = (
     "frame,timestamp,success,reinit,iterations,error,"
@@ -56,13 +56,6 @@ _OK, _REINIT, _LOST = (90, 220, 90), (0, 170, 255), (40, 40, 255)  # BGR
 def _num(x) -> str:
     x = float(x)
     return f"{x:.7g}" if math.isfinite(x) else ""
-
-
-def wireframe_edges(model: CandideModel) -> np.ndarray:
-    """The unique triangle edges of the wireframe, ``(E, 2)`` vertex indices."""
-    f = np.asarray(model.wireframe.faces, np.int64)
-    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    return np.unique(e, axis=0)
 
 
 def draw_overlay(frame_bgr: np.ndarray, result: FrameResult, edges: np.ndarray) -> np.ndarray:
@@ -236,7 +229,7 @@ class TrackOutputs:
                 self.paths["overlay.mp4"] = self.out_dir / "overlay.mp4"
                 self._overlay = _Overlay(self.paths["overlay.mp4"], info.fps)
                 self._stack.push(lambda et, e, tb: self._overlay.finish(commit=et is None))
-                self._edges = wireframe_edges(model)
+                self._edges = model.edges
             n = model.n_vertices
             self._xy_format = ",".join(["%.3f"] * (2 * n))
             p0 = self._put(self._params, PARAMS_HEADER + "".join(f",au_{k}" for k in keys))

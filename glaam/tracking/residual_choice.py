@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from glaam.activemodel import ActiveModel
-from glaam.bench.timing import time_calls
+from glaam.tracking.timing import time_calls
 from glaam.candide.projector import PersonGeometry
 from glaam.texture.residual import CpuResidual
 from glaam.warp.base import WarpBackend

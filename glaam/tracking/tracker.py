@@ -2,7 +2,7 @@
 
 Per frame: crop the working window around the predicted parameters (the
 last fit plus the last motion), upload it once, run
-:class:`~glaam.track.search.FixedUpdateSearch` from there; when that ends
+:class:`~glaam.tracking.search.FixedUpdateSearch` from there; when that ends
 well above the last frame's error, search again from the last fit itself.  The fit is kept
 when it is *plausible* (finite, within the parameter ranges below, the face
 on the frame) and its error is under the model's failure threshold, or has
@@ -21,7 +21,6 @@ frame pixels (:mod:`glaam.candide.pose`).
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import cv2
@@ -29,14 +28,11 @@ import numpy as np
 
 from glaam.activemodel import ActiveModel
 from glaam.candide.model import CandideModel
-from glaam.track.result import FrameResult
-from glaam.track.search import FixedUpdateSearch, SearchSettings
+from glaam.detect.detectors import Detector, default_detector
+from glaam.tracking.result import FrameResult
+from glaam.tracking.search import FixedUpdateSearch, SearchSettings
 from glaam.warp.base import WarpBackend
 from glaam.warp.window import Window, working_window
-
-#: ``detector(frame_bgr) -> list of starting parameter vectors (frame pixels)``.
-Detector = Callable[[np.ndarray], list]
-
 
 @dataclass(frozen=True)
 class Plausibility:
@@ -106,7 +102,7 @@ class TrackerSettings:
     #: fixed update matrix is a local predictor, and a mouth whose lips part
     #: over the teeth can hold it in a worse minimum.  Off by default: each
     #: restart is another search.  The bootstrap uses them
-    #: (:data:`glaam.training.bootstrap.MOUTH_RESTARTS`)
+    #: (:data:`glaam.person.bootstrap.MOUTH_RESTARTS`)
     restarts: tuple[tuple[tuple[str, float], ...], ...] = ()
 
 
@@ -129,45 +125,6 @@ def restart_offsets(model: CandideModel, restarts) -> list[np.ndarray]:
     return out
 
 
-def default_detector(model: CandideModel) -> Detector:
-    """Starting points from :func:`glaam.detect.detect_face` (colour, then Haar)."""
-    from glaam.detect import detect_face, initial_params
-
-    def detect(frame_bgr: np.ndarray) -> list:
-        found = detect_face(frame_bgr)
-        return [] if found is None else [initial_params(model, found)]
-
-    return detect
-
-
-def haar_detector(model: CandideModel) -> Detector:
-    """The largest face of OpenCV's frontal-face Haar cascade as a frontal pose.
-
-    Box ``(x, y, w, h)`` -> ``tx = x + w/2``, ``ty = y + 0.42 h``, ``scale =
-    w / 1.3``; no face (or no cascade in this OpenCV build) gives ``[]``.
-    """
-    cascade = None
-    if hasattr(cv2, "CascadeClassifier") and hasattr(cv2, "data"):
-        cascade = cv2.CascadeClassifier(cv2.data.haarcascades + "haarcascade_frontalface_default.xml")
-        if cascade.empty():
-            cascade = None
-    n = 6 + len(model.action_unit_keys)
-
-    def detect(frame_bgr: np.ndarray) -> list:
-        if cascade is None:
-            return []
-        gray = frame_bgr if frame_bgr.ndim == 2 else cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2GRAY)
-        faces = cascade.detectMultiScale(gray, 1.1, 4, minSize=(40, 40))
-        if len(faces) == 0:
-            return []
-        x, y, w, h = max(faces, key=lambda b: b[2] * b[3])
-        p = np.zeros(n)
-        p[3], p[4], p[5] = x + w / 2, y + 0.42 * h, w / 1.3
-        return [p]
-
-    return detect
-
-
 class Tracker:
     """Tracks one face through a video, frame by frame."""
 
@@ -180,7 +137,7 @@ class Tracker:
         self.settings = settings or TrackerSettings()
         self.residual_timings: dict[str, float] = {}
         if residual is None:
-            from glaam.track.residual_choice import choose_residual
+            from glaam.tracking.residual_choice import choose_residual
 
             residual, self.residual_timings = choose_residual(active, backend)
         self.search = FixedUpdateSearch(model, active, backend, self.settings.search, residual)

@@ -25,16 +25,16 @@ class TrackSummary:
 def track_video(video_path, active: ActiveModel, model: CandideModel, backend: WarpBackend, out,
                 overlay: bool = False, max_frames: int | None = None, fps: float | None = None,
                 tracker=None, progress: bool = True) -> TrackSummary:
-    """Track ``video_path`` and write the outputs of :mod:`glaam.track.outputs` into ``out``.
+    """Track ``video_path`` and write the outputs of :mod:`glaam.outputs.files` into ``out``.
 
     Ctrl-C stops the loop; the files then hold the frames done.
     """
     from tqdm import tqdm
 
     from glaam.io.video import open_video
-    from glaam.track.outputs import TrackOutputs
-    from glaam.track.result import TrackInfo
-    from glaam.track.tracker import Tracker
+    from glaam.outputs.files import TrackOutputs
+    from glaam.tracking.result import TrackInfo
+    from glaam.tracking.tracker import Tracker
 
     active.require_action_units(model)
     if max_frames is not None and max_frames < 1:

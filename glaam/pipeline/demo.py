@@ -26,9 +26,10 @@ import numpy as np
 
 from glaam.candide.model import CandideModel
 from glaam.io.atomic import atomic_path, atomic_write_text
+from glaam.io.paths import shared_dir
 from glaam.warp import CpuWarp, NormalisedLayout
 
-SHARED = Path(__file__).resolve().parents[2] / "shared"
+SHARED = shared_dir()
 
 
 def texture_figure(model: CandideModel, sequence_dir: Path, out_png: Path, n: int = 6) -> None:
@@ -40,14 +41,13 @@ def texture_figure(model: CandideModel, sequence_dir: Path, out_png: Path, n: in
 
     from glaam.candide.pose import pose_points
     from glaam.synth.sequence import load_sequence
-    from glaam.track.outputs import wireframe_edges
 
     seq = load_sequence(sequence_dir)
     su = np.array([seq.meta.get("shape_units", {}).get(k, 0.0) for k in model.shape_unit_keys])
     layout = NormalisedLayout(model)
     warp = CpuWarp(layout)
     picks = np.linspace(0, len(seq.frames) - 1, n).round().astype(int)
-    edges = wireframe_edges(model)
+    edges = model.edges
     fig, axes = plt.subplots(2, n, figsize=(2.6 * n, 5.2), gridspec_kw={"height_ratios": [3, 2]})
     for col, (i, frame) in enumerate((i, f) for i, f in enumerate(seq.read_frames(rgb=True)) if i in picks):
         p = seq.params[i]
@@ -74,9 +74,9 @@ def run_demo(out: Path, candide=None, frames: int = 300, log=print) -> dict:
     from glaam.eval.synthetic import evaluate_synthetic
     from glaam.synth.sequence import (DEFAULT_ADAPTATION, load_face_image, load_sequence, synthesize,
                                       write_sequence)
-    from glaam.adaptation import load_adaptation
-    from glaam.track.run import track_video
-    from glaam.track.tracker import Tracker
+    from glaam.candide.adaptation import load_adaptation
+    from glaam.tracking.video import track_video
+    from glaam.tracking.tracker import Tracker
     from glaam.training.faces import collect_faces
     from glaam.training.trainer import train_active_model
     from glaam.warp import make_backend, training_backend
@@ -137,7 +137,7 @@ def run_demo(out: Path, candide=None, frames: int = 300, log=print) -> dict:
     log(f"[demo] {out / 'table1'}: table1.md, table1.json and plots")
 
     # 6. the FAP stream replayed on the model
-    from glaam.animate import write_animation
+    from glaam.fap.animate import write_animation
 
     write_animation(out / "track-gray" / "track.fap", out / "animation.mp4", model,
                     backend=backend.name, beside=out / "synth" / "video.avi")
@@ -158,7 +158,7 @@ def run_demo(out: Path, candide=None, frames: int = 300, log=print) -> dict:
             active.save(default_model_path("gray"))  # what `glaam track` uses without --model
         log(f"[demo] {generic}: generic model from {report.faces_used} 300-W faces (mirrored), "
             f"{report.seconds:.1f} s")
-        from glaam.training.bootstrap import bootstrap_person_model
+        from glaam.person.bootstrap import bootstrap_person_model
 
         person, boot = bootstrap_person_model(model, active, trainer_backend, clip)
         person_path = out / "models" / "cap12-gray.npz"

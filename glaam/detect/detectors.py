@@ -1,0 +1,71 @@
+"""Detectors as the tracker uses them: a frame in, starting parameter vectors out.
+
+Convention: ``detector(frame_bgr) -> list`` of ``(6 + k,)`` parameter vectors in
+frame pixels (:mod:`glaam.candide.pose`), best first; ``[]`` when there is no
+face.  Frames are OpenCV BGR ``uint8``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import cv2
+import numpy as np
+
+from glaam.candide.model import CandideModel
+from glaam.detect.face import detect_face, initial_params
+
+#: ``detector(frame_bgr) -> list of starting parameter vectors (frame pixels)``.
+Detector = Callable[[np.ndarray], list]
+
+
+def default_detector(model: CandideModel) -> Detector:
+    """Starting points from :func:`glaam.detect.detect_face` (colour, then Haar)."""
+    def detect(frame_bgr: np.ndarray) -> list:
+        found = detect_face(frame_bgr)
+        return [] if found is None else [initial_params(model, found)]
+
+    return detect
+
+
+def haar_detector(model: CandideModel) -> Detector:
+    """The largest face of OpenCV's frontal-face Haar cascade as a frontal pose.
+
+    Box ``(x, y, w, h)`` -> ``tx = x + w/2``, ``ty = y + 0.42 h``, ``scale =
+    w / 1.3``; no face (or no cascade in this OpenCV build) gives ``[]``.
+    """
+    cascade = None
+    if hasattr(cv2, "CascadeClassifier") and hasattr(cv2, "data"):
+        cascade = cv2.CascadeClassifier(cv2.data.haarcascades + "haarcascade_frontalface_default.xml")
+        if cascade.empty():
+            cascade = None
+    n = 6 + len(model.action_unit_keys)
+
+    def detect(frame_bgr: np.ndarray) -> list:
+        if cascade is None:
+            return []
+        gray = frame_bgr if frame_bgr.ndim == 2 else cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2GRAY)
+        faces = cascade.detectMultiScale(gray, 1.1, 4, minSize=(40, 40))
+        if len(faces) == 0:
+            return []
+        x, y, w, h = max(faces, key=lambda b: b[2] * b[3])
+        p = np.zeros(n)
+        p[3], p[4], p[5] = x + w / 2, y + 0.42 * h, w / 1.3
+        return [p]
+
+    return detect
+
+
+def truth_start_detector(p0, fallback=None):
+    """A detector whose first call returns ``[p0]`` (the truth of frame 0) and whose
+    later calls (re-initialisation after a loss) go to ``fallback`` (or find nothing)."""
+    state = {"first": True}
+    p0 = np.array(p0, float)
+
+    def detect(frame_bgr):
+        if state["first"]:
+            state["first"] = False
+            return [p0.copy()]
+        return fallback(frame_bgr) if fallback is not None else []
+
+    return detect

@@ -1,0 +1,1 @@
+"""Person-specific models learned from the person's own video."""

@@ -1,1 +1,0 @@
-"""Tracking: the search, the frame loop, per-frame results and outputs."""
