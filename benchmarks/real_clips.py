@@ -84,28 +84,16 @@ def perturbed(active, seed: int, size: float = 1e-5):
 def run_clip(video, active, model, backend, detector, max_frames=None, settings=None):
     """Track one clip in memory: ``(Track, stats dict)``."""
     from glaam.eval.reference import Track
-    from glaam.io.video import open_video
     from glaam.tracking.tracker import Tracker
+    from glaam.tracking.video import track_video
 
     tracker = Tracker(model, active, backend, detector=detector, settings=settings)
-    frames, lms, ok, its, reinits, ms = [], [], [], [], 0, []
-    nv = model.n_vertices
-    with open_video(video) as v:
-        for index, ts, frame in v:
-            if max_frames is not None and index >= max_frames:
-                break
-            t0 = time.perf_counter()
-            r = tracker.process(frame, index, ts)
-            ms.append((time.perf_counter() - t0) * 1e3)
-            frames.append(index)
-            lms.append(r.landmarks if r.landmarks is not None else np.full((nv, 2), np.nan))
-            ok.append(r.success)
-            its.append(r.iterations)
-            reinits += r.reinit
-    track = Track(Path(video), np.array(frames), np.array(lms), np.array(ok, bool))
-    its = np.array(its)
-    return track, {"it_mean": float(its.mean()), "it_max": int(its.max()), "reinit": reinits,
-                   "ms": float(np.mean(ms)), "found": int(np.sum(ok)), "n": len(frames)}
+    result = track_video(tracker, video, max_frames=max_frames)
+    track = Track(Path(video), result.index, result.landmarks, result.success)
+    its = result.iterations
+    return track, {"it_mean": float(its.mean()), "it_max": int(its.max()),
+                   "reinit": sum(r.reinit for r in result.frames), "ms": float(result.ms_frame.mean()),
+                   "found": result.found, "n": result.n_frames}
 
 
 def clips(patterns):

@@ -3,9 +3,9 @@
     python examples/03_track_in_python.py [--frames 60] [--work DIR]
 
 What ``glaam synth``, ``glaam train`` and ``glaam track`` do, through the
-library: :class:`glaam.tracking.tracker.Tracker` takes OpenCV BGR frames and
-returns a :class:`glaam.tracking.result.FrameResult` per frame (parameters in
-frame pixels, the 113 projected vertices, iterations, error, timings).
+library: :func:`glaam.track` returns a :class:`glaam.tracking.video.TrackResult`
+with every frame's parameters (frame pixels), the 113 projected vertices,
+success, iterations, error and timings, as arrays.
 """
 
 import argparse
@@ -14,14 +14,12 @@ from pathlib import Path
 
 import numpy as np
 
+import glaam
+from glaam.candide.locate import load_default_model
 from glaam.detect.detectors import truth_start_detector
+from glaam.synth import load_sequence
 from glaam.synth.astronaut import synthesize_astronaut
 from glaam.training.sequence import train_on_sequence
-from glaam.candide.locate import load_default_model
-from glaam.io.video import open_video
-from glaam.synth import load_sequence
-from glaam.tracking.tracker import Tracker
-from glaam.warp import NormalisedLayout, make_backend
 
 
 def main(argv=None):
@@ -39,19 +37,13 @@ def main(argv=None):
         print(f"trained: {active.texture.n_components} eigentextures, U {active.update.shape}")
 
         truth = load_sequence(test_dir)
-        backend = make_backend(None, NormalisedLayout(model))  # GL when it works, else the CPU
-        tracker = Tracker(model, active, backend, detector=truth_start_detector(truth.params[0]),
-                          shape_levels=active.shape_levels)
-        errors, iterations = [], []
-        with open_video(truth.video_path) as video:
-            for index, timestamp, frame in video:
-                r = tracker.process(frame, index, timestamp)
-                iterations.append(r.iterations)
-                if r.success:
-                    errors.append(np.median(np.linalg.norm(r.landmarks - truth.landmarks[index], axis=1)))
-        backend.close()
-    print(f"{len(errors)} of {len(iterations)} frames tracked on {backend.name}: median vertex error "
-          f"{np.median(errors):.2f} px, {np.mean(iterations):.1f} iterations per frame")
+        result = glaam.track(truth.video_path, active, candide=model,
+                             detector=truth_start_detector(truth.params[0]))
+    tracked = result.success
+    errors = np.linalg.norm(result.landmarks[tracked] - truth.landmarks[result.index[tracked]], axis=2)
+    print(f"{tracked.sum()} of {result.n_frames} frames tracked on {result.info.backend}: median vertex "
+          f"error {np.median(np.median(errors, axis=1)):.2f} px, {result.mean_iterations:.1f} iterations "
+          "per frame")
 
 
 if __name__ == "__main__":

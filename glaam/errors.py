@@ -34,3 +34,7 @@ class ModelNotFoundError(GlaamError):
 
 class BackendUnavailableError(GlaamError):
     """A warp backend that cannot run on this machine (e.g. no GL driver)."""
+
+
+class TooFewFitsError(GlaamError):
+    """A video with too few well-converged fits to learn a person model from."""

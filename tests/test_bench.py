@@ -219,7 +219,7 @@ def test_an_unavailable_backend_is_reported_not_fatal(table1_out, candide, monke
             raise BackendUnavailableError("no GL here (test)")
         return real(name, layout)
 
-    monkeypatch.setattr(glaam.warp, "make_backend", no_gl)
+    monkeypatch.setattr(table1, "make_backend", no_gl)
     seq = load_sequence(table1_out / "sequence")
     actives = {"gray": load_active_model(table1_out / "models" / "person-gray.npz")}
     report, columns = table1.run_table1(candide, seq.video_path, actives, ("gl", "cpu"), max_frames=8,

@@ -7,7 +7,8 @@ import pytest
 
 from glaam.cli import main
 from glaam.errors import GlaamError
-from glaam.person.bootstrap import (PLACEMENT_UNITS, PLACEMENTS, FrameFit, bootstrap_person_model,
+from glaam.person.bootstrap import (PLACEMENT_UNITS, PLACEMENTS, BootstrapSettings, FrameFit,
+                                     bootstrap_person_model,
                                      choose_placement, placement_shape, read_frames, select_frames)
 from glaam.warp import CpuWarp, NormalisedLayout
 
@@ -129,8 +130,9 @@ def test_bootstrap_on_a_synthetic_sequence(candide, sequence, tmp_path):
     generic, _ = train_active_model(candide, collect_faces(candide, [sequence], stride=4).sources, "gray",
                                     warp, components=0.95, mirror=False)
     start = seq.params[0].copy()
-    person, report = bootstrap_person_model(candide, generic, warp, seq.video_path, detector=lambda f: [start],
-                                            rounds=2, keep=8, components=0)
+    person, report = bootstrap_person_model(candide, generic, warp, seq.video_path,
+                                            BootstrapSettings(rounds=2, keep=8, components=0),
+                                            detector=lambda f: [start])
     assert len(report.rounds) == 2
     for r in report.rounds:
         assert r.frames == 40 and r.found >= 30 and 2 <= len(r.kept) <= 8
@@ -175,4 +177,4 @@ def test_train_from_video_cli_errors(tmp_path, capsys):
 
 def test_bootstrap_rejects_bad_arguments(candide):
     with pytest.raises(GlaamError):
-        bootstrap_person_model(candide, None, None, Path("nowhere.avi"), rounds=0)
+        bootstrap_person_model(candide, None, None, Path("nowhere.avi"), BootstrapSettings(rounds=0))

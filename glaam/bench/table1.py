@@ -49,13 +49,19 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from glaam.activemodel import ActiveModel
+from glaam.bench.machine import machine_description
 from glaam.candide.model import CandideModel
 from glaam.errors import BackendUnavailableError, GlaamError
 from glaam.detect.detectors import default_detector, truth_start_detector
 from glaam.io.atomic import atomic_path, atomic_write_text
+from glaam.io.video import first_frames, open_video
+from glaam.tracking.tracker import Tracker
+from glaam.tracking.video import track_video
+from glaam.warp import NormalisedLayout, make_backend
 
 #: Frames at the start of every column left out of the statistics.
 WARMUP = 5
@@ -128,19 +134,14 @@ def check_peer(name: str | None) -> None:
 def time_mediapipe(video_path, max_frames: int | None = None, warmup: int = WARMUP) -> dict:
     """MediaPipe FaceMesh (video mode, one face, CPU) on the frames of ``video_path``."""
     check_peer("mediapipe")
-    import cv2
-    import mediapipe as mp
-
-    from glaam.io.video import open_video
+    import mediapipe as mp  # the optional peer: only in the environment of `make bench-peer`
 
     times, found = [], []
     mesh = mp.solutions.face_mesh.FaceMesh(static_image_mode=False, max_num_faces=1,
                                            refine_landmarks=False, min_detection_confidence=0.5)
     try:
         with open_video(video_path) as video:
-            for index, _ts, frame in video:
-                if max_frames is not None and index >= max_frames:
-                    break
+            for _index, _ts, frame in first_frames(video, max_frames):
                 t0 = time.perf_counter()
                 res = mesh.process(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB))
                 times.append((time.perf_counter() - t0) * 1e3)
@@ -186,50 +187,26 @@ def track_column(model: CandideModel, active: ActiveModel, backend_name: str, vi
                  detector, max_frames: int | None = None, truth_landmarks=None,
                  progress: bool = False) -> Column:
     """Track ``video_path`` once with ``active`` on ``backend_name``, timing every frame."""
-    from glaam.io.video import open_video
-    from glaam.tracking.tracker import Tracker
-    from glaam.warp import NormalisedLayout, make_backend
-
     backend = make_backend(backend_name, NormalisedLayout(model))
-    col = Column(active.mode, backend_name)
     try:
         tracker = Tracker(model, active, backend, detector=detector, shape_levels=active.shape_levels)
-        with open_video(video_path) as video:
-            total = video.n_frames if max_frames is None else min(max_frames, video.n_frames or max_frames)
-            bar = None
-            if progress:
-                from tqdm import tqdm
-
-                bar = tqdm(total=total, unit="frame", desc=f"track {active.mode}/{backend_name}", disable=None)
-            try:
-                for index, timestamp, frame in video:
-                    if max_frames is not None and index >= max_frames:
-                        break
-                    decode_ms = video.last_decode_ms
-                    t0 = time.perf_counter()
-                    r = tracker.process(frame, index, timestamp)
-                    ms = (time.perf_counter() - t0) * 1e3
-                    col.index.append(index)
-                    col.iterations.append(int(r.iterations))
-                    col.ms_frame.append(ms)
-                    col.ms_warp.append(float(r.ms_warp))
-                    col.ms_delta_p.append(float(r.ms_delta_p))
-                    col.ms_window.append(float(r.ms_window))
-                    col.ms_detect.append(float(r.ms_detect))
-                    col.ms_decode.append(float(decode_ms))
-                    col.success.append(bool(r.success))
-                    col.reinit.append(bool(r.reinit))
-                    err = float("nan")
-                    if truth_landmarks is not None and r.success and index < len(truth_landmarks):
-                        err = float(np.median(np.linalg.norm(r.landmarks - truth_landmarks[index], axis=1)))
-                    col.error_px.append(err)
-                    if bar:
-                        bar.update()
-            finally:
-                if bar:
-                    bar.close()
+        result = track_video(tracker, video_path, max_frames=max_frames, progress=progress,
+                             desc=f"track {active.mode}/{backend_name}")
     finally:
         backend.close()
+    col = Column(active.mode, backend_name)
+    for r in result.frames:
+        col.index.append(r.index)
+        col.iterations.append(int(r.iterations))
+        col.ms_frame.append(r.ms_frame)
+        for name in ("ms_warp", "ms_delta_p", "ms_window", "ms_detect", "ms_decode"):
+            getattr(col, name).append(float(getattr(r, name)))
+        col.success.append(bool(r.success))
+        col.reinit.append(bool(r.reinit))
+        err = float("nan")
+        if truth_landmarks is not None and r.success and r.index < len(truth_landmarks):
+            err = float(np.median(np.linalg.norm(r.landmarks - truth_landmarks[r.index], axis=1)))
+        col.error_px.append(err)
     return col
 
 
@@ -304,8 +281,6 @@ def run_table1(model: CandideModel, video_path, actives: dict[str, ActiveModel],
     """
     if runs < 1:
         raise GlaamError(f"runs must be >= 1, got {runs}")
-    from glaam.bench.machine import machine_description
-
     check_peer(peer)
     load_before = _load_average()
     for mode, active in actives.items():
@@ -380,7 +355,6 @@ def _load_average():
 
 
 def _frame_size(video_path):
-    from glaam.io.video import open_video
 
     with open_video(video_path) as video:
         return list(video.frame_size)

@@ -6,13 +6,6 @@ import os
 import sys
 from pathlib import Path
 
-from glaam.activemodel import default_model_path
-from glaam.errors import GlaamError
-
-#: Frames ``--adapt`` bootstraps on by default: a minute at 25 fps.  The
-#: bootstrap tracks them 12 times (3 rounds, 9 mouth placements), so an
-#: hour-long video would otherwise take 12 times its tracking time to adapt.
-ADAPT_FRAMES = 1500
 
 
 def add_parser(subparsers):
@@ -21,7 +14,8 @@ def add_parser(subparsers):
                                           "(anything OpenCV reads) or a folder of images.")
     p.add_argument("video", metavar="VIDEO")
     p.add_argument("--model", metavar="MODEL.npz",
-                   help="active model (default: $GLAAM_MODEL or models/generic-<mode>.npz)")
+                   help="active model (default: $GLAAM_MODEL, else generic-<mode>.npz in the user data "
+                        "folder's models/, which `make demo` trains)")
     p.add_argument("--mode", choices=("gray", "rgb"), default=None,
                    help="texture mode (default gray); with --model it must match the model's")
     p.add_argument("--out", metavar="DIR", help="output folder (default ./glaam-out/<video name>/)")
@@ -32,9 +26,9 @@ def add_parser(subparsers):
                    help="first bootstrap a person-specific model from this video with --model as the "
                         "generic one (as `glaam train --from-video`), save it as OUT/model.npz, and "
                         "track with it; when the video has too few good fits, track with --model")
-    p.add_argument("--adapt-frames", type=int, default=ADAPT_FRAMES, metavar="N",
-                   help=f"with --adapt: bootstrap on the first N frames only (default {ADAPT_FRAMES}; "
-                        "the bootstrap tracks them about 12 times)")
+    p.add_argument("--adapt-frames", type=int, default=None, metavar="N",
+                   help="with --adapt: bootstrap on the first N frames only (default: a minute of "
+                        "video at 25 fps; the bootstrap tracks them about 12 times)")
     p.add_argument("--max-frames", type=int, default=None, metavar="N")
     p.add_argument("--fps", type=float, default=None, help="frame rate of an image folder (default 25)")
     p.add_argument("--candide", metavar="PATH", help="CANDIDE-3 model file")
@@ -42,58 +36,15 @@ def add_parser(subparsers):
 
 
 def run(args) -> int:
-    from glaam.activemodel import load_active_model
-    from glaam.candide.locate import load_default_model
-    from glaam.tracking.video import track_video
-    from glaam.warp import NormalisedLayout, make_backend
+    from glaam.pipeline.track import track
 
-    model_path = Path(args.model) if args.model else default_model_path(args.mode or "gray")
-    if not model_path.is_file():
-        raise GlaamError(
-            f"model file not found: {model_path}; train one with `glaam train "
-            f"../shared/data/faces-300w --out {model_path}` (or run `make demo`)")
-    active = load_active_model(model_path)
-    if args.mode and args.mode != active.mode:
-        raise GlaamError(f"{model_path} is a {active.mode} model, not {args.mode}; "
-                         f"train one with `glaam train ... --mode {args.mode}`")
-    model = load_default_model(args.candide)
     out = Path(args.out) if args.out else Path("glaam-out") / Path(args.video).stem
-    if args.adapt:
-        active = adapted_model(args, model, active, out)
-    backend = make_backend(args.backend, NormalisedLayout(model))
-    try:
-        s = track_video(args.video, active, model, backend, out, overlay=args.overlay,
-                        max_frames=args.max_frames, fps=args.fps)
-    finally:
-        backend.close()
-    print(f"{s.out}: {s.frames} frames, face found in {s.found} ({100 * s.found / max(s.frames, 1):.1f}%), "
-          f"{s.frames / max(s.seconds, 1e-9):.1f} fps overall, mode {active.mode}, backend {backend.name}"
-          + (" (interrupted)" if s.interrupted else ""))
+    result = track(args.video, args.model, out=out, mode=args.mode, adapt=args.adapt,
+                   adapt_frames=args.adapt_frames, candide=args.candide, backend=args.backend,
+                   overlay=args.overlay, max_frames=args.max_frames, fps=args.fps, keep_frames=False,
+                   progress=True)
+    print(f"{result.out}: {result}")
     if args.model is None and not args.adapt and not os.environ.get("GLAAM_MODEL"):  # the generic default
-        print(f"note: {model_path.name} is a generic model; --adapt first bootstraps a person-specific "
-              f"one from the video (closer fits, several passes over it)", file=sys.stderr)
-    return 130 if s.interrupted else 0
-
-
-def adapted_model(args, model, generic, out: Path):
-    """The person-specific model bootstrapped from the first ``--adapt-frames`` frames of
-    ``args.video`` (saved as ``out/model.npz``), or ``generic`` with a warning when they hold
-    too few well-converged fits."""
-    from glaam.commands.train import bootstrap_with_progress
-    from glaam.io.video import open_video
-
-    open_video(args.video, fps=args.fps).close()  # a missing or unreadable video: its one-line error now
-    frames = min(args.adapt_frames, args.max_frames or args.adapt_frames)
-    if frames < 3:
-        raise GlaamError("--adapt needs --adapt-frames and --max-frames >= 3")
-    generic.require_action_units(model, str(args.model or "the generic model"))
-    try:
-        person, report = bootstrap_with_progress(model, generic, args.video, args.backend, max_frames=frames)
-    except GlaamError as exc:
-        print(f"warning: cannot adapt the model to this video ({exc}); tracking with the generic model",
-              file=sys.stderr)
-        return generic
-    out.mkdir(parents=True, exist_ok=True)
-    person.save(out / "model.npz")
-    print(f"{out / 'model.npz'}: person-specific model, {report.seconds:.1f} s ({report})", file=sys.stderr)
-    return person
+        print("note: the default model is a generic one; --adapt first bootstraps a person-specific "
+              "one from the video (closer fits, several passes over it)", file=sys.stderr)
+    return 130 if result.interrupted else 0

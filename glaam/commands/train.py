@@ -100,6 +100,8 @@ def run_bootstrap(args) -> int:
 
     from glaam.activemodel import load_active_model
     from glaam.candide.locate import load_default_model
+    from glaam.person.bootstrap import BootstrapSettings
+    from glaam.pipeline.track import person_model
 
     if args.from_video is None or args.model is None:
         raise GlaamError("--from-video VIDEO and --model GENERIC.npz go together")
@@ -118,30 +120,12 @@ def run_bootstrap(args) -> int:
     generic = load_active_model(args.model)
     model = load_default_model(args.candide)
     generic.require_action_units(model, args.model)
-    active, report = bootstrap_with_progress(model, generic, args.from_video, args.backend,
-                                             rounds=args.rounds, keep=args.keep, components=components,
-                                             max_frames=args.max_frames)
+    settings = BootstrapSettings(rounds=args.rounds, keep=args.keep, components=components,
+                                 max_frames=args.max_frames)
+    active, report = person_model(args.from_video, generic, model, args.backend, settings)
     active.save(args.out)
     last = report.rounds[-1]
     print(f"{args.out}: person-specific model from {args.from_video}, {len(last.kept)} frames, "
           f"{args.rounds} round(s), {active.texture.n_components} eigentextures, mode {active.mode}, "
           f"{report.seconds:.1f} s ({report})")
     return 0
-
-
-def bootstrap_with_progress(model, generic, video, backend_name, **options):
-    """:func:`~glaam.person.bootstrap.bootstrap_person_model` on a training backend
-    (``backend_name``), its progress on stderr; ``(person model, report)``.
-
-    Raises :class:`GlaamError` when the bootstrap finds too few
-    well-converged frames.
-    """
-    from glaam.person.bootstrap import bootstrap_person_model
-    from glaam.warp import NormalisedLayout, training_backend
-
-    backend = training_backend(backend_name, NormalisedLayout(model))
-    try:
-        return bootstrap_person_model(model, generic, backend, video,
-                                      progress=lambda msg: print(msg, file=sys.stderr, flush=True), **options)
-    finally:
-        backend.close()

@@ -41,6 +41,14 @@ DEFAULT_FPS = 25.0
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
 
 
+def first_frames(source, max_frames: int | None = None):
+    """``source``'s ``(index, timestamp, frame)`` items, the first ``max_frames`` only (``None``: all)."""
+    for item in source:
+        if max_frames is not None and item[0] >= max_frames:
+            return
+        yield item
+
+
 def natural_key(name: str):
     """Sort key that orders ``frame2`` before ``frame10``.
 

@@ -48,9 +48,13 @@ import numpy as np
 
 from glaam.activemodel import ActiveModel
 from glaam.candide.model import CandideModel
-from glaam.errors import GlaamError
+from glaam.errors import GlaamError, TooFewFitsError
 from glaam.io.images import to_mode
+from glaam.io.video import first_frames, open_video
+from glaam.tracking.tracker import Tracker, TrackerSettings
+from glaam.tracking.video import track_video
 from glaam.training.faces import FaceSource, TrainingFace
+from glaam.training.trainer import train_active_model
 from glaam.warp.base import WarpBackend
 
 
@@ -192,25 +196,16 @@ class BootstrapReport:
 
 
 def track_fits(video, active: ActiveModel, model: CandideModel, backend: WarpBackend, detector=None,
-               settings=None, max_frames: int | None = None) -> tuple[list[FrameFit], float]:
+               settings: TrackerSettings | None = None, max_frames: int | None = None
+               ) -> tuple[list[FrameFit], float]:
     """Track ``video`` (a path) in memory: a :class:`FrameFit` per frame and mean iterations per frame.
 
     The tracker uses ``active.shape_levels`` (the person's shape a model was trained with).
     """
-    from glaam.io.video import open_video
-    from glaam.tracking.tracker import Tracker
-
     tracker = Tracker(model, active, backend, detector=detector, settings=settings)
-    fits, iterations = [], 0
-    with open_video(video) as v:
-        for index, ts, frame in v:
-            if max_frames is not None and index >= max_frames:
-                break
-            r = tracker.process(frame, index, ts)
-            iterations += r.iterations
-            fits.append(FrameFit(index, r.success, r.reinit, r.error,
-                                 None if r.params is None else r.params.copy()))
-    return fits, iterations / max(len(fits), 1)
+    result = track_video(tracker, video, max_frames=max_frames)
+    fits = [FrameFit(r.index, r.success, r.reinit, r.error, r.params) for r in result.frames]
+    return fits, result.mean_iterations
 
 
 def select_frames(fits: list[FrameFit], keep: int, error_quantile: float = 0.6,
@@ -283,18 +278,13 @@ def select_frames(fits: list[FrameFit], keep: int, error_quantile: float = 0.6,
 
 def read_frames(video, indexes) -> dict[int, np.ndarray]:
     """The frames of ``video`` with these indexes (BGR), decoded in one pass."""
-    from glaam.io.video import open_video
-
     want, out = set(int(i) for i in indexes), {}
     if not want:
         return out
-    last = max(want)
     with open_video(video) as v:
-        for index, _, frame in v:
+        for index, _, frame in first_frames(v, max(want) + 1):
             if index in want:
                 out[index] = frame.copy()
-            if index >= last:
-                break
     return out
 
 
@@ -362,11 +352,40 @@ def _train_person(model, generic: ActiveModel, backend, frames, params, name, co
     fitted ``(6 + n_action_units,)`` parameters in frame pixels;
     ``shape_levels`` ``(n_shape_units,)`` the person's shape for every frame.
     """
-    from glaam.training.trainer import train_active_model
-
     sources = frame_sources(frames, params, shape_levels, name=name)
     return train_active_model(model, sources, generic.mode, backend, components,
                               protocol=generic.protocol, mirror=False, ridge=ridge)[0]
+
+
+@dataclass(frozen=True)
+class BootstrapSettings:
+    """How :func:`bootstrap_person_model` learns a person model from a video."""
+
+    #: track-and-retrain rounds
+    rounds: int = 3
+    #: frames kept per round (:func:`select_frames`)
+    keep: int = 40
+    #: eigentextures of the person's model (a count, a variance fraction, or 0
+    #: for the mean texture alone, no projection: one person's frames vary
+    #: little, and each eigentexture projects out part of the action units'
+    #: gradients)
+    components: int | float = 0
+    #: ridge of the update matrix's least squares (:func:`~glaam.training.trainer.train_active_model`)
+    ridge: float = 0.0
+    #: the bootstrap uses the first ``max_frames`` frames only (``None``: all)
+    max_frames: int | None = None
+    #: candidates' error quantile within their yaw bin (:func:`select_frames`)
+    error_quantile: float = 0.6
+    #: mouth placements tried in the last round (:data:`PLACEMENTS`); empty keeps the generic shape
+    placements: tuple = PLACEMENTS
+    #: see :func:`choose_placement`
+    placement_margin: float = PLACEMENT_MARGIN
+    #: see :func:`select_frames`
+    yaw_bin: float | None = YAW_BIN
+    #: the tracker's restarts while it bootstraps (:data:`MOUTH_RESTARTS`; ``()`` for none)
+    restarts: tuple = MOUTH_RESTARTS
+    #: the tracker's settings, under ``restarts``
+    tracker: TrackerSettings = field(default_factory=TrackerSettings)
 
 
 def bootstrap_person_model(
@@ -374,54 +393,35 @@ def bootstrap_person_model(
     generic: ActiveModel,
     backend: WarpBackend,
     video,
+    settings: BootstrapSettings | None = None,
     detector=None,
-    rounds: int = 3,
-    keep: int = 40,
-    components: int | float = 0,
-    ridge: float = 0.0,
-    settings=None,
-    max_frames: int | None = None,
-    error_quantile: float = 0.6,
     progress: Callable[[str], None] | None = None,
-    placements=PLACEMENTS,
-    placement_margin: float = PLACEMENT_MARGIN,
-    yaw_bin: float | None = YAW_BIN,
-    restarts=MOUTH_RESTARTS,
 ) -> tuple[ActiveModel, BootstrapReport]:
-    """Track with ``generic``, retrain on well-converged frames, repeat ``rounds`` times.
+    """Track with ``generic``, retrain on well-converged frames, repeat ``settings.rounds`` times.
 
-    ``placements``: offsets of the person's mouth position and width
-    (:data:`PLACEMENTS`) tried in the last round, each with its own model
-    and track of the video; empty keeps the generic model's shape (one
-    model per round, as the paper's adaptation without shape).
-    ``placement_margin``: see :func:`choose_placement`; ``yaw_bin``: see
-    :func:`select_frames`.  ``restarts``: the tracker's restarts while it
-    bootstraps (:data:`MOUTH_RESTARTS`; ``()`` for none), over ``settings``
-    (default :class:`~glaam.tracking.tracker.TrackerSettings`).
-
-    ``components``: eigentextures of the person's model; the default 0 (the
-    mean texture alone, no projection) tracked the GRID clips' lips best:
-    one person's frames vary little, and each eigentexture projects out part
-    of the action units' gradients.
+    The last round tries each of ``settings.placements`` (offsets of the
+    person's mouth position and width), each with its own model and track of
+    the video, and keeps the best (:func:`choose_placement`).  ``progress``
+    receives one line per step.
 
     Returns the last round's person-specific model (the texture mode and
     action units of ``generic``) and a report of every round.  Raises
-    :class:`GlaamError` when a round finds fewer than two usable frames.
+    :class:`~glaam.errors.TooFewFitsError` when a round finds fewer than two usable frames.
     """
+    cfg = settings or BootstrapSettings()
+    rounds, keep, max_frames, placements = cfg.rounds, cfg.keep, cfg.max_frames, cfg.placements
     if rounds < 1:
         raise GlaamError("bootstrap rounds must be >= 1")
     if keep < 2:
         raise GlaamError("bootstrap needs to keep at least 2 frames")
-    from glaam.tracking.tracker import TrackerSettings
-
-    settings = dataclasses.replace(settings or TrackerSettings(), restarts=tuple(restarts))
+    tracking = dataclasses.replace(cfg.tracker, restarts=tuple(cfg.restarts))
     t0 = time.perf_counter()
     report = BootstrapReport()
     active = generic
     for k in range(rounds):
-        fits, its = track_fits(video, active, model, backend, detector, settings, max_frames)
+        fits, its = track_fits(video, active, model, backend, detector, tracking, max_frames)
         found = [f for f in fits if f.success]
-        chosen, n_cand = select_frames(fits, keep, error_quantile, yaw_bin=yaw_bin)
+        chosen, n_cand = select_frames(fits, keep, cfg.error_quantile, yaw_bin=cfg.yaw_bin)
         rnd = BootstrapRound(len(fits), len(found), sum(f.reinit for f in fits),
                              float(np.median([f.error for f in found])) if found else float("nan"),
                              n_cand, [fits[i].index for i in chosen], its)
@@ -430,20 +430,20 @@ def bootstrap_person_model(
             progress(f"round {k + 1}/{rounds}: found {rnd.found}/{rnd.frames}, keeping {len(chosen)} "
                      f"of {n_cand} well-converged frames")
         if len(chosen) < 2:
-            raise GlaamError(f"{video}: only {len(chosen)} well-converged frames in round {k + 1} "
+            raise TooFewFitsError(f"{video}: only {len(chosen)} well-converged frames in round {k + 1} "
                              f"(face found in {rnd.found} of {rnd.frames} frames); cannot bootstrap")
         frames = read_frames(video, rnd.kept)
         params = {fits[i].index: fits[i].params for i in chosen}
         train = partial(_train_person, model, generic, backend, frames, params, Path(video).name,
-                        components, ridge)
+                        cfg.components, cfg.ridge)
         if k < rounds - 1 or not len(placements):
             active = train(generic.shape_levels)
             continue
         if progress:
             progress(f"round {k + 1}/{rounds}: trying {len(placements)} mouth placements")
         active, _, won, report.placements = choose_placement(
-            model, train, lambda am: track_fits(video, am, model, backend, detector, settings, max_frames)[0],
-            generic.shape_levels, placements, placement_margin)
+            model, train, lambda am: track_fits(video, am, model, backend, detector, tracking, max_frames)[0],
+            generic.shape_levels, placements, cfg.placement_margin)
         report.placement = won.offsets
     report.seconds = time.perf_counter() - t0
     active.training = dict(active.training) | {"bootstrap": report.to_json() | {

@@ -30,6 +30,7 @@ class FrameResult:
     ms_search: float = 0.0  # the whole frame's work, excluding decode and detection
     ms_detect: float = 0.0
     ms_decode: float = 0.0
+    ms_frame: float = 0.0  # the tracker's whole call for this frame, as the frame loop timed it
     extra: dict = field(default_factory=dict)
 
 

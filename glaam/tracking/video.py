@@ -1,67 +1,172 @@
-"""Tracking a whole video into an output folder: the loop behind ``glaam track``."""
+"""The frame loop: a :class:`~glaam.tracking.tracker.Tracker` over a whole video.
+
+Every caller that tracks a video (``glaam track``, the person-model bootstrap,
+Table 1, the benchmarks, the examples) runs :func:`track_video`, and gets a
+:class:`TrackResult`.  What to do with each frame besides keeping its result
+(write it out, draw it, score it) is an ``on_frame`` callback.
+
+Convention: frames are OpenCV BGR ``uint8`` ``(H, W, 3)``; parameters and
+landmarks in frame pixels (:mod:`glaam.candide.pose`, origin top-left);
+times in milliseconds unless named ``seconds``.
+"""
 
 from __future__ import annotations
 
+import os
 import sys
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 
-from glaam.activemodel import ActiveModel
-from glaam.candide.model import CandideModel
+import numpy as np
+from tqdm import tqdm
+
 from glaam.errors import GlaamError
-from glaam.warp.base import WarpBackend
+from glaam.io.video import VideoSource, first_frames, open_video
+from glaam.tracking.result import FrameResult, TrackInfo
+from glaam.tracking.tracker import Tracker
+
+#: ``on_frame(frame_bgr, result)``: called after each frame is tracked, in order.
+OnFrame = Callable[[np.ndarray, FrameResult], None]
 
 
 @dataclass
-class TrackSummary:
-    out: Path
-    frames: int
-    found: int
-    seconds: float
-    interrupted: bool
+class TrackResult:
+    """A tracked video: every frame's :class:`FrameResult` (when kept) and the run's totals.
 
-
-def track_video(video_path, active: ActiveModel, model: CandideModel, backend: WarpBackend, out,
-                overlay: bool = False, max_frames: int | None = None, fps: float | None = None,
-                tracker=None, progress: bool = True) -> TrackSummary:
-    """Track ``video_path`` and write the outputs of :mod:`glaam.outputs.files` into ``out``.
-
-    Ctrl-C stops the loop; the files then hold the frames done.
+    Convention: the array properties have one row per frame tracked, in
+    order: ``params`` ``(N, 6 + k)`` and ``landmarks`` ``(N, V, 2)`` in frame
+    pixels, ``NaN`` where the frame has no face; ``success`` ``(N,)`` bool;
+    ``errors`` ``(N,)`` ``|r|^2 / D``, ``NaN`` where no face; ``iterations``
+    ``(N,)``; ``ms_frame`` ``(N,)`` the tracker's time per frame (decode
+    excluded).  They need the frames kept (``keep_frames=True``).
     """
-    from tqdm import tqdm
 
-    from glaam.io.video import open_video
-    from glaam.outputs.files import TrackOutputs
-    from glaam.tracking.result import TrackInfo
-    from glaam.tracking.tracker import Tracker
+    info: TrackInfo
+    frames: list[FrameResult] = field(default_factory=list)
+    n_frames: int = 0  # frames tracked (kept or not)
+    found: int = 0  # frames with a face
+    iterations_total: int = 0
+    seconds: float = 0.0  # wall time of the loop, decoding and callbacks included
+    interrupted: bool = False  # stopped by Ctrl-C; the frames done are complete
+    out: Path | None = None  # the output folder, when the run wrote one
 
-    active.require_action_units(model)
+    def _need_frames(self) -> list[FrameResult]:
+        if len(self.frames) != self.n_frames:
+            raise ValueError("this result did not keep its frames (keep_frames=False)")
+        return self.frames
+
+    @property
+    def index(self) -> np.ndarray:
+        return np.array([r.index for r in self._need_frames()], np.int64)
+
+    @property
+    def success(self) -> np.ndarray:
+        return np.array([r.success for r in self._need_frames()], bool)
+
+    @property
+    def errors(self) -> np.ndarray:
+        return np.array([r.error if r.success else np.nan for r in self._need_frames()], float)
+
+    @property
+    def iterations(self) -> np.ndarray:
+        return np.array([r.iterations for r in self._need_frames()], np.int64)
+
+    @property
+    def ms_frame(self) -> np.ndarray:
+        return np.array([r.ms_frame for r in self._need_frames()], float)
+
+    @property
+    def params(self) -> np.ndarray:
+        n = 6 + len(self.info.action_units)
+        return np.array([r.params if r.params is not None else np.full(n, np.nan)
+                         for r in self._need_frames()], float).reshape(-1, n)
+
+    @property
+    def landmarks(self) -> np.ndarray:
+        frames = self._need_frames()
+        nv = next((len(r.landmarks) for r in frames if r.landmarks is not None), 0)
+        return np.array([r.landmarks if r.landmarks is not None else np.full((nv, 2), np.nan)
+                         for r in frames], float).reshape(len(frames), nv, 2)
+
+    @property
+    def mean_iterations(self) -> float:
+        return self.iterations_total / max(self.n_frames, 1)
+
+    def __str__(self) -> str:
+        rate = self.n_frames / max(self.seconds, 1e-9)
+        return (f"{self.n_frames} frames, face found in {self.found} "
+                f"({100 * self.found / max(self.n_frames, 1):.1f}%), {rate:.1f} fps overall, "
+                f"mode {self.info.mode}, backend {self.info.backend}"
+                + (" (interrupted)" if self.interrupted else ""))
+
+
+def track_info(tracker: Tracker, source: VideoSource) -> TrackInfo:
+    """What the run of ``tracker`` over ``source`` is, as the outputs record it."""
+    return TrackInfo(video=str(source.path), fps=source.fps, frame_size=source.frame_size,
+                     mode=tracker.active.mode, backend=tracker.backend.name,
+                     action_units=tuple(tracker.active.action_units))
+
+
+def track_video(tracker: Tracker, video: str | os.PathLike | VideoSource, *, max_frames: int | None = None,
+                fps: float | None = None, on_frame: OnFrame | None = None, keep_frames: bool = True,
+                progress: bool = False, desc: str | None = None) -> TrackResult:
+    """Track every frame of ``video`` (a path, or an open :class:`~glaam.io.video.VideoSource`).
+
+    Parameters
+    ----------
+    tracker
+        The tracker, from its current state (call ``tracker.reset()`` to start afresh).
+    video
+        A video file or image folder (opened here, with ``fps`` for a folder's
+        rate, and closed at the end), or a source the caller opened and closes.
+    max_frames
+        Stop after this many frames (``None``: the whole video).
+    on_frame
+        ``on_frame(frame_bgr, result)`` after each frame.
+    keep_frames
+        Keep every :class:`FrameResult` in the result (``False``: totals only,
+        constant memory for any length of video).
+    progress, desc
+        A progress bar on stderr, labelled ``desc``.
+
+    Returns
+    -------
+    TrackResult
+        Ctrl-C ends the loop early with ``interrupted`` set; the frames done
+        are in the result and have been passed to ``on_frame``.
+    """
     if max_frames is not None and max_frames < 1:
         raise GlaamError("--max-frames must be >= 1")
-    video = open_video(video_path, fps=fps)
-    tracker = tracker or Tracker(model, active, backend)
-    info = TrackInfo(video=str(video_path), fps=video.fps, frame_size=video.frame_size,
-                     mode=active.mode, backend=backend.name, action_units=tuple(active.action_units))
-    total = video.n_frames if max_frames is None else min(max_frames, video.n_frames or max_frames)
-    found = frames = 0
-    interrupted = False
+    source = video if isinstance(video, VideoSource) else open_video(video, fps=fps)
+    owned = source is not video
+    result = TrackResult(track_info(tracker, source))
+    total = source.n_frames if max_frames is None else min(max_frames, source.n_frames or max_frames)
     t0 = time.perf_counter()
-    with video, TrackOutputs(Path(out), info, model, overlay=overlay) as outputs, \
-            tqdm(total=total, unit="frame", desc=Path(video_path).name, file=sys.stderr,
-                 disable=None if progress else True) as bar:
-        try:
-            for index, timestamp, frame in video:
-                if max_frames is not None and index >= max_frames:
-                    break
-                result = tracker.process(frame, index, timestamp)
-                result.ms_decode = video.last_decode_ms
-                outputs.write(frame, result)
-                frames += 1
-                found += result.success
-                bar.update()
-                if index % 10 == 0:
-                    bar.set_postfix(found=f"{found}/{frames}", it=result.iterations)
-        except KeyboardInterrupt:
-            interrupted = True  # the outputs close with the frames done
-    return TrackSummary(Path(out), frames, found, time.perf_counter() - t0, interrupted)
+    try:
+        with tqdm(total=total, unit="frame", desc=desc or Path(str(source.path)).name, file=sys.stderr,
+                  disable=None if progress else True) as bar:
+            try:
+                for index, timestamp, frame in first_frames(source, max_frames):
+                    t_frame = time.perf_counter()
+                    r = tracker.process(frame, index, timestamp)
+                    r.ms_frame = (time.perf_counter() - t_frame) * 1e3
+                    r.ms_decode = source.last_decode_ms
+                    if on_frame is not None:
+                        on_frame(frame, r)
+                    if keep_frames:
+                        result.frames.append(r)
+                    result.n_frames += 1
+                    result.found += r.success
+                    result.iterations_total += r.iterations
+                    bar.update()
+                    if index % 10 == 0:
+                        bar.set_postfix(found=f"{result.found}/{result.n_frames}", it=r.iterations)
+            except KeyboardInterrupt:
+                result.interrupted = True
+    finally:
+        if owned:
+            source.close()
+    result.seconds = time.perf_counter() - t0
+    return result
