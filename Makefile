@@ -1,7 +1,8 @@
 # glaam developer entry points. Works on a fresh Debian machine that has only
 # python3.11 and make (CI: `bash .ci/run` as root, no stdin).
 #
-#   make test    system GL libraries + venv, then the test suite
+#   make test    system GL libraries + venv, then the whole test suite (what CI runs)
+#   make test-fast   the same without the tests marked slow (whole-pipeline runs)
 #   make demo    the end-to-end demo into demo-out/
 #   make bench   warp timings
 #   make bench-peer  Table 1 with MediaPipe's FaceMesh timed beside it (own venv)
@@ -36,7 +37,7 @@ define apt_ensure
 	fi
 endef
 
-.PHONY: all venv sysdeps _venv_pkg test demo bench bench-peer clean distclean
+.PHONY: all venv sysdeps _venv_pkg test test-fast demo bench bench-peer clean distclean
 
 all: test
 
@@ -59,6 +60,9 @@ $(STAMP): pyproject.toml | $(PY)
 
 test: sysdeps venv
 	LP_NUM_THREADS=0 $(PY) -m pytest -q
+
+test-fast: sysdeps venv
+	LP_NUM_THREADS=0 $(PY) -m pytest -q -m "not slow"
 
 demo: sysdeps venv
 	LP_NUM_THREADS=0 $(VENV)/bin/glaam demo --out demo-out

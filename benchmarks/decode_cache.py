@@ -38,12 +38,12 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=200, help="frames decoded (default 200)")
     args = ap.parse_args(argv)
 
-    from glaam.synth.astronaut import synthesize_astronaut
-    from glaam.training.sequence import train_on_sequence
     from glaam.candide import load_default_model
     from glaam.io.video import open_video
+    from glaam.synth.astronaut import synthesize_astronaut
     from glaam.synth.sequence import load_sequence
     from glaam.tracking.tracker import Tracker
+    from glaam.training.sequence import train_on_sequence
     from glaam.warp import NormalisedLayout, make_backend
 
     model = load_default_model()

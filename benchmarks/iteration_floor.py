@@ -50,13 +50,13 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from glaam.activemodel import load_active_model  # noqa: E402
-from glaam.tracking.timing import time_calls  # noqa: E402
 from glaam.candide import load_default_model  # noqa: E402
 from glaam.candide.pose import compose  # noqa: E402
 from glaam.errors import GlaamError  # noqa: E402
 from glaam.io.images import to_mode  # noqa: E402
 from glaam.synth.sequence import load_sequence  # noqa: E402
 from glaam.texture import CpuResidual  # noqa: E402
+from glaam.tracking.timing import time_calls  # noqa: E402
 from glaam.tracking.tracker import Tracker  # noqa: E402
 from glaam.warp import NormalisedLayout, make_backend  # noqa: E402
 from glaam.warp.base import unit_floats  # noqa: E402

@@ -33,8 +33,15 @@ HALF = (40, 30)  # tile half-size (x, y), frame pixels
 
 def main(argv=None) -> int:
     from glaam.commands.eval import discover_clips
-    from glaam.eval.reference import (IOD_KEYPOINTS, evaluate, face_down, load_keypoints, load_reference,
-                                      load_track, signed_opening)
+    from glaam.eval.reference import (
+        IOD_KEYPOINTS,
+        evaluate,
+        face_down,
+        load_keypoints,
+        load_reference,
+        load_track,
+        signed_opening,
+    )
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("clip")

@@ -205,18 +205,21 @@ def main(argv=None) -> int:
             grid.add(name)
         variants = [("", active)]
         if args.bootstrap:
-            from glaam.person.bootstrap import YAW_BIN, bootstrap_person_model
+            from glaam.person.bootstrap import YAW_BIN, BootstrapSettings, bootstrap_person_model
 
             t0 = time.perf_counter()
-            person, info = bootstrap_person_model(model, active, backend, video, detector=detector,
-                                                  rounds=args.rounds, keep=args.keep,
-                                                  max_frames=args.max_frames, settings=settings,
-                                                  yaw_bin=None if args.no_yaw_bins else YAW_BIN,
-                                                  **({} if args.restarts is None else {"restarts": args.restarts}),
-                                                  **({"placements": ()} if args.no_placement else {}),
-                                                  **({"placements": tuple(args.placement)} if args.placement else {}),
-                                                  **({"placement_margin": args.placement_margin}
-                                                     if args.placement_margin is not None else {}))
+            options = {"rounds": args.rounds, "keep": args.keep, "max_frames": args.max_frames,
+                       "yaw_bin": None if args.no_yaw_bins else YAW_BIN, "tracker": settings}
+            if args.restarts is not None:
+                options["restarts"] = args.restarts
+            if args.no_placement:
+                options["placements"] = ()
+            if args.placement:
+                options["placements"] = tuple(args.placement)
+            if args.placement_margin is not None:
+                options["placement_margin"] = args.placement_margin
+            person, info = bootstrap_person_model(model, active, backend, video, BootstrapSettings(**options),
+                                                  detector=detector)
             print(f"{name}: bootstrap {time.perf_counter() - t0:.1f} s, {info}", file=sys.stderr)
             variants.append(("+boot", person))
         for tag, am in variants:

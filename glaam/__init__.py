@@ -6,10 +6,10 @@ The Python API in one call: ``glaam.track(video, model=None, out=None, ...)``
 an active model file.
 """
 
+from glaam._version import __version__
 from glaam.errors import GlaamError
 
-__all__ = ["GlaamError", "load_model", "track"]
-__version__ = "0.1.0"
+__all__ = ["GlaamError", "__version__", "load_model", "track"]
 
 
 def __getattr__(name: str):

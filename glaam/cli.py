@@ -21,7 +21,7 @@ import importlib.util
 import os
 import sys
 
-from glaam import __version__
+from glaam._version import __version__
 from glaam.errors import GlaamError
 
 COMMANDS = ["info", "adapt", "synth", "train", "track", "eval", "bench", "animate", "demo"]

@@ -8,9 +8,9 @@ import cv2
 import numpy as np
 import pytest
 
-from glaam.fap.animate import FapAnimator, beside_width, held_values
 from glaam.candide.pose import pose_points
 from glaam.cli import main
+from glaam.fap.animate import FapAnimator, beside_width, held_values
 from glaam.fap.encode import FapWriter, fap_animation_units, fap_deformation, fap_units
 
 SIZE = (64, 48)

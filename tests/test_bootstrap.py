@@ -7,9 +7,17 @@ import pytest
 
 from glaam.cli import main
 from glaam.errors import GlaamError
-from glaam.person.bootstrap import (PLACEMENT_UNITS, PLACEMENTS, BootstrapSettings, FrameFit,
-                                     bootstrap_person_model,
-                                     choose_placement, placement_shape, read_frames, select_frames)
+from glaam.person.bootstrap import (
+    PLACEMENT_UNITS,
+    PLACEMENTS,
+    BootstrapSettings,
+    FrameFit,
+    bootstrap_person_model,
+    choose_placement,
+    placement_shape,
+    read_frames,
+    select_frames,
+)
 from glaam.warp import CpuWarp, NormalisedLayout
 
 

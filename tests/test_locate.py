@@ -8,10 +8,10 @@ from pathlib import Path
 
 import pytest
 
-from glaam.io.paths import user_dir
 from glaam.candide.locate import ENV_VAR, candidate_paths, find_model_file, load_default_model
 from glaam.candide.model import DEFAULT_ACTION_UNITS, CandideModel
 from glaam.errors import GlaamError, ModelNotFoundError
+from glaam.io.paths import user_dir
 
 try:
     from tests._data import CANDIDE_PATH, candide_path

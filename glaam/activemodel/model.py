@@ -20,12 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
+from glaam.activemodel.protocol import PerturbationProtocol
 from glaam.errors import GlaamError
 from glaam.io.atomic import atomic_path
 from glaam.io.paths import user_dir
 from glaam.texture.model import TextureModel
-from glaam.activemodel.protocol import PerturbationProtocol
-
 
 FORMAT = "glaam-active-model"
 VERSION = 1

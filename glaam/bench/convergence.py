@@ -36,12 +36,22 @@ import time
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from glaam.activemodel import ActiveModel
+from glaam.bench.machine import machine_description
+from glaam.bench.table1 import finite_json, save_figure
 from glaam.candide.model import CandideModel
 from glaam.candide.pose import compose, pose_points
 from glaam.errors import GlaamError
 from glaam.io.atomic import atomic_write_text
+from glaam.synth import load_sequence
+from glaam.synth.astronaut import synthesize_astronaut
+from glaam.tracking.search import FixedUpdateSearch
+from glaam.training.faces import collect_faces
+from glaam.training.sequence import train_on_sequence
+from glaam.warp import NormalisedLayout, make_backend
+from glaam.warp.window import working_window
 
 GROUPS = ("rx", "ry", "rz", "tx", "ty", "scale", "au")
 #: Largest initial displacement per group; levels are ``max * (1..n) / n``.
@@ -97,10 +107,6 @@ def run_convergence(model: CandideModel, frames: dict[int, np.ndarray], truth_pa
     ``frames``: ``{index: BGR frame}`` of the test faces; ``truth_params``
     and ``truth_landmarks`` indexed by frame; ``actives`` ``{mode: model}``.
     """
-    from glaam.tracking.search import FixedUpdateSearch
-    from glaam.warp import NormalisedLayout, make_backend
-    from glaam.warp.window import working_window
-
     groups = tuple(groups)
     for g in groups:
         displacements(g, levels)  # validates
@@ -115,8 +121,6 @@ def run_convergence(model: CandideModel, frames: dict[int, np.ndarray], truth_pa
     bar = None
     total = len(actives) * len(groups) * levels * len(frames) * 2
     if progress:
-        from tqdm import tqdm
-
         bar = tqdm(total=total, unit="search", desc="convergence", disable=None)
     try:
         for mode in MODES:
@@ -203,11 +207,6 @@ def prepare(model: CandideModel, work_dir, n_frames: int = DEFAULT_FRAMES, size=
 
     Returns ``(actives, frames, sequence)``.
     """
-    from glaam.synth.astronaut import synthesize_astronaut
-    from glaam.training.sequence import train_on_sequence
-    from glaam.synth import load_sequence
-    from glaam.training.faces import collect_faces
-
     if n_frames < 4:
         raise GlaamError("the convergence sequence needs at least 4 frames (even ones to train, odd to test)")
     if n_faces < 1:
@@ -229,8 +228,6 @@ def run_experiment(model: CandideModel, out_dir, n_faces: int = DEFAULT_FACES, n
                    threshold_px: float = THRESHOLD_PX, backend: str = "cpu", seed: int = 0,
                    keep_sequence: bool = False, progress: bool = False) -> tuple[dict, list[Path]]:
     """The whole experiment: prepare, run, write ``convergence.json`` and the plot."""
-    from glaam.bench.machine import machine_description
-
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="glaam-convergence-") as tmp:
@@ -259,7 +256,6 @@ def write_convergence(report: dict, out_dir) -> list[Path]:
     except ImportError as exc:
         report["plots"] = []
         report["plots_skipped"] = f"matplotlib is not available ({exc}); pip install matplotlib"
-    from glaam.bench.table1 import finite_json
 
     atomic_write_text(paths[0], json.dumps(finite_json(report), indent=2, allow_nan=False) + "\n")
     return paths
@@ -268,7 +264,6 @@ def write_convergence(report: dict, out_dir) -> list[Path]:
 def plot_convergence(report: dict, path) -> Path:
     from matplotlib.figure import Figure
 
-    from glaam.bench.table1 import save_figure
 
     groups = report["groups"]
     n = len(groups) + 1

@@ -45,6 +45,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -55,8 +56,8 @@ import numpy as np
 from glaam.activemodel import ActiveModel
 from glaam.bench.machine import machine_description
 from glaam.candide.model import CandideModel
-from glaam.errors import BackendUnavailableError, GlaamError
 from glaam.detect.detectors import default_detector, truth_start_detector
+from glaam.errors import BackendUnavailableError, GlaamError
 from glaam.io.atomic import atomic_path, atomic_write_text
 from glaam.io.video import first_frames, open_video
 from glaam.tracking.tracker import Tracker
@@ -346,8 +347,6 @@ def run_table1(model: CandideModel, video_path, actives: dict[str, ActiveModel],
 
 def _load_average():
     """The 1-minute load average (other processes competing for the cores), or None."""
-    import os
-
     try:
         return round(os.getloadavg()[0], 2)
     except (AttributeError, OSError):

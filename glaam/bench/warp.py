@@ -13,18 +13,16 @@ from the reference's, in gray levels, at eight sub-pixel shifts of that pose.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import cv2
 import numpy as np
 
-from glaam.tracking.timing import time_calls
 from glaam.candide.model import CandideModel
-from glaam.candide.projector import PersonGeometry
 from glaam.candide.pose import pose_points
+from glaam.candide.projector import PersonGeometry
 from glaam.errors import BackendUnavailableError
-from glaam.io.paths import shared_dir
 from glaam.io.images import to_mode
+from glaam.io.paths import shared_dir
+from glaam.tracking.timing import time_calls
 from glaam.warp import BACKENDS, NormalisedLayout, make_backend
 
 SIZE = (640, 480)

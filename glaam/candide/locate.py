@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from glaam.candide.model import DEFAULT_ACTION_UNITS, CandideModel
 from glaam.errors import ModelNotFoundError
 from glaam.io.paths import shared_dir, user_dir
 
@@ -47,6 +48,4 @@ def find_model_file(explicit: str | os.PathLike | None = None) -> Path:
 
 def load_default_model(explicit=None, action_units=None):
     """:class:`~glaam.candide.model.CandideModel` from the located file."""
-    from glaam.candide.model import DEFAULT_ACTION_UNITS, CandideModel
-
     return CandideModel.from_file(find_model_file(explicit), action_units or DEFAULT_ACTION_UNITS)

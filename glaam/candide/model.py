@@ -17,7 +17,7 @@ from functools import cached_property
 
 import numpy as np
 
-from glaam.candide.wfm import Deformation, Wireframe
+from glaam.candide.wfm import Deformation, Wireframe, read_wfm
 from glaam.errors import GlaamError
 
 #: The paper's six action units, as keys (see :func:`unit_key`).
@@ -78,8 +78,6 @@ class CandideModel:
 
     @classmethod
     def from_file(cls, path, action_units=DEFAULT_ACTION_UNITS) -> "CandideModel":
-        from glaam.candide.wfm import read_wfm
-
         return cls(read_wfm(path), tuple(action_units))
 
     @cached_property

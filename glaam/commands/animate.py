@@ -42,8 +42,8 @@ def add_parser(subparsers):
 def run(args) -> int:
     from tqdm import tqdm
 
-    from glaam.fap.animate import write_animation
     from glaam.candide.locate import load_default_model
+    from glaam.fap.animate import write_animation
     from glaam.synth.sequence import resolve_backend
 
     model = load_default_model(args.candide)

@@ -109,8 +109,7 @@ def run_warp(args) -> int:
 # ------------------------------------------------------------------ Table 1
 
 def _load_models(args, model) -> dict:
-    from glaam.activemodel import load_active_model
-    from glaam.activemodel import default_model_path
+    from glaam.activemodel import default_model_path, load_active_model
 
     actives = {}
     for mode, given in (("rgb", args.model_rgb), ("gray", args.model_gray)):
@@ -127,9 +126,9 @@ def _load_models(args, model) -> dict:
 
 def run_table1(args) -> int:
     from glaam.bench import table1
+    from glaam.candide.locate import load_default_model
     from glaam.synth.astronaut import DEFAULT_FRAMES, synthesize_astronaut
     from glaam.training.sequence import TRAIN_STRIDE, train_on_sequence
-    from glaam.candide.locate import load_default_model
 
     table1.check_peer(args.peer)  # before any work: a missing peer is reported at once
     if args.warmup < 0:

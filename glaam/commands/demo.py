@@ -12,8 +12,8 @@ def add_parser(subparsers):
 
 
 def run(args) -> int:
-    from glaam.pipeline.demo import run_demo
     from glaam.errors import GlaamError
+    from glaam.pipeline.demo import run_demo
 
     if args.frames < 30:
         raise GlaamError("--frames must be >= 30")

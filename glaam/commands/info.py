@@ -30,7 +30,7 @@ def _version(module_name: str) -> str:
 
 
 def run(args) -> int:
-    import glaam
+    from glaam._version import __version__
     from glaam.candide.locate import find_model_file
 
     if args.candide:
@@ -41,7 +41,7 @@ def run(args) -> int:
         except GlaamError as exc:
             model = f"not found: {exc}"
 
-    print(f"glaam      {glaam.__version__}")
+    print(f"glaam      {__version__}")
     print(f"python     {platform.python_version()} ({sys.executable})")
     for name in ("numpy", "cv2", "moderngl", "glcontext"):
         label = "opencv" if name == "cv2" else name

@@ -7,7 +7,6 @@ import sys
 from pathlib import Path
 
 
-
 def add_parser(subparsers):
     p = subparsers.add_parser("track", help="track a face through a video",
                               description="Track head pose and action units in a video file "

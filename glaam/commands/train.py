@@ -6,7 +6,6 @@ import sys
 
 from glaam.errors import GlaamError
 
-
 #: Eigentextures of a bootstrapped model unless --components is given: one
 #: person's frames vary little, and every eigentexture projects out part of
 #: the action units' gradients (measured on the real clips: 0.8 or none at all

@@ -43,12 +43,18 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from glaam.candide.adaptation import load_adaptation
 from glaam.candide.model import CandideModel
 from glaam.candide.pose import pose_points
 from glaam.errors import GlaamError
-from glaam.fap.encode import FAPU_NAMES, N_FAPS, fap_animation_units, fap_units, head_angles
+from glaam.fap.encode import FAPU_NAMES, N_FAPS, fap_animation_units, fap_units, head_angles, read_fap
+from glaam.io.atomic import atomic_path
+from glaam.io.video import open_video
 from glaam.render import composite
+from glaam.render.cpu import Renderer as CpuRenderer
 from glaam.render.cpu import rasterise
+from glaam.render.gl import Renderer as GlRenderer
+from glaam.synth.sequence import DEFAULT_ADAPTATION, load_face_image, texture_vertices
 
 #: Neutral face height as a fraction of the frame height.
 FACE_HEIGHT = 0.6
@@ -182,12 +188,7 @@ def skin_texture(model: CandideModel, width: int = 256) -> tuple[np.ndarray, np.
 
 def astronaut_texture(model: CandideModel) -> tuple[np.ndarray, np.ndarray]:
     """The astronaut photo (``skimage.data.astronaut()``, BGR) and its adapted
-    model's vertices in it (``assets/astronaut.adaptation.json``)."""
-    from glaam.candide.adaptation import load_adaptation
-    from glaam.synth.sequence import load_face_image, texture_vertices
-
-    from glaam.synth.sequence import DEFAULT_ADAPTATION
-
+    model's vertices in it (``glaam/assets/astronaut.adaptation.json``)."""
     if not DEFAULT_ADAPTATION.is_file():
         raise GlaamError(f"astronaut texture: {DEFAULT_ADAPTATION} is missing")
     adaptation = load_adaptation(DEFAULT_ADAPTATION)
@@ -225,12 +226,10 @@ class _ShapeInput:
 
 def shape_renderer(backend: str, model, texture_image, texture_vertices_px, size):
     """A :mod:`glaam.render` renderer of ``backend`` drawing arbitrary shapes."""
-    if backend == "cpu":
-        from glaam.render.cpu import Renderer
-    elif backend == "gl":
-        from glaam.render.gl import Renderer
-    else:
+    renderers = {"cpu": CpuRenderer, "gl": GlRenderer}
+    if backend not in renderers:
         raise GlaamError(f"unknown render backend {backend!r}; choose from cpu, gl")
+    Renderer = renderers[backend]
     cls = type(f"Shape{Renderer.__name__}", (_ShapeInput, Renderer), {})
     return cls(model, texture_image, texture_vertices_px, size)
 
@@ -362,10 +361,6 @@ def write_animation(fap_path, out, model: CandideModel, size=(480, 480), fps: fl
     ``out`` is written under a temporary name and renamed when complete.
     ``progress``: an optional wrapper for the frame iterator (e.g. ``tqdm``).
     """
-    from glaam.fap.encode import read_fap
-    from glaam.io.atomic import atomic_path
-    from glaam.io.video import open_video
-
     out = Path(out)
     fourcc = FOURCC.get(out.suffix.lower())
     if fourcc is None:

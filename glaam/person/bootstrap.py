@@ -10,10 +10,9 @@ find better fits, and so better training faces, than the generic one did.
 
 The person's face shape is adapted too, where it matters most for the
 lips: the generic model's mean shape (one set of shape levels for all
-people) put the mouth well above some GRID speakers' lips and narrower than
-theirs (on swiz3n the mesh's lips sat on the moustache, its mouth corners
-well inside the real ones), and no action unit moves the whole mouth, so
-every round inherited the error.  The last round therefore trains one model
+people) can put the mouth above a person's lips and narrower than theirs,
+and no action unit moves the whole mouth, so every round would inherit the
+error.  The last round therefore trains one model
 per :data:`PLACEMENTS` offset of the mouth's vertical position and width,
 tracks the video with each (one track of the video per placement), and
 keeps the one whose track lost the fewest frames, then had the lowest mean
@@ -39,10 +38,10 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from functools import partial
-from pathlib import Path
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
+from pathlib import Path
 
 import numpy as np
 
@@ -88,44 +87,27 @@ class BootstrapRound:
 #: CANDIDE-3 shape units the last round adapts to the person.
 PLACEMENT_UNITS = ("mouth_vertical_position", "mouth_width")
 #: Offsets (levels added to the generic model's, in :data:`PLACEMENT_UNITS`
-#: order) tried in the last round: lower and wider mouths only.  The
-#: generic mean shape raises the mouth (+0.2 levels) and narrows it (-0.11),
-#: and its fits put the mouth 0.09-0.22 inter-ocular distances above the
-#: reference lips on 5 of the 11 GRID clips (never more than 0.03 below);
-#: on swiz3n the mouth corners also sat well inside the real ones (measured
-#: against the MediaPipe references).  The chin height (head_height +0.5,
-#: tried before) changed no GRID clip's lip r beyond noise under the mean
-#: error criterion, so it is not searched (half the tracks).  A fourth
-#: vertical step, -2.5, half a step beyond -2, is not searched either.  It
-#: won on GRID lwbsza in 4 of 6 draws of the generic model and on lbax4n in
-#: 2, by little (lwbsza, default draw: a mean error 1.9% under the next
-#: placement's), and those wins gave all 4 lip r misses (r < 0.85) of the 6
-#: draws.  Without it: 1 miss in the same draws, lwbsza at r 0.88-0.91
-#: in every one, and a quarter fewer tracks (benchmarks/real_clips.py
-#: --bootstrap [--perturb 1..5] [--placement=M,W ...]).
+#: order) tried in the last round: lower and wider mouths only, because the
+#: generic mean shape raises the mouth (+0.2 levels) and narrows it (-0.11)
+#: and its fits sit above the real lips, never well below.  Steps of one
+#: level, down to -2: beyond that the lowest placement wins on small margins
+#: of the mean error and tracks the lips worse (``benchmarks/real_clips.py
+#: --bootstrap --placement=M,W`` forces a placement to compare).
 PLACEMENTS = tuple((m, w) for w in (0.0, 1.0, 2.0) for m in (0.0, -1.0, -2.0))
 #: How much lower (a fraction) another placement's mean error must be to
-#: replace the generic shape.  Near-ties are noise: measured on the GRID
-#: clips (benchmarks/real_clips.py), the best other placement lowered the
-#: mean error by 5-15% on seven clips where the generic shape tracked the
-#: lips as well or better (sbwe5n: 15% lower, lip r 0.95 -> -0.54), and by
-#: 25-50% on the clips whose mouth the generic shape misplaced (lbax4n,
-#: lrwp9a, swiz3n: lip r 0.81 -> 0.90, 0.94 -> 0.96, 0.15 -> 0.84).
+#: replace the generic shape.  Near-ties are noise: on clips whose mouth the
+#: generic shape places well, some other placement still lowers the mean
+#: error by 5-15% while tracking the lips worse; a misplaced mouth gives
+#: 25-50% (``benchmarks/real_clips.py --bootstrap --placement-margin F``).
 PLACEMENT_MARGIN = 0.2
 
 
 #: Width (radians) of the yaw bins within which a frame's error is ranked
-#: when the bootstrap picks its training frames.  Ranked against all frames,
-#: a turned head's fits (a frontal person model explains a turned face
-#: worse) fell out of the candidates, each round's model saw fewer turned
-#: faces, and on cap12 the last round kept no frame beyond -0.02 rad of yaw;
-#: its head turns (0.15-0.33 rad) then tracked at 3-10x the frontal error,
-#: the mouth corners 0.25-0.3 inter-ocular distances off.  With the bins,
-#: cap12's frames above 0.10 IOD went from 3.4 / 3.2 / 0.9% to 0.1 / 0.6 /
-#: 1.0% over three draws of the generic model, cap13's from 0.8 / 0 / 0.8%
-#: to 0%, and the GRID clips (frontal, nearly all in the middle bin) at lip
-#: r >= 0.85 from 9 / 10 / 9 to 8 / 10 / 9 of 11 (benchmarks/real_clips.py
-#: --bootstrap [--perturb 1|2] [--no-yaw-bins]).
+#: when the bootstrap picks its training frames.  A frontal person model
+#: explains a turned face worse, so ranked against all frames the turned
+#: heads' fits drop out of the candidates, each round's model sees fewer of
+#: them, and head turns end up tracked at several times the frontal error
+#: (``benchmarks/real_clips.py --bootstrap --no-yaw-bins`` to compare).
 YAW_BIN = 0.1
 #: Found frames a yaw bin needs to rank its own errors.
 MIN_BIN_FRAMES = 5
@@ -133,17 +115,12 @@ MIN_BIN_FRAMES = 5
 #: The bootstrap's tracker restarts every search from its result once with
 #: the upper-lip raiser raised by 0.3 and once with the jaw drop lowered by
 #: 0.2 (:attr:`glaam.tracking.tracker.TrackerSettings.restarts`), so that its
-#: training labels are the best of three fits.  Without them, fits of lips
-#: parted over the teeth held the mesh's mouth nearly closed, its inner lips
-#: on the teeth (benchmarks/lip_frames.py on GRID lwbsza and pwij3p), a
-#: minimum the update matrix does not leave, and the person model learned
-#: those labels.  With the restarts in the bootstrap only (the final track
-#: has none and costs the same), the GRID clips at lip r >= 0.85 went from
-#: 8 / 10 / 9 / 10 to 11 / 11 / 10 / 9 of 11 over four draws of the generic
-#: model, swiz3n from 0.64-0.78 to 0.91, with cap12 at 0.7-1.0% of its
-#: frames above 0.10 IOD (benchmarks/real_clips.py --bootstrap [--perturb
-#: 1|2|3] [--no-restarts]).  Four restarts, each unit moved both ways
-#: (twice the searches), left swiz3n under 0.85 in all four draws.
+#: training labels are the best of three fits: lips parted over the teeth
+#: can hold the fixed update matrix in a minimum with the mesh's mouth nearly
+#: closed, and a person model learns whatever labels it is given.  The final
+#: track has no restarts and costs the same (``benchmarks/real_clips.py
+#: --bootstrap --no-restarts`` to compare; ``benchmarks/lip_frames.py``
+#: draws the mesh on such frames).
 MOUTH_RESTARTS = ((("upper_lip_raiser", 0.3),), (("jaw_drop", -0.2),))
 
 

@@ -20,6 +20,7 @@ import cv2
 import moderngl
 import numpy as np
 
+from glaam.gl import get_context, load_program
 from glaam.render import RendererBase
 
 
@@ -46,7 +47,6 @@ class Renderer(RendererBase):
 
     def __init__(self, model, texture_image, texture_vertices_px, size=(640, 480), ctx=None):
         super().__init__(model, texture_image, texture_vertices_px, size)
-        from glaam.gl import get_context, load_program
 
         self.ctx = ctx = ctx or get_context()
         self.program = load_program(ctx, vertex="render.vert", fragment="render.frag")

@@ -9,8 +9,14 @@ from tqdm import tqdm
 from glaam.candide.adaptation import load_adaptation
 from glaam.candide.model import CandideModel
 from glaam.errors import GlaamError
-from glaam.synth.sequence import (DEFAULT_ADAPTATION, adaptation_image_spec, load_face_image,
-                                  resolve_backend, synthesize, write_sequence)
+from glaam.synth.sequence import (
+    DEFAULT_ADAPTATION,
+    adaptation_image_spec,
+    load_face_image,
+    resolve_backend,
+    synthesize,
+    write_sequence,
+)
 
 DEFAULT_FRAMES = 300
 DEFAULT_SIZE = (640, 480)

@@ -36,6 +36,7 @@ from glaam.candide.adaptation import Adaptation
 from glaam.candide.model import CandideModel
 from glaam.candide.pose import POSE_KEYS, pose_points
 from glaam.errors import BackendUnavailableError, GlaamError
+from glaam.gl import get_context
 from glaam.io.atomic import atomic_path, atomic_write_text
 from glaam.io.paths import package_file
 from glaam.render import composite, make_renderer, match_channels
@@ -119,7 +120,6 @@ def resolve_backend(backend: str) -> str:
     """``"auto"`` becomes ``"gl"`` when a GL context can be made, else ``"cpu"``."""
     if backend != "auto":
         return backend
-    from glaam.gl import get_context
 
     try:
         get_context()

@@ -31,6 +31,7 @@ from __future__ import annotations
 import moderngl
 import numpy as np
 
+from glaam.candide import load_default_model
 from glaam.errors import GlaamError
 from glaam.gl.context import get_context
 from glaam.gl.shaders import load_program
@@ -55,8 +56,6 @@ class GlResidual:
     def __init__(self, texture: TextureModel, update: np.ndarray | None = None,
                  ctx: moderngl.Context | None = None, layout: NormalisedLayout | None = None):
         if layout is None:
-            from glaam.candide import load_default_model
-
             layout = NormalisedLayout(load_default_model())
         self.texture = texture
         self.layout = layout

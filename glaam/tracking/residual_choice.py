@@ -12,9 +12,10 @@ from __future__ import annotations
 import numpy as np
 
 from glaam.activemodel import ActiveModel
-from glaam.tracking.timing import time_calls
 from glaam.candide.projector import PersonGeometry
+from glaam.texture.gl_residual import GlResidual
 from glaam.texture.residual import CpuResidual
+from glaam.tracking.timing import time_calls
 from glaam.warp.base import WarpBackend
 
 
@@ -27,7 +28,6 @@ def choose_residual(active: ActiveModel, backend: WarpBackend, repeats: int = 40
     cpu = CpuResidual(active.texture, active.update)
     if backend.name != "gl":
         return cpu, {}
-    from glaam.texture.gl_residual import GlResidual
 
     gl = GlResidual(active.texture, active.update, ctx=backend.ctx, layout=backend.layout)
     rng = np.random.default_rng(0)

@@ -29,10 +29,12 @@ import numpy as np
 from glaam.activemodel import ActiveModel
 from glaam.candide.model import CandideModel
 from glaam.detect.detectors import Detector, default_detector
+from glaam.tracking.residual_choice import choose_residual
 from glaam.tracking.result import FrameResult
 from glaam.tracking.search import FixedUpdateSearch, SearchSettings
 from glaam.warp.base import WarpBackend
 from glaam.warp.window import Window, working_window
+
 
 @dataclass(frozen=True)
 class Plausibility:
@@ -137,8 +139,6 @@ class Tracker:
         self.settings = settings or TrackerSettings()
         self.residual_timings: dict[str, float] = {}
         if residual is None:
-            from glaam.tracking.residual_choice import choose_residual
-
             residual, self.residual_timings = choose_residual(active, backend)
         self.search = FixedUpdateSearch(model, active, backend, self.settings.search, residual)
         self.detector = detector if detector is not None else default_detector(model)

@@ -8,11 +8,11 @@ import numpy as np
 
 from glaam.activemodel import ActiveModel
 from glaam.candide.model import CandideModel
+from glaam.candide.pose import compose
 from glaam.texture.residual import CpuResidual
 from glaam.training.faces import FaceSource
 from glaam.training.trainer import warp_face
 from glaam.warp.base import WarpBackend
-from glaam.candide.pose import compose
 
 
 def one_step_reduction(model: CandideModel, active: ActiveModel, backend: WarpBackend,

@@ -20,11 +20,14 @@ from pathlib import Path
 
 import numpy as np
 
+from glaam.adapt.fit import fit_landmarks
+from glaam.adapt.landmarks import find_faces, read_landmarks
 from glaam.candide.adaptation import load_adaptation
 from glaam.candide.model import CandideModel
-from glaam.errors import GlaamError
 from glaam.candide.pose import resample_params
+from glaam.errors import GlaamError
 from glaam.io.images import read_image, to_mode
+from glaam.synth.sequence import load_face_image, load_sequence, read_video
 from glaam.warp.window import WORKING_SCALE
 
 
@@ -109,8 +112,6 @@ def _from_adaptation(model: CandideModel, path: Path) -> FaceSource:
         a = load_adaptation(path)
         p = a.params(model)
         if a.image.startswith("skimage:"):
-            from glaam.synth.sequence import load_face_image
-
             image = to_mode(load_face_image(a.image), mode, order="rgb")
         else:
             # the working window shrinks large faces anyway: decode them reduced
@@ -132,9 +133,6 @@ def reduction_for(scale: float) -> int:
 
 def _from_landmarks(model: CandideModel, image: Path, landmarks: Path) -> FaceSource:
     def load(mode: str) -> TrainingFace:
-        from glaam.adapt.fit import fit_landmarks
-        from glaam.adapt.landmarks import read_landmarks
-
         fit = fit_landmarks(model, read_landmarks(landmarks))
         if not fit.success:
             raise GlaamError(f"landmark fit failed: {fit.reason}")
@@ -150,8 +148,6 @@ def _from_landmarks(model: CandideModel, image: Path, landmarks: Path) -> FaceSo
 
 
 def _from_sequence(model: CandideModel, folder: Path, stride: int) -> list[FaceSource]:
-    from glaam.synth.sequence import load_sequence, read_video
-
     seq = load_sequence(folder)
     keys = ["rx", "ry", "rz", "tx", "ty", "scale"] + [f"au_{k}" for k in model.action_unit_keys]
     if seq.keys != keys:
@@ -189,8 +185,6 @@ def collect_faces(model: CandideModel, inputs, stride: int = 5) -> Collection:
     for images with landmarks.  Landmark files without their image are
     reported in ``skipped``; no face at all raises :class:`GlaamError`.
     """
-    from glaam.adapt.landmarks import find_faces
-
     out = Collection()
     landmark_inputs = []
     for raw in inputs:

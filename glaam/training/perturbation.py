@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from glaam.candide.model import CandideModel
 from glaam.activemodel.protocol import PerturbationProtocol
+from glaam.candide.model import CandideModel
 from glaam.candide.pose import compose, pose_points
 from glaam.texture.model import expand_valid, normalise_textures
 

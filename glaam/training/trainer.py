@@ -14,8 +14,13 @@ from glaam.candide.pose import POSE_KEYS
 from glaam.errors import GlaamError
 from glaam.texture.model import TextureModel
 from glaam.training.faces import FaceSource, TrainingFace, mirror_face
-from glaam.training.perturbation import (GradientAccumulator, PerturbationProtocol, face_vertices,
-                                         perturbed_params, update_matrix)
+from glaam.training.perturbation import (
+    GradientAccumulator,
+    PerturbationProtocol,
+    face_vertices,
+    perturbed_params,
+    update_matrix,
+)
 from glaam.warp.base import WarpBackend
 from glaam.warp.window import working_window
 

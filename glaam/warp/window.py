@@ -46,10 +46,9 @@ def shrink(image: np.ndarray, n: int) -> np.ndarray:
     come from ``cv2.resize`` with ``INTER_AREA`` on a float copy, rounded
     alike: the same bits, so tracks and trained models do not change.  Plain
     ``cv2.resize`` on the ``uint8`` crop is faster still but rounds to
-    nearest, and the bootstrap is sensitive to that: with it in training and
-    tracking, cap12's frames above 0.10 IOD went from 0.1-1.8% (mean 0.7%) to
-    1.1-2.8% (mean 1.8%) over the same six draws of
-    ``benchmarks/real_clips.py --bootstrap [--perturb 1..5]``.
+    nearest, and the bootstrap is sensitive to that (its frame choice
+    changes, and with it the person model: ``benchmarks/real_clips.py
+    --bootstrap``).
 
     Convention: ``image`` ``(H, W)`` or ``(H, W, C)`` ``uint8``; the result
     ``(H // n, W // n[, C])`` ``uint8``, contiguous; ``n >= 1`` (1 returns
