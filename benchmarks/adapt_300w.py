@@ -13,8 +13,8 @@ defined points, the fits reported failed, and the time per face.
 mesh green); ``--correspondence PATH`` draws the standard CANDIDE-3 shape with
 vertex numbers and, in green, the median 300-W landmark positions of the
 near-frontal faces mapped into the fitted model's frame, with a magenta line
-from each landmark to the vertex it is matched to (how the table in
-:mod:`glaam.adapt.correspondence` was checked).  The data are read in place.
+from each landmark to the vertex it is matched to (a check by eye of the
+table in :mod:`glaam.adapt.correspondence`).  The data are read in place.
 """
 
 from __future__ import annotations

@@ -18,9 +18,9 @@ true parameters, every call a tracked frame makes is timed alone, warm (each
 Their sum per iteration, the per-frame calls spread over Table 1's
 iterations per frame, is what an iteration would cost if the search loop
 added nothing and every call found its data in the cache.  The table sets it
-beside the per-iteration target of issue 5 and Table 1's measured mean: the
-difference is the search loop's own Python and the caches the decoder
-leaves cold (``benchmarks/decode_cache.py``).
+beside the per-iteration target (:data:`TARGETS`) and Table 1's measured
+mean: the difference is the search loop's own Python and the caches the
+decoder leaves cold (``benchmarks/decode_cache.py``).
 
 A second table times the library calls inside those (NumPy, OpenCV,
 moderngl, through glaam's few-line wrappers where it has them: ``to_mode``,
@@ -30,7 +30,7 @@ conversion (rgb: the channel swap of the shrunk window), the block mean, and
 the frame's conversion to float.  Their sum per iteration is what a search
 loop compiled around the same libraries could reach.  For the gl columns a
 third table times ``sample_at`` against the same call with the sampling
-left out of its kernel (``DISPATCH_ONLY`` in ``shaders/sample.comp``): what
+left out of its kernel (``DISPATCH_ONLY`` in ``glaam/shaders/sample.comp``): what
 is left is llvmpipe's dispatch and the round trip.  Exit status 2 with one
 line on a folder without those files.
 """
@@ -62,7 +62,7 @@ from glaam.warp import NormalisedLayout, make_backend  # noqa: E402
 from glaam.warp.base import unit_floats  # noqa: E402
 from glaam.warp.window import shrink  # noqa: E402
 
-#: issue 5's per-iteration targets on llvmpipe, ms: (mode, backend) -> target
+#: the project's per-iteration targets on llvmpipe, ms: (mode, backend) -> target
 TARGETS = {("gray", "gl"): 0.06, ("gray", "cpu"): 0.08, ("rgb", "gl"): 0.08, ("rgb", "cpu"): 0.13}
 
 

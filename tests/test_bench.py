@@ -42,6 +42,7 @@ def table1_out(tmp_path_factory, candide):
     return out
 
 
+@pytest.mark.slow
 def test_table1_writes_markdown_json_and_plots(table1_out):
     for name in ("table1.md", "table1.json", "table1_frames.csv", "sequence/video.avi",
                  "models/person-gray.npz", "models/person-rgb.npz"):
@@ -58,6 +59,7 @@ def test_table1_writes_markdown_json_and_plots(table1_out):
     assert report["machine"]["cpu"] and "gl_renderer" in report["machine"]
 
 
+@pytest.mark.slow
 def test_table1_has_a_column_per_mode_and_available_backend(table1_out):
     report = json.loads((table1_out / "table1.json").read_text())
     backends = ["gl", "cpu"] if _gl_available() else ["cpu"]
@@ -83,6 +85,7 @@ def test_table1_has_a_column_per_mode_and_available_backend(table1_out):
         assert c["success_rate"] == 1.0 and c["landmark_error_px_median"] < 1.0
 
 
+@pytest.mark.slow
 def test_table1_markdown_is_the_papers_layout_with_its_figures(table1_out):
     md = (table1_out / "table1.md").read_text()
     report = json.loads((table1_out / "table1.json").read_text())
@@ -101,6 +104,7 @@ def test_table1_markdown_is_the_papers_layout_with_its_figures(table1_out):
     assert "truth of frame 0" in md
 
 
+@pytest.mark.slow
 def test_frames_csv_has_every_frame_of_every_column(table1_out):
     lines = (table1_out / "table1_frames.csv").read_text().splitlines()
     report = json.loads((table1_out / "table1.json").read_text())
@@ -181,6 +185,7 @@ def test_convergence_helpers():
     assert capture_range([1, 2, 3], [1.0, 0.95, 0.5], 0.9) == 2 and capture_range([1, 2], [0.5, 1], 0.9) is None
 
 
+@pytest.mark.slow
 def test_convergence_writes_frequencies_that_fall_with_displacement(tmp_path, candide):
     pytest.importorskip("skimage")
     out = tmp_path / "conv"
@@ -206,6 +211,7 @@ def test_convergence_writes_frequencies_that_fall_with_displacement(tmp_path, ca
         assert smallest > largest, (mode, per_group)
 
 
+@pytest.mark.slow
 def test_an_unavailable_backend_is_reported_not_fatal(table1_out, candide, monkeypatch):
     import glaam.warp
     from glaam.activemodel import load_active_model
@@ -231,6 +237,7 @@ def test_an_unavailable_backend_is_reported_not_fatal(table1_out, candide, monke
     assert "Backend gl unavailable here: no GL here (test)" in md and "Paper Grayscale" in md
 
 
+@pytest.mark.slow
 def test_mediapipe_peer_row_with_a_stand_in_module(table1_out, candide, monkeypatch):
     """The peer code path (no MediaPipe here): a stand-in FaceMesh is timed on the same frames."""
     import sys
@@ -267,6 +274,7 @@ def test_mediapipe_peer_row_with_a_stand_in_module(table1_out, candide, monkeypa
     assert "MediaPipe FaceMesh (CPU) 0.0-test" in table1.format_table1(report)
 
 
+@pytest.mark.slow
 def test_best_of_several_runs(table1_out, candide):
     """--runs N: every run tracks the same frames the same way; the fastest is reported."""
     from glaam.activemodel import load_active_model

@@ -128,6 +128,7 @@ def sequence(small_sequence):
     return small_sequence(40)
 
 
+@pytest.mark.slow
 def test_bootstrap_on_a_synthetic_sequence(candide, sequence, tmp_path):
     from glaam.synth.sequence import load_sequence
     from glaam.training.faces import collect_faces

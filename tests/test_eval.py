@@ -250,6 +250,7 @@ def test_cli_eval_missing_reference_is_one_line_error(tmp_path):
     assert r.returncode == 2 and "not found" in r.stderr
 
 
+@pytest.mark.slow
 def test_cli_eval_clips_reuses_tracks_and_reports_failures(tmp_path, keypoints):
     """``--clips`` on a data folder of links to the real references and placeholder videos:
     prepared tracks are reused, a clip the tracker cannot read is an error row and exit 1."""

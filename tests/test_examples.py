@@ -5,6 +5,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow  # each example synthesises, trains or tracks
+
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 

@@ -183,6 +183,7 @@ def _rss_bytes() -> int:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not os.path.exists("/proc/self/statm"), reason="needs /proc to read the resident size")
 def test_memory_stays_flat_over_10000_frames(candide, tmp_path):
     ok, lost = _result(candide, 0, jaw=0.2), _result(candide, 1, success=False)

@@ -104,6 +104,7 @@ def test_window_holds_the_face_and_its_margin(candide, sequences, trained):
     assert window.image.ndim == 2 and window.factor < 1  # gray, and this face is shrunk
 
 
+@pytest.mark.slow
 def test_tracking_a_synthetic_sequence(candide, sequences, trained, tmp_path):
     """The issue's criteria: median vertex error <= 1 px, AU RMSE <= 0.05, no frame lost."""
     _, path = trained
@@ -249,6 +250,7 @@ def test_track_bad_input_exits_2(trained, sequences, tmp_path, capsys, argv, wor
     assert len(err) == 1 and words in err[0]
 
 
+@pytest.mark.slow
 def test_track_adapt_bootstraps_a_person_model_first(candide, trained, sequences, tmp_path, capsys):
     """--adapt: the person model is saved beside the outputs, carries the bootstrap's report, and
     tracks the sequence within the synthetic criteria."""
@@ -266,6 +268,7 @@ def test_track_adapt_bootstraps_a_person_model_first(candide, trained, sequences
     assert acc["lost"] == 0 and acc["median_vertex_error_px"] <= 1.0
 
 
+@pytest.mark.slow
 def test_track_adapt_frames_limits_the_bootstrap(trained, sequences, tmp_path):
     from glaam.activemodel import load_active_model
 
@@ -278,6 +281,7 @@ def test_track_adapt_frames_limits_the_bootstrap(trained, sequences, tmp_path):
     assert len((out / "params.csv").read_text().splitlines()) == 1 + 90  # the whole video tracked
 
 
+@pytest.mark.slow
 def test_track_adapt_without_a_face_falls_back_to_the_generic_model(trained, tmp_path, capsys):
     _, path = trained
     video = tmp_path / "blank.avi"

@@ -60,6 +60,7 @@ def test_perturbed_params_follow_the_paper_protocol():
     assert rows[1 + 5 * 20, 5] == pytest.approx(50.0 * 0.9)  # scale: relative step
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", ["gray", "rgb"])
 @pytest.mark.parametrize("backend", ["cpu", "gl"])
 def test_one_step_removes_most_of_a_perturbation(candide, layout, split, mode, backend, request):
@@ -79,6 +80,7 @@ def test_one_step_removes_most_of_a_perturbation(candide, layout, split, mode, b
     warp.close()
 
 
+@pytest.mark.slow
 def test_gl_and_cpu_training_predict_the_same_updates(candide, layout, split, gl):
     from glaam.texture.residual import CpuResidual
     from glaam.training.trainer import warp_face
