@@ -149,7 +149,8 @@ def evaluate_track(name, track, ref_csv, max_frames=None):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--model", default=str(REPO / "models" / "generic-gray.npz"))
+    ap.add_argument("--model", default=str(default_model_path("gray")),
+                    help="the generic model (default: the one `glaam track` uses, which `make demo` trains)")
     ap.add_argument("--clip", action="append")
     ap.add_argument("--max-frames", type=int, default=None)
     ap.add_argument("--backend", default="cpu")

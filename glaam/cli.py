@@ -24,7 +24,7 @@ import sys
 from glaam._version import __version__
 from glaam.errors import GlaamError
 
-COMMANDS = ["info", "adapt", "synth", "train", "track", "eval", "bench", "animate", "demo"]
+COMMANDS = ["info", "adapt", "synth", "train", "track", "batch", "eval", "bench", "animate", "demo"]
 
 
 def _broken(name: str, exc: BaseException):

@@ -296,3 +296,20 @@ def test_track_adapt_without_a_face_falls_back_to_the_generic_model(trained, tmp
     assert not (out / "model.npz").exists()
     rows = (out / "params.csv").read_text().splitlines()[1:]
     assert len(rows) == 6 and all(r.split(",")[2] == "0" for r in rows)
+
+
+def test_reading_ahead_tracks_as_reading_in_turn(candide, trained, sequences):
+    """The reader thread changes when frames are decoded, not what is tracked."""
+    from glaam.synth.sequence import load_sequence
+    from glaam.tracking.video import track_video
+
+    active, _ = trained
+    seq = load_sequence(sequences[0])
+    warp = CpuWarp(NormalisedLayout(candide))
+    runs = [track_video(Tracker(candide, active, warp, detector=lambda f: [seq.params[0]]), seq.video_path,
+                        max_frames=40, read_ahead=ahead) for ahead in (False, True)]
+    in_turn, ahead = runs
+    assert ahead.n_frames == in_turn.n_frames == 40 and ahead.found == in_turn.found
+    # the same frames through the same search: the same floats, whatever thread decoded them
+    np.testing.assert_array_equal(ahead.params, in_turn.params)
+    assert (ahead.ms_frame > 0).all() and all(r.ms_decode >= 0 for r in ahead.frames)

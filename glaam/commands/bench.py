@@ -6,7 +6,8 @@
   are trained on it; the tracker starts from the truth of frame 0.  VIDEO
   may be a ``glaam synth`` folder (same treatment, its truth used), or any
   video file / image folder (``--model-gray``, ``--model-rgb``; default
-  models/generic-<mode>.npz; tracked from the colour detector).
+  the default generic models, :func:`glaam.activemodel.default_model_path`;
+  tracked from the colour detector).
 * ``glaam bench convergence``: frequency of convergence against the initial
   displacement (:mod:`glaam.bench.convergence`).
 * ``glaam bench warp``: microseconds per warp (:mod:`glaam.bench.warp`).

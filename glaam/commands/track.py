@@ -12,12 +12,18 @@ def add_parser(subparsers):
                               description="Track head pose and action units in a video file "
                                           "(anything OpenCV reads) or a folder of images.")
     p.add_argument("video", metavar="VIDEO")
+    p.add_argument("--out", metavar="DIR", help="output folder (default ./glaam-out/<video name>/)")
+    add_track_options(p)
+    p.set_defaults(func=run)
+
+
+def add_track_options(p) -> None:
+    """The options of one video's tracking, which ``glaam batch`` passes through to every job."""
     p.add_argument("--model", metavar="MODEL.npz",
                    help="active model (default: $GLAAM_MODEL, else generic-<mode>.npz in the user data "
                         "folder's models/, which `make demo` trains)")
     p.add_argument("--mode", choices=("gray", "rgb"), default=None,
                    help="texture mode (default gray); with --model it must match the model's")
-    p.add_argument("--out", metavar="DIR", help="output folder (default ./glaam-out/<video name>/)")
     p.add_argument("--backend", choices=("gl", "cpu"), default=None,
                    help="warp backend (default: gl if available, else cpu)")
     p.add_argument("--overlay", action="store_true", help="also write overlay.mp4")
@@ -31,17 +37,20 @@ def add_parser(subparsers):
     p.add_argument("--max-frames", type=int, default=None, metavar="N")
     p.add_argument("--fps", type=float, default=None, help="frame rate of an image folder (default 25)")
     p.add_argument("--candide", metavar="PATH", help="CANDIDE-3 model file")
-    p.set_defaults(func=run)
+
+
+def track_options(args) -> dict:
+    """:func:`glaam.pipeline.track.track`'s keyword arguments from :func:`add_track_options`' options."""
+    return {"model": args.model, "mode": args.mode, "adapt": args.adapt, "adapt_frames": args.adapt_frames,
+            "candide": args.candide, "backend": args.backend, "overlay": args.overlay,
+            "max_frames": args.max_frames, "fps": args.fps}
 
 
 def run(args) -> int:
     from glaam.pipeline.track import track
 
     out = Path(args.out) if args.out else Path("glaam-out") / Path(args.video).stem
-    result = track(args.video, args.model, out=out, mode=args.mode, adapt=args.adapt,
-                   adapt_frames=args.adapt_frames, candide=args.candide, backend=args.backend,
-                   overlay=args.overlay, max_frames=args.max_frames, fps=args.fps, keep_frames=False,
-                   progress=True)
+    result = track(args.video, out=out, keep_frames=False, progress=True, **track_options(args))
     print(f"{result.out}: {result}")
     if args.model is None and not args.adapt and not os.environ.get("GLAAM_MODEL"):  # the generic default
         print("note: the default model is a generic one; --adapt first bootstraps a person-specific "

@@ -23,6 +23,7 @@ import numpy as np
 from tqdm import tqdm
 
 from glaam.errors import GlaamError
+from glaam.io.reader import ReadAhead
 from glaam.io.video import VideoSource, first_frames, open_video
 from glaam.tracking.result import FrameResult, TrackInfo
 from glaam.tracking.tracker import Tracker
@@ -102,6 +103,23 @@ class TrackResult:
                 + (" (interrupted)" if self.interrupted else ""))
 
 
+class _in_turn:
+    """The source's first frames read in this thread, as :class:`~glaam.io.reader.ReadAhead` yields them."""
+
+    def __init__(self, source, max_frames):
+        self._source, self._max_frames = source, max_frames
+
+    def __iter__(self):
+        for index, timestamp, frame in first_frames(self._source, self._max_frames):
+            yield index, timestamp, frame, self._source.last_decode_ms
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
 def track_info(tracker: Tracker, source: VideoSource) -> TrackInfo:
     """What the run of ``tracker`` over ``source`` is, as the outputs record it."""
     return TrackInfo(video=str(source.path), fps=source.fps, frame_size=source.frame_size,
@@ -111,7 +129,7 @@ def track_info(tracker: Tracker, source: VideoSource) -> TrackInfo:
 
 def track_video(tracker: Tracker, video: str | os.PathLike | VideoSource, *, max_frames: int | None = None,
                 fps: float | None = None, on_frame: OnFrame | None = None, keep_frames: bool = True,
-                progress: bool = False, desc: str | None = None) -> TrackResult:
+                read_ahead: bool = True, progress: bool = False, desc: str | None = None) -> TrackResult:
     """Track every frame of ``video`` (a path, or an open :class:`~glaam.io.video.VideoSource`).
 
     Parameters
@@ -128,6 +146,9 @@ def track_video(tracker: Tracker, video: str | os.PathLike | VideoSource, *, max
     keep_frames
         Keep every :class:`FrameResult` in the result (``False``: totals only,
         constant memory for any length of video).
+    read_ahead
+        Decode in a thread beside the tracker (:class:`~glaam.io.reader.ReadAhead`);
+        ``False`` decodes each frame in turn.  The results are the same.
     progress, desc
         A progress bar on stderr, labelled ``desc``.
 
@@ -144,15 +165,16 @@ def track_video(tracker: Tracker, video: str | os.PathLike | VideoSource, *, max
     result = TrackResult(track_info(tracker, source))
     total = source.n_frames if max_frames is None else min(max_frames, source.n_frames or max_frames)
     t0 = time.perf_counter()
+    frames = ReadAhead(source, max_frames) if read_ahead else _in_turn(source, max_frames)
     try:
-        with tqdm(total=total, unit="frame", desc=desc or Path(str(source.path)).name, file=sys.stderr,
+        with frames, tqdm(total=total, unit="frame", desc=desc or Path(str(source.path)).name, file=sys.stderr,
                   disable=None if progress else True) as bar:
             try:
-                for index, timestamp, frame in first_frames(source, max_frames):
+                for index, timestamp, frame, decode_ms in frames:
                     t_frame = time.perf_counter()
                     r = tracker.process(frame, index, timestamp)
                     r.ms_frame = (time.perf_counter() - t_frame) * 1e3
-                    r.ms_decode = source.last_decode_ms
+                    r.ms_decode = decode_ms
                     if on_frame is not None:
                         on_frame(frame, r)
                     if keep_frames:

@@ -1,0 +1,101 @@
+"""Decoding beside tracking: a video's frames read ahead in a thread of their own.
+
+OpenCV releases the GIL while it decodes, so on two cores the decoder runs
+while the tracker works on the frame before: a run approaches the rate of
+the slower of the two instead of their sum.  The reader stays a few frames
+ahead (``depth``) and no further, so memory stays flat.
+
+Convention: iterating a :class:`ReadAhead` yields ``(index, timestamp,
+frame, decode_ms)``: the source's items (:mod:`glaam.io.video`) with the time
+that frame took to read and decode, in milliseconds.  An error in the reader
+is raised in the consumer where the frame it failed on would have come, after
+the frames before it.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+
+from glaam.io.video import first_frames
+
+_END = object()
+
+
+class ReadAhead:
+    """The first ``max_frames`` frames of ``source`` (``None``: all), decoded ``depth`` ahead in a thread.
+
+    Use as a context manager (or call :meth:`close`): leaving it early stops
+    and joins the thread; the source itself stays open (its owner closes it).
+
+    For example::
+
+        with open_video("clip.mp4") as video, ReadAhead(video) as frames:
+            for index, timestamp, frame, decode_ms in frames:
+                ...
+    """
+
+    def __init__(self, source, max_frames: int | None = None, depth: int = 4):
+        if depth < 1:
+            raise ValueError(f"depth must be >= 1, got {depth}")
+        self._source = source
+        self._max_frames = max_frames
+        self._queue: queue.Queue = queue.Queue(maxsize=depth)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._read, name="glaam-reader", daemon=True)
+        self._started = False
+
+    def _put(self, item) -> bool:
+        """Queue ``item`` unless asked to stop; False when stopped."""
+        while not self._stop.is_set():
+            try:
+                self._queue.put(item, timeout=0.05)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def _read(self) -> None:
+        try:
+            for index, timestamp, frame in first_frames(self._source, self._max_frames):
+                if not self._put((index, timestamp, frame, self._source.last_decode_ms)):
+                    return
+        except BaseException as exc:  # handed to the consumer, raised there
+            self._put(exc)
+            return
+        self._put(_END)
+
+    def __iter__(self):
+        if not self._started:
+            self._started = True
+            self._thread.start()
+        while True:
+            item = self._queue.get()
+            if item is _END:
+                return
+            if isinstance(item, BaseException):
+                raise item
+            yield item
+
+    def close(self) -> None:
+        """Stop the reader and wait for it (idempotent)."""
+        self._stop.set()
+        if self._started:
+            while self._thread.is_alive():
+                try:  # free a reader blocked on a full queue
+                    self._queue.get(timeout=0.05)
+                except queue.Empty:
+                    pass
+            self._thread.join()
+
+    @property
+    def alive(self) -> bool:
+        """Whether the reader thread is still running."""
+        return self._thread.is_alive()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        self.close()
+        return False

@@ -1,0 +1,86 @@
+"""ReadAhead: the frames of reading in turn, errors where they happen, a clean stop."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+
+from glaam.errors import GlaamError
+from glaam.io.reader import ReadAhead
+from glaam.io.video import open_video
+
+
+class _Source:
+    """A stand-in video: ``n`` frames numbered in their pixels, an error at ``fail_at``."""
+
+    def __init__(self, n: int, fail_at: int | None = None):
+        self.n, self.fail_at, self.last_decode_ms, self.read = n, fail_at, 0.0, 0
+
+    def __iter__(self):
+        for i in range(self.n):
+            if i == self.fail_at:
+                raise GlaamError(f"frame {i}: corrupt")
+            self.read += 1
+            self.last_decode_ms = float(i)
+            yield i, i / 25.0, np.full((4, 4, 3), i % 256, np.uint8)
+
+
+def _readers() -> list[threading.Thread]:
+    return [t for t in threading.enumerate() if t.name == "glaam-reader"]
+
+
+def test_yields_what_reading_in_turn_yields(shared_dir):
+    clip = shared_dir / "data" / "video" / "grid" / "bbaf2n.mpg"
+    with open_video(clip) as v:
+        in_turn = [(i, t, f) for i, t, f in v if i < 30]
+    with open_video(clip) as v, ReadAhead(v, max_frames=30) as frames:
+        ahead = list(frames)
+    assert [(i, t) for i, t, _ in in_turn] == [(i, t) for i, t, _, _ in ahead]
+    for (_, _, a), (_, _, b, ms) in zip(in_turn, ahead):
+        np.testing.assert_array_equal(a, b)  # the same decoder on the same bytes
+        assert ms >= 0
+
+
+def test_stays_a_few_frames_ahead_only():
+    source = _Source(1000)
+    with ReadAhead(source, depth=3) as frames:
+        it = iter(frames)
+        next(it)
+        for _ in range(100):  # give the reader time to run ahead as far as it may
+            if source.read >= 5:
+                break
+            threading.Event().wait(0.01)
+        assert source.read <= 1 + 3 + 1  # the frame taken, the queue, the one being put
+    assert not _readers()
+
+
+def test_an_error_arrives_after_the_frames_before_it():
+    got = []
+    with pytest.raises(GlaamError, match="frame 7: corrupt"), ReadAhead(_Source(20, fail_at=7)) as frames:
+        for index, _, frame, ms in frames:
+            got.append(index)
+            assert frame[0, 0, 0] == index and ms == index
+    assert got == list(range(7))
+    assert not _readers()
+
+
+def test_leaving_early_or_ctrl_c_stops_the_reader():
+    with ReadAhead(_Source(10_000)) as frames:
+        for index, *_ in frames:
+            if index == 3:
+                break
+    assert not _readers()
+    with pytest.raises(KeyboardInterrupt), ReadAhead(_Source(10_000)) as frames:
+        for index, *_ in frames:
+            if index == 2:
+                raise KeyboardInterrupt
+    assert not _readers()
+
+
+def test_max_frames_and_depth():
+    with ReadAhead(_Source(50), max_frames=5) as frames:
+        assert [i for i, *_ in frames] == [0, 1, 2, 3, 4]
+    with pytest.raises(ValueError):
+        ReadAhead(_Source(1), depth=0)
