@@ -14,31 +14,13 @@ from glaam.errors import GlaamError, WfmFormatError
 
 try:
     from tests._data import (
-        CANDIDE_PATH,
-        SKIP_REASON,
-        candide_bytes,
-        candide_lines,
-        candide_path,
-        candide_text,
-        data_line_labels,
-        data_lines,
-        fap_tags,
-        same_wireframe,
-        unit_block,
+        CANDIDE_PATH, SKIP_REASON, candide_bytes, candide_lines, candide_path,
+        candide_text, data_line_labels, data_lines, fap_tags, same_wireframe, unit_block,
     )
 except ImportError:  # tests/ is on sys.path itself (no tests/__init__.py)
     from _data import (
-        CANDIDE_PATH,
-        SKIP_REASON,
-        candide_bytes,
-        candide_lines,
-        candide_path,
-        candide_text,
-        data_line_labels,
-        data_lines,
-        fap_tags,
-        same_wireframe,
-        unit_block,
+        CANDIDE_PATH, SKIP_REASON, candide_bytes, candide_lines, candide_path,
+        candide_text, data_line_labels, data_lines, fap_tags, same_wireframe, unit_block,
     )
 
 needs_candide = pytest.mark.skipif(not CANDIDE_PATH.is_file(), reason=SKIP_REASON)
