@@ -60,6 +60,16 @@ class ActiveModel:
             raise GlaamError(f"{name} was trained for action units {self.action_units}, "
                              f"the CANDIDE model has {model.action_unit_keys}")
 
+    def require_layout(self, layout, name: str = "the active model") -> None:
+        """Raise :class:`GlaamError` unless the texture fits ``layout`` (a
+        :class:`~glaam.warp.layout.NormalisedLayout`) in this model's mode; ``name``
+        names the model in the message."""
+        channels = 3 if self.mode == "rgb" else 1
+        if self.texture.dim != layout.n_pixels * channels:
+            raise GlaamError(f"{name}: its textures hold {self.texture.dim} values, but a {self.mode} model "
+                             f"for this CANDIDE-3 file has {layout.n_pixels} pixels x {channels} channel(s) = "
+                             f"{layout.n_pixels * channels} (a model of another mode or CANDIDE file?)")
+
     def meta(self) -> dict:
         return {
             "format": FORMAT,
@@ -94,10 +104,18 @@ def default_model_path(mode: str) -> Path:
 
 
 def load_active_model(path: str | os.PathLike) -> ActiveModel:
-    """Read a model file; a wrong, truncated or future-version file raises :class:`GlaamError`."""
+    """Read a model file; a wrong, truncated or future-version file raises :class:`GlaamError`.
+
+    So does a model whose arrays hold NaN or infinite values (it would
+    track nothing), and one whose texture does not fit its mode.
+    """
     path = Path(path)
+    if path.is_dir():
+        raise GlaamError(f"{path}: a folder, not a model file")
     if not path.is_file():
         raise GlaamError(f"model file not found: {path}")
+    if not zipfile.is_zipfile(path):
+        raise GlaamError(f"{path}: not a glaam model file (not an .npz archive)")
     try:
         with np.load(path, allow_pickle=False) as z:
             missing = [k for k in (*_ARRAYS, "meta") if k not in z.files]
@@ -107,7 +125,11 @@ def load_active_model(path: str | os.PathLike) -> ActiveModel:
             meta = json.loads(str(z["meta"]))
     except GlaamError:
         raise
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError, KeyError) as exc:
+    except ValueError as exc:
+        if "pickle" in str(exc):  # an object array: nothing glaam writes
+            raise GlaamError(f"{path}: not a glaam model file (it holds Python objects, not arrays)") from None
+        raise GlaamError(f"{path}: unreadable or truncated model file ({exc.__class__.__name__}: {exc})") from None
+    except (OSError, zipfile.BadZipFile, EOFError, KeyError) as exc:
         raise GlaamError(f"{path}: unreadable or truncated model file ({exc.__class__.__name__}: {exc})") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise GlaamError(f"{path}: not a glaam model file")
@@ -129,7 +151,11 @@ def load_active_model(path: str | os.PathLike) -> ActiveModel:
             training=meta.get("training", {}),
         )
     except (KeyError, TypeError, ValueError) as exc:
-        raise GlaamError(f"{path}: malformed model metadata ({exc!r})") from None
+        raise GlaamError(f"{path}: malformed model metadata ({' '.join(str(exc).split()) or type(exc).__name__})") from None
+    for name, a in arrays.items():
+        if not np.issubdtype(a.dtype, np.number) or not np.all(np.isfinite(a)):
+            what = "not numbers" if not np.issubdtype(a.dtype, np.number) else "NaN or infinite values"
+            raise GlaamError(f"{path}: corrupt model file ({name!r} holds {what})")
     D, P = texture.dim, model.n_params
     if model.update.shape != (P, D) or model.gradient.shape != (D, P) or texture.components.shape[0] != D:
         raise GlaamError(f"{path}: inconsistent array shapes (U {model.update.shape}, G {model.gradient.shape}, "

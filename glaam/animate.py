@@ -46,6 +46,7 @@ import numpy as np
 from glaam.candide.model import CandideModel
 from glaam.candide.pose import pose_points
 from glaam.errors import GlaamError
+from glaam.io.cvpath import cv_path
 from glaam.fap import FAPU_NAMES, N_FAPS, fap_animation_units, fap_units, head_angles
 from glaam.render import composite
 from glaam.render.cpu import rasterise
@@ -380,7 +381,7 @@ def write_animation(fap_path, out, model: CandideModel, size=(480, 480), fps: fl
         W, H = size
         vw = beside_width(video.frame_size, H) if video is not None else 0
         with FapAnimator(model, size, backend, texture) as anim, atomic_path(out) as tmp:
-            writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*fourcc), rate, (vw + W, H))
+            writer = cv2.VideoWriter(cv_path(tmp), cv2.VideoWriter_fourcc(*fourcc), rate, (vw + W, H))
             if not writer.isOpened():
                 raise GlaamError(f"{out}: OpenCV cannot write {fourcc!r} video")
             used = 0

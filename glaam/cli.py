@@ -10,7 +10,10 @@ run, so one broken command never takes the others down.
 
 Errors: a :class:`~glaam.errors.GlaamError` escaping a command is printed as
 ``glaam: error: <message>`` (one line) on stderr with exit status 2, like an
-argparse usage error; Ctrl-C exits 130. Set ``GLAAM_DEBUG=1`` for tracebacks.
+argparse usage error; so is an :class:`OSError` (an output folder that cannot
+be made, a full disk), as ``<file>: <reason>``.  SIGINT (Ctrl-C), SIGTERM
+and SIGHUP follow :mod:`glaam.io.signals` and exit ``128 + signal number``
+(130, 143, 129). Set ``GLAAM_DEBUG=1`` for tracebacks.
 """
 
 from __future__ import annotations
@@ -22,7 +25,8 @@ import os
 import sys
 
 from glaam import __version__
-from glaam.errors import GlaamError
+from glaam.errors import GlaamError, os_error_message
+from glaam.io import signals
 
 COMMANDS = ["info", "adapt", "synth", "train", "track", "eval", "bench", "animate", "demo"]
 
@@ -74,20 +78,41 @@ def _one_line(message: str) -> str:
     return " | ".join(line.strip() for line in message.splitlines() if line.strip())
 
 
+def _error(message: str) -> int:
+    print(f"glaam: error: {_one_line(message)}", file=sys.stderr)
+    return 2
+
+
+def _names_as_given() -> None:
+    """Print file names as the OS gave them: a name that is not valid UTF-8
+    (held by Python as surrogate escapes) goes out as its original bytes
+    instead of raising UnicodeEncodeError."""
+    reconfigure = getattr(sys.stdout, "reconfigure", None)
+    if reconfigure is not None and (getattr(sys.stdout, "errors", None) or "strict") == "strict":
+        reconfigure(errors="surrogateescape")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Parse ``argv`` (default ``sys.argv[1:]``), run the command, return its status."""
     parser = build_parser()
     args = parser.parse_args(argv)  # usage errors: argparse prints and exits 2
+    _names_as_given()
     try:
-        status = args.func(args)
+        with signals.stop_signals():
+            status = args.func(args)
     except GlaamError as exc:
         if os.environ.get("GLAAM_DEBUG"):
             raise
-        print(f"glaam: error: {_one_line(str(exc)) or type(exc).__name__}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("glaam: interrupted", file=sys.stderr)
-        return 130
+        return _error(str(exc) or type(exc).__name__)
+    except OSError as exc:  # an output (or input) the OS refused: bad path, full disk, permissions
+        if os.environ.get("GLAAM_DEBUG"):
+            raise
+        return _error(os_error_message(exc))
+    except KeyboardInterrupt as exc:
+        by = f" by {signals.signal_name(exc.signum)}" if isinstance(exc, signals.Interrupted) \
+            and exc.signum != signals.signal.SIGINT else ""
+        print(f"glaam: interrupted{by}", file=sys.stderr)
+        return signals.exit_status(exc)
     return int(status or 0)
 
 

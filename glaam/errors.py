@@ -34,3 +34,19 @@ class ModelNotFoundError(GlaamError):
 
 class BackendUnavailableError(GlaamError):
     """A warp backend that cannot run on this machine (e.g. no GL driver)."""
+
+
+class OutputError(GlaamError):
+    """An output that cannot be written (a bad ``--out``, a full disk), explained in one line."""
+
+
+def os_error_message(exc: OSError) -> str:
+    """One line for an :class:`OSError`: ``"<file>: <reason>"`` (the file where known).
+
+    The command line prints it for any OS error a command lets escape, e.g.
+    ``"out/params.csv: No space left on device"``.
+    """
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    names = [n for n in (exc.filename, exc.filename2) if n is not None]
+    names = [n.decode(errors="backslashreplace") if isinstance(n, bytes) else str(n) for n in names]
+    return f"{' -> '.join(names)}: {reason}" if names else reason

@@ -1,4 +1,4 @@
-"""MPEG-4 Face Animation Parameters (FAPs) from CANDIDE-3, and the ASCII FAP file.
+"""MPEG-4 Face Animation Parameters (FAPs) from CANDIDE-3, and the FAP file.
 
 Convention (FAP units, FAPUs):
     Computed from the *neutral* standard shape (or a given neutral person
@@ -42,8 +42,9 @@ Convention (head rotation, FAPs 48-50, units of 1e-5 rad):
     down -y) use the same senses.  The three angles are the Euler angles of
     ``R = Rz(roll) Ry(yaw) Rx(pitch)``, exact for one-axis rotations.
 
-Convention (FAP file, ASCII, as read by MPEG-4 players such as Xface):
-    Line 1 ``2.1 NAME FPS NFRAMES``; then per frame a mask line of 68
+Convention (FAP file, text, as read by MPEG-4 players such as Xface):
+    Line 1 ``2.1 NAME FPS NFRAMES``, in UTF-8 (see :class:`FapWriter` for
+    ``NAME``); every other line is ASCII.  Then per frame a mask line of 68
     space-separated 0/1 flags (FAP 1 first) and a line ``FRAME v v ...``
     with one integer per set flag, in FAP order.  ``FRAME`` counts the
     frames in the file from 0.  Frames where the tracker failed get an
@@ -213,19 +214,32 @@ class FapHeader:
     n_frames: int
 
 
+def header_name(name) -> str:
+    """``name`` as the FAP header's ``NAME`` token (see :class:`FapWriter`): UTF-8
+    text, whitespace replaced by ``_``, undecodable file-name bytes as ``\\xNN``."""
+    text = os.fsencode(str(name)).decode("utf-8", errors="backslashreplace")
+    return re.sub(r"\s+", "_", text.strip()) or "glaam"
+
+
 class FapWriter:
-    """Writes an ASCII FAP file; the file appears complete at :meth:`close`.
+    """Writes a FAP file; the file appears complete at :meth:`close`.
 
     Frames go to a hidden temporary body file beside ``path`` as they come
     (constant memory); ``close`` writes the header with the number of frames
     actually written, appends the body and renames onto ``path``.  A frame
     counts once its text is written in full, so an interruption inside
     :meth:`write` never leaves half a frame.
+
+    The header's ``NAME`` (usually the video's file name without its
+    extension) is written in UTF-8 as the OS gave it, whitespace replaced by
+    ``_``; bytes of a file name that are not valid UTF-8 (which Python keeps
+    as surrogate escapes) are written as ``\\xNN`` escapes, so the header is
+    always valid UTF-8.  The header is ASCII whenever the name is.
     """
 
     def __init__(self, path, name: str, fps: float):
         self.path = Path(path)
-        self.name = re.sub(r"\s+", "_", str(name).strip()) or "glaam"
+        self.name = header_name(name)
         self.fps = float(fps)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".body", dir=self.path.parent)
@@ -287,7 +301,7 @@ class FapWriter:
             self._body.truncate(pos)
             self._body.seek(0)
             with atomic_path(self.path) as tmp, open(tmp, "wb") as out:
-                out.write(f"2.1 {self.name} {self.fps:g} {n}\n".encode("ascii"))
+                out.write(f"2.1 {self.name} {self.fps:g} {n}\n".encode("utf-8"))
                 shutil.copyfileobj(self._body, out)
         finally:
             self._body.close()
@@ -332,7 +346,7 @@ def read_fap(path) -> tuple[FapHeader, list[tuple[int, dict]]]:
     if not path.is_file():
         raise GlaamError(f"FAP file not found: {path}")
     rows = []
-    with open(path, encoding="ascii", errors="replace") as f:
+    with open(path, encoding="utf-8", errors="replace") as f:
         for lineno, line in enumerate(f, 1):
             line = line.strip()
             if line and not line.startswith("#"):

@@ -30,6 +30,8 @@ def candidate_paths(explicit: str | os.PathLike | None = None) -> list[Path]:
 
 def find_model_file(explicit: str | os.PathLike | None = None) -> Path:
     """The first existing model file; an explicit path must exist itself."""
+    if explicit and Path(explicit).is_dir():
+        raise ModelNotFoundError(f"CANDIDE-3 model file {explicit} is a folder; give the .wfm file in it")
     if explicit and not Path(explicit).is_file():
         raise ModelNotFoundError(f"CANDIDE-3 model file not found: {explicit}")
     for path in candidate_paths(explicit):

@@ -11,7 +11,8 @@ residuals under ``fit``) and, with ``--overlay``, ``DIR/<face>.overlay.jpg``
 (landmarks and the fitted mesh).  ``<face>`` is the landmark file's stem,
 prefixed by its folder's name where two inputs share a stem.  Faces that
 cannot be read or fitted are reported on stderr and skipped; the exit
-status is 1 if any face failed, 0 otherwise.
+status is 1 if some faces failed, 2 (bad input) if every face did, 0
+otherwise.
 
 An image path ``skimage:NAME`` (as in ``assets/astronaut.adaptation.json``,
 ``skimage:astronaut``) means ``skimage.data.NAME()``; :func:`load_image`
@@ -27,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from glaam.errors import GlaamError
+from glaam.io.cvpath import cv_path
 
 #: The image of ``assets/astronaut.pts``: ``skimage.data.astronaut()``.
 SKIMAGE_PREFIX = "skimage:"
@@ -61,7 +63,7 @@ def load_image(path) -> np.ndarray:
         if img.ndim == 2:
             return cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
         return cv2.cvtColor(img[..., :3], cv2.COLOR_RGB2BGR)
-    img = cv2.imread(s, cv2.IMREAD_COLOR)
+    img = cv2.imread(cv_path(s), cv2.IMREAD_COLOR)
     if img is None:
         raise GlaamError(f"cannot read image {s}")
     return img
@@ -152,7 +154,7 @@ def run(args) -> int:
     from glaam.adapt.landmarks import find_faces
     from glaam.adaptation import Adaptation
     from glaam.candide.locate import load_default_model
-    from glaam.io.atomic import atomic_path
+    from glaam.io.atomic import atomic_path, output_folder
 
     model = load_default_model(args.candide)
     listing = find_faces(args.inputs)
@@ -160,8 +162,7 @@ def run(args) -> int:
         print(f"glaam adapt: skipping {lm}: {reason}", file=sys.stderr)
     if not listing.faces:
         raise GlaamError("no faces found (need landmark files with their images)")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_folder(args.out)  # a bad --out: its one-line error before any fit
     failed = 0
     names = _face_names(listing.faces)
     bar = tqdm(list(zip(names, listing.faces)), desc="adapt", unit="face", file=sys.stderr)
@@ -183,10 +184,12 @@ def run(args) -> int:
         if args.overlay:
             pic = draw_overlay(img, model, result.params, result.shape_levels, pts)
             with atomic_path(out / f"{name}.overlay.jpg") as tmp:
-                if not cv2.imwrite(str(tmp), pic, [cv2.IMWRITE_JPEG_QUALITY, 90]):
+                if not cv2.imwrite(cv_path(tmp), pic, [cv2.IMWRITE_JPEG_QUALITY, 90]):
                     raise GlaamError(f"cannot write {out / (name + '.overlay.jpg')}")
         bar.set_postfix(err=f"{result.inner_error:.3f}")
     n = len(listing.faces)
+    if failed == n:
+        raise GlaamError(f"none of the {n} face(s) could be adapted (see the messages above)")
     print(f"glaam adapt: {n - failed} of {n} faces adapted into {out}"
           + (f"; {failed} failed" if failed else ""), file=sys.stderr)
     return 1 if failed else 0

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 
-from glaam.commands.argtypes import frame_size, positive_float
+from glaam.commands.argtypes import frame_rate, frame_size
 from glaam.errors import GlaamError
 
 
@@ -28,7 +28,7 @@ def add_parser(subparsers):
                                                     "scaled to the same height")
     p.add_argument("--size", type=frame_size, default=(480, 480), metavar="WxH",
                    help="size of the model panel (default 480x480)")
-    p.add_argument("--fps", type=positive_float, default=None, metavar="F",
+    p.add_argument("--fps", type=frame_rate, default=None, metavar="F",
                    help="frame rate (default: the FAP file's)")
     p.add_argument("--backend", choices=("gl", "cpu"), default=None,
                    help="renderer (default: gl if a GL context can be made, else cpu)")

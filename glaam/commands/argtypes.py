@@ -38,6 +38,19 @@ def positive_float(text: str) -> float:
     return value
 
 
+#: The highest frame rate accepted: video containers store rates as small
+#: fractions, and no camera glaam tracks from comes near it.
+MAX_FPS = 1000.0
+
+
+def frame_rate(text: str) -> float:
+    """A frame rate in frames per second, ``0 < fps <= MAX_FPS``."""
+    value = positive_float(text)
+    if value > MAX_FPS:
+        raise argparse.ArgumentTypeError(f"must be at most {MAX_FPS:g} frames per second, got {text}")
+    return value
+
+
 def non_negative_float(text: str) -> float:
     value = _finite(text)
     if value < 0:

@@ -3,7 +3,7 @@
 The first thing to run on a new machine or in a bug report: library
 versions, which CANDIDE-3 file would be used, and which GL renderer (or why
 there is none). Missing pieces are reported, not fatal; only an explicit
-``--candide`` that does not exist is an error.
+``--candide`` that does not exist or does not parse is an error.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from glaam.errors import GlaamError
 
 def add_parser(subparsers):
     p = subparsers.add_parser("info", help="show versions, the CANDIDE-3 file and the GL renderer")
-    p.add_argument("--candide", metavar="PATH", help="CANDIDE-3 model file to check (must exist)")
+    p.add_argument("--candide", metavar="PATH", help="CANDIDE-3 model file to check (must exist and parse)")
     p.set_defaults(func=run)
 
 
@@ -34,7 +34,11 @@ def run(args) -> int:
     from glaam.candide.locate import find_model_file
 
     if args.candide:
+        from glaam.candide.locate import load_default_model
+
         model = find_model_file(args.candide)  # ModelNotFoundError: exit 2, before any output
+        parsed = load_default_model(model)  # WfmFormatError (file:line): exit 2 likewise
+        model = f"{model} ({parsed.n_vertices} vertices, {len(parsed.wireframe.faces)} faces)"
     else:
         try:
             model = find_model_file()

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from glaam.activemodel import default_model_path
+from glaam.commands.argtypes import frame_rate
 from glaam.errors import GlaamError
 
 #: Frames ``--adapt`` bootstraps on by default: a minute at 25 fps.  The
@@ -32,11 +33,13 @@ def add_parser(subparsers):
                    help="first bootstrap a person-specific model from this video with --model as the "
                         "generic one (as `glaam train --from-video`), save it as OUT/model.npz, and "
                         "track with it; when the video has too few good fits, track with --model")
-    p.add_argument("--adapt-frames", type=int, default=ADAPT_FRAMES, metavar="N",
+    p.add_argument("--adapt-frames", type=int, default=None, metavar="N",
                    help=f"with --adapt: bootstrap on the first N frames only (default {ADAPT_FRAMES}; "
                         "the bootstrap tracks them about 12 times)")
     p.add_argument("--max-frames", type=int, default=None, metavar="N")
-    p.add_argument("--fps", type=float, default=None, help="frame rate of an image folder (default 25)")
+    p.add_argument("--fps", type=frame_rate, default=None,
+                   help="frame rate of an image folder (default 25); for a video file it replaces "
+                        "the file's own rate")
     p.add_argument("--candide", metavar="PATH", help="CANDIDE-3 model file")
     p.set_defaults(func=run)
 
@@ -44,11 +47,14 @@ def add_parser(subparsers):
 def run(args) -> int:
     from glaam.activemodel import load_active_model
     from glaam.candide.locate import load_default_model
+    from glaam.io.atomic import output_folder
     from glaam.track.run import track_video
     from glaam.warp import NormalisedLayout, make_backend
 
+    if args.adapt_frames is not None and not args.adapt:
+        raise GlaamError("--adapt-frames needs --adapt")
     model_path = Path(args.model) if args.model else default_model_path(args.mode or "gray")
-    if not model_path.is_file():
+    if not model_path.exists():
         raise GlaamError(
             f"model file not found: {model_path}; train one with `glaam train "
             f"../shared/data/faces-300w --out {model_path}` (or run `make demo`)")
@@ -57,22 +63,31 @@ def run(args) -> int:
         raise GlaamError(f"{model_path} is a {active.mode} model, not {args.mode}; "
                          f"train one with `glaam train ... --mode {args.mode}`")
     model = load_default_model(args.candide)
+    layout = NormalisedLayout(model)
+    active.require_layout(layout, str(model_path))
     out = Path(args.out) if args.out else Path("glaam-out") / Path(args.video).stem
+    output_folder(out)  # a bad --out: its one-line error before any work
     if args.adapt:
         active = adapted_model(args, model, active, out)
-    backend = make_backend(args.backend, NormalisedLayout(model))
+    backend = make_backend(args.backend, layout)
     try:
         s = track_video(args.video, active, model, backend, out, overlay=args.overlay,
                         max_frames=args.max_frames, fps=args.fps)
     finally:
         backend.close()
+    from glaam.io.signals import signal_name
+
+    status = s.status + (f" by {signal_name(s.signum)}" if s.signum is not None else "")
     print(f"{s.out}: {s.frames} frames, face found in {s.found} ({100 * s.found / max(s.frames, 1):.1f}%), "
-          f"{s.frames / max(s.seconds, 1e-9):.1f} fps overall, mode {active.mode}, backend {backend.name}"
-          + (" (interrupted)" if s.interrupted else ""))
+          f"{s.frames / max(s.seconds, 1e-9):.1f} fps overall, mode {active.mode}, backend {backend.name}; "
+          f"status: {status}")
+    if s.status.startswith("input ended early"):
+        print(f"glaam: warning: {args.video}: {s.status} (a truncated or corrupt video?); "
+              f"the outputs hold the {s.frames} frames read", file=sys.stderr)
     if args.model is None and not args.adapt and not os.environ.get("GLAAM_MODEL"):  # the generic default
         print(f"note: {model_path.name} is a generic model; --adapt first bootstraps a person-specific "
               f"one from the video (closer fits, several passes over it)", file=sys.stderr)
-    return 130 if s.interrupted else 0
+    return 128 + s.signum if s.signum is not None else 0
 
 
 def adapted_model(args, model, generic, out: Path):
@@ -83,7 +98,8 @@ def adapted_model(args, model, generic, out: Path):
     from glaam.io.video import open_video
 
     open_video(args.video, fps=args.fps).close()  # a missing or unreadable video: its one-line error now
-    frames = min(args.adapt_frames, args.max_frames or args.adapt_frames)
+    adapt_frames = ADAPT_FRAMES if args.adapt_frames is None else args.adapt_frames
+    frames = min(adapt_frames, args.max_frames or adapt_frames)
     if frames < 3:
         raise GlaamError("--adapt needs --adapt-frames and --max-frames >= 3")
     generic.require_action_units(model, str(args.model or "the generic model"))
@@ -93,7 +109,6 @@ def adapted_model(args, model, generic, out: Path):
         print(f"warning: cannot adapt the model to this video ({exc}); tracking with the generic model",
               file=sys.stderr)
         return generic
-    out.mkdir(parents=True, exist_ok=True)
     person.save(out / "model.npz")
     print(f"{out / 'model.npz'}: person-specific model, {report.seconds:.1f} s ({report})", file=sys.stderr)
     return person

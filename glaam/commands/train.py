@@ -66,6 +66,7 @@ def run(args) -> int:
     from tqdm import tqdm
 
     from glaam.candide.locate import load_default_model
+    from glaam.io.atomic import output_file
     from glaam.training.faces import collect_faces
     from glaam.training.trainer import train_active_model
     from glaam.warp import NormalisedLayout, training_backend
@@ -75,6 +76,7 @@ def run(args) -> int:
         raise GlaamError(f"--out must name a .npz file, got {args.out}")
     if args.stride < 1:
         raise GlaamError("--stride must be >= 1")
+    output_file(args.out)  # a bad --out: its one-line error before training
     model = load_default_model(args.candide)
     backend = training_backend(args.backend, NormalisedLayout(model))
     faces = collect_faces(model, args.inputs, stride=args.stride)
@@ -100,6 +102,8 @@ def run_bootstrap(args) -> int:
 
     from glaam.activemodel import load_active_model
     from glaam.candide.locate import load_default_model
+    from glaam.io.atomic import output_file
+    from glaam.warp import NormalisedLayout
 
     if args.from_video is None or args.model is None:
         raise GlaamError("--from-video VIDEO and --model GENERIC.npz go together")
@@ -117,7 +121,9 @@ def run_bootstrap(args) -> int:
     components = 0 if raw.strip() in ("0", "0.0") else _components(raw)
     generic = load_active_model(args.model)
     model = load_default_model(args.candide)
+    output_file(args.out)  # a bad --out: its one-line error before the bootstrap
     generic.require_action_units(model, args.model)
+    generic.require_layout(NormalisedLayout(model), args.model)
     active, report = bootstrap_with_progress(model, generic, args.from_video, args.backend,
                                              rounds=args.rounds, keep=args.keep, components=components,
                                              max_frames=args.max_frames)

@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 
 from glaam.errors import GlaamError
+from glaam.io.cvpath import cv_path
 
 MODES = ("gray", "rgb")
 
@@ -66,7 +67,7 @@ def read_image(path: str | os.PathLike, mode: str = "rgb", reduce: int = 1) -> n
     if reduce not in (1, 2, 4, 8):
         raise ValueError(f"reduce must be 1, 2, 4 or 8, got {reduce}")
     flag = cv2.IMREAD_COLOR if reduce == 1 else _REDUCED[(mode, reduce)]
-    image = cv2.imread(os.fspath(path), flag)
+    image = cv2.imread(cv_path(path), flag)
     if image is None:
         raise GlaamError(f"cannot decode image: {path}")
     return to_mode(image, mode)

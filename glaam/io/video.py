@@ -22,6 +22,7 @@ Convention:
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import time
@@ -35,7 +36,8 @@ os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from glaam.errors import GlaamError  # noqa: E402
+from glaam.errors import GlaamError, OutputError  # noqa: E402
+from glaam.io.cvpath import cv_path  # noqa: E402
 
 DEFAULT_FPS = 25.0
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
@@ -62,18 +64,56 @@ def _to_bgr(frame: np.ndarray) -> np.ndarray:
     return frame
 
 
-def _capture(path: Path) -> "cv2.VideoCapture":
-    """``cv2.VideoCapture`` with OpenCV's own log muted while it opens (bad files
-    print "[ERROR] ... Failed to initialize"; glaam reports its own error)."""
+@contextlib.contextmanager
+def opencv_quiet():
+    """Mute OpenCV's own log inside the block: bad files print "[ERROR] ... Failed
+    to initialize" and a full disk "[WARN] ... Failed to write frame" per frame;
+    glaam reports its own one-line error instead."""
     log = getattr(getattr(cv2, "utils", None), "logging", None)
     previous = log.getLogLevel() if log else None
     if log:
         log.setLogLevel(log.LOG_LEVEL_SILENT)
     try:
-        return cv2.VideoCapture(os.fspath(path))
+        yield
     finally:
         if log:
             log.setLogLevel(previous)
+
+
+def _capture(path: Path) -> "cv2.VideoCapture":
+    """``cv2.VideoCapture`` with OpenCV's own log muted while it opens."""
+    with opencv_quiet():
+        return cv2.VideoCapture(cv_path(path))
+
+
+def check_written_video(path, frames: int, name=None) -> None:
+    """Raise :class:`~glaam.errors.OutputError` unless the video just written to
+    ``path`` opens and holds ``frames`` frames.
+
+    OpenCV's writers report no error (a full disk only logs a warning), so a
+    video is read back before it is given its final name; ``name`` is that
+    final name, for the message (default ``path``).
+    """
+    cap = _capture(Path(path))
+    try:
+        opened = cap.isOpened()
+        count = cap.get(cv2.CAP_PROP_FRAME_COUNT) if opened else 0
+        if opened and count <= 0:  # a container without a frame count: one frame must decode
+            count = frames if cap.read()[0] else 0
+    finally:
+        cap.release()
+    if not opened or int(round(count)) < frames:
+        why = "no space left on the device?" if _device_full(Path(path)) else "the writer failed"
+        raise OutputError(f"cannot write {name or path}: the video came out unreadable or short "
+                          f"({int(round(count)) if opened else 0} of {frames} frames; {why})")
+
+
+def _device_full(path: Path) -> bool:
+    try:
+        st = os.statvfs(path.parent)
+    except (OSError, AttributeError):
+        return False
+    return st.f_bavail * st.f_frsize < 1 << 20
 
 
 def _looks_like_text(path: Path) -> bool:
@@ -153,7 +193,7 @@ class VideoSource:
         self.n_frames_exact = False
 
     def _read_image(self, p: Path) -> np.ndarray:
-        image = cv2.imread(os.fspath(p), cv2.IMREAD_COLOR)
+        image = cv2.imread(cv_path(p), cv2.IMREAD_COLOR)
         if image is None:
             raise GlaamError(f"{p}: cannot decode image")
         return _to_bgr(image)

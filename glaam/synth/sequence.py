@@ -37,6 +37,7 @@ from glaam.candide.model import CandideModel
 from glaam.candide.pose import POSE_KEYS, pose_points
 from glaam.errors import BackendUnavailableError, GlaamError
 from glaam.io.atomic import atomic_path, atomic_write_text
+from glaam.io.cvpath import cv_path
 from glaam.render import composite, make_renderer, match_channels
 from glaam.synth import motion as motion_mod
 
@@ -70,7 +71,7 @@ def load_face_image(spec: str) -> np.ndarray:
         return np.ascontiguousarray(loader())
     if not Path(spec).is_file():
         raise GlaamError(f"face image not found: {spec}")
-    image = cv2.imread(spec, cv2.IMREAD_COLOR)
+    image = cv2.imread(cv_path(spec), cv2.IMREAD_COLOR)
     if image is None:
         raise GlaamError(f"cannot read face image {spec} (not an image OpenCV can decode)")
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
@@ -193,7 +194,7 @@ def _frames(renderer, motion, shape_levels, background, noise, lighting, seed):
 # ---------------------------------------------------------------- video files
 
 def _write_frames(path: Path, frames, fourcc: str, fps: float, size) -> None:
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*fourcc), fps, tuple(size))
+    writer = cv2.VideoWriter(cv_path(path), cv2.VideoWriter_fourcc(*fourcc), fps, tuple(size))
     if not writer.isOpened():
         raise GlaamError(f"OpenCV cannot write {fourcc!r} video to {path}")
     if fourcc == "MJPG":
@@ -233,7 +234,7 @@ def choose_codec() -> tuple[str, bool]:
 
 def read_video(path, rgb: bool = True) -> Iterator[np.ndarray]:
     """Frames of a video file (RGB by default, else OpenCV's BGR)."""
-    cap = cv2.VideoCapture(str(path))
+    cap = cv2.VideoCapture(cv_path(path))
     if not cap.isOpened():
         raise GlaamError(f"cannot open video {path}")
     try:

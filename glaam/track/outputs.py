@@ -15,16 +15,24 @@ Convention (files in ``out_dir``, one row / frame per :meth:`TrackOutputs.write`
     frame, green when tracked, orange on a re-initialised frame, red when
     lost, with ``frame, iterations, error, REINIT / LOST`` in the corner; not
     written when no frame was.
-    ``timing.json`` (see :func:`timing_summary`).
+    ``timing.json`` (see :func:`timing_summary`), with the run's
+    ``status``: ``complete``, ``interrupted`` (and ``signal``), ``input ended
+    early at frame N of M`` or ``failed: <reason>``.
 
 Convention (completeness): every file is written under a hidden temporary
 name and renamed at :meth:`TrackOutputs.close`, which ``__exit__`` calls on
 any exit, Ctrl-C included, so the frames written so far always form complete
-files (and nothing half-written is ever visible under the final names).  A
-frame counts once all of its rows are written; an interruption inside
-:meth:`TrackOutputs.write` drops that frame from the CSVs and the FAP file
-(the overlay may keep it).  Rows are streamed to disk: memory stays flat
-whatever the length of the video (timing keeps six floats a frame).
+files (and nothing half-written is ever visible under the final names);
+``timing.json`` is written last.  A frame counts once all of its rows are
+written; an interruption inside :meth:`TrackOutputs.write` drops that frame
+from the CSVs and the FAP file (the overlay may keep it; the command line
+defers signals to the end of a frame, see :mod:`glaam.io.signals`).  When an
+output cannot be written (:class:`OSError`: a full disk), no file can be
+trusted: every temporary file and every output of the set under its final
+name (an earlier run's included) is removed, and ``timing.json`` is written,
+if it still can be, with only the video, mode, backend and the ``failed``
+status.  Rows are streamed to disk: memory stays flat whatever the length
+of the video (timing keeps six floats a frame).
 """
 
 from __future__ import annotations
@@ -41,9 +49,12 @@ import cv2
 import numpy as np
 
 from glaam.candide.model import CandideModel
-from glaam.errors import GlaamError
+from glaam.errors import GlaamError, OutputError
 from glaam.fap import AuToFap, FapWriter
-from glaam.io.atomic import atomic_path, atomic_write_text
+from glaam.io import signals
+from glaam.io.cvpath import cv_path
+from glaam.io.atomic import atomic_path, atomic_write_text, output_folder
+from glaam.io.video import check_written_video, opencv_quiet
 from glaam.track.result import FrameResult, TrackInfo
 
 PARAMS_HEADER = (
@@ -99,21 +110,29 @@ class _Overlay:
             fd, tmp = tempfile.mkstemp(prefix=f".{self.path.stem}.", suffix=".mp4", dir=self.path.parent)
             os.close(fd)
             self.tmp, self.size = Path(tmp), (img.shape[1], img.shape[0])
-            self.writer = cv2.VideoWriter(os.fspath(self.tmp), cv2.VideoWriter_fourcc(*"mp4v"), self.fps, self.size)
+            self.writer = cv2.VideoWriter(cv_path(self.tmp), cv2.VideoWriter_fourcc(*"mp4v"), self.fps, self.size)
             if not self.writer.isOpened():
                 self.finish(commit=False)
                 raise GlaamError(f"{self.path}: cannot open an mp4v video writer")
         if (img.shape[1], img.shape[0]) != self.size:
             img = cv2.resize(img, self.size)
-        self.writer.write(img)
+        with opencv_quiet():
+            self.writer.write(img)
         self.frames += 1
 
     def finish(self, commit: bool) -> None:
         if self.writer is not None:
-            self.writer.release()
+            with opencv_quiet():
+                self.writer.release()
             self.writer = None
         if self.tmp is not None:
             if commit and self.frames:
+                try:
+                    check_written_video(self.tmp, self.frames, self.path)
+                except BaseException:
+                    self.tmp.unlink(missing_ok=True)
+                    self.tmp = None
+                    raise
                 mask = os.umask(0)
                 os.umask(mask)
                 os.chmod(self.tmp, 0o666 & ~mask)  # mkstemp makes 0600
@@ -213,8 +232,7 @@ class TrackOutputs:
 
     def __init__(self, out_dir, info: TrackInfo, model: CandideModel, overlay: bool = False,
                  neutral_shape=None):
-        self.out_dir = Path(out_dir)
-        self.out_dir.mkdir(parents=True, exist_ok=True)
+        self.out_dir = output_folder(out_dir)
         self.info = info
         keys = tuple(info.action_units)
         if tuple(model.action_unit_keys) != keys:
@@ -304,20 +322,63 @@ class TrackOutputs:
             f.truncate()
         self._fap.restore(fs)
 
-    def close(self) -> None:
-        """Finish every file and rename it into place (idempotent)."""
+    def close(self, status: str = "complete", signum: int | None = None) -> None:
+        """Finish every file and rename it into place, ``timing.json`` last (idempotent).
+
+        ``status`` goes into ``timing.json`` (see the module docstring), with
+        ``signal`` (its name) when ``signum`` is given.  Stop signals wait
+        until the files are closed.  An output that cannot be written
+        removes them all (see the module docstring) and raises
+        :class:`~glaam.errors.OutputError`.
+        """
         if self.closed:
             return
         self.closed = True
-        try:
-            self._truncate()
-            atomic_write_text(self.paths["timing.json"], json.dumps(timing_summary(self._timing, self.info), indent=2) + "\n")
-        finally:
-            self._stack.close()  # rename the rows written even if the summary failed
+        with signals.deferred():
+            try:
+                self._truncate()
+                self._stack.close()
+                summary = {"status": status}
+                if signum is not None:
+                    summary["signal"] = signals.signal_name(signum)
+                summary.update(timing_summary(self._timing, self.info))
+                atomic_write_text(self.paths["timing.json"], json.dumps(summary, indent=2) + "\n")
+            except (OSError, OutputError) as exc:
+                raise self._abandon(exc) from exc
+
+    def _abandon(self, exc: BaseException) -> OutputError:
+        """Remove every temporary file and every output under its final name, write a
+        ``timing.json`` with the failure if possible; the :class:`OutputError` to raise."""
+        self.closed = True
+        with contextlib.suppress(Exception):
+            self._stack.__exit__(type(exc), exc, exc.__traceback__)
+        if isinstance(exc, OutputError):
+            error = exc
+        else:
+            reason = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
+            error = OutputError(f"cannot write the outputs in {self.out_dir}: {reason}")
+        for path in self.paths.values():
+            with contextlib.suppress(OSError):
+                path.unlink(missing_ok=True)
+        info = self.info
+        failure = {"status": f"failed: {error}", "mode": info.mode, "backend": info.backend, "video": info.video,
+                   "frames": 0}
+        with contextlib.suppress(Exception):
+            atomic_write_text(self.paths["timing.json"], json.dumps(failure, indent=2) + "\n")
+        return error
 
     def __enter__(self):
         return self
 
     def __exit__(self, exc_type, exc, tb):
-        self.close()  # also on errors and Ctrl-C: the frames written are complete
+        # also on errors and Ctrl-C: the frames written are complete, the status says why they end
+        if exc_type is None:
+            self.close()
+        elif issubclass(exc_type, KeyboardInterrupt):
+            self.close("interrupted", getattr(exc, "signum", signals.signal.SIGINT))
+        elif issubclass(exc_type, (OSError, OutputError)):
+            if not self.closed:
+                raise self._abandon(exc) from exc
+        else:
+            self.close(f"failed: {' '.join(str(exc).split()) or exc_type.__name__}")
         return False
