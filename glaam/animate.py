@@ -366,7 +366,7 @@ def write_animation(fap_path, out, model: CandideModel, size=(480, 480), fps: fl
     """
     from glaam.fap import read_fap
     from glaam.io.atomic import atomic_path
-    from glaam.io.video import open_video
+    from glaam.io.video import check_written_video, open_video, opencv_quiet
 
     out = Path(out)
     fourcc = FOURCC.get(out.suffix.lower())
@@ -392,9 +392,12 @@ def write_animation(fap_path, out, model: CandideModel, size=(480, 480), fps: fl
                     if video is not None:
                         used += vframe is not None
                         img = side_by_side(vframe, img, vw)
-                    writer.write(img)
+                    with opencv_quiet():
+                        writer.write(img)
             finally:
-                writer.release()
+                with opencv_quiet():
+                    writer.release()
+            check_written_video(tmp, len(frames), out)  # OpenCV reports no write errors (a full disk)
     finally:
         if video is not None:
             video.close()

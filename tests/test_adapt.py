@@ -363,8 +363,9 @@ def test_adapt_command_skips_and_reports_failures(tmp_path, capsys, candide):
         warnings.simplefilter("ignore")
         status = cli.main(["adapt", str(src), "--out", str(tmp_path / "out")])
     err = capsys.readouterr().err
-    assert status == 1
+    assert status == 2  # every face failed: bad input
     assert "noimage.pts" in err and "67 points" in err and "fit failed" in err
+    assert err.strip().splitlines()[-1] == "glaam: error: none of the 2 face(s) could be adapted (see the messages above)"
     assert not list((tmp_path / "out").glob("*.json"))
 
 

@@ -48,6 +48,7 @@ def run(args) -> int:
     from glaam.activemodel import load_active_model
     from glaam.candide.locate import load_default_model
     from glaam.io.atomic import output_folder
+    from glaam.io.video import open_video
     from glaam.track.run import track_video
     from glaam.warp import NormalisedLayout, make_backend
 
@@ -66,6 +67,7 @@ def run(args) -> int:
     layout = NormalisedLayout(model)
     active.require_layout(layout, str(model_path))
     out = Path(args.out) if args.out else Path("glaam-out") / Path(args.video).stem
+    open_video(args.video, fps=args.fps).close()  # a missing or unreadable video: its one-line error now
     output_folder(out)  # a bad --out: its one-line error before any work
     if args.adapt:
         active = adapted_model(args, model, active, out)
@@ -95,9 +97,7 @@ def adapted_model(args, model, generic, out: Path):
     ``args.video`` (saved as ``out/model.npz``), or ``generic`` with a warning when they hold
     too few well-converged fits."""
     from glaam.commands.train import bootstrap_with_progress
-    from glaam.io.video import open_video
 
-    open_video(args.video, fps=args.fps).close()  # a missing or unreadable video: its one-line error now
     adapt_frames = ADAPT_FRAMES if args.adapt_frames is None else args.adapt_frames
     frames = min(adapt_frames, args.max_frames or adapt_frames)
     if frames < 3:

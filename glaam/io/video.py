@@ -23,6 +23,7 @@ Convention:
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import re
 import time
@@ -103,12 +104,13 @@ def check_written_video(path, frames: int, name=None) -> None:
     finally:
         cap.release()
     if not opened or int(round(count)) < frames:
-        why = "no space left on the device?" if _device_full(Path(path)) else "the writer failed"
+        why = os.strerror(errno.ENOSPC) if _device_full(Path(path)) else "the writer failed"
         raise OutputError(f"cannot write {name or path}: the video came out unreadable or short "
                           f"({int(round(count)) if opened else 0} of {frames} frames; {why})")
 
 
 def _device_full(path: Path) -> bool:
+    """Whether the file system holding ``path`` has less than 1 MiB left."""
     try:
         st = os.statvfs(path.parent)
     except (OSError, AttributeError):
@@ -160,6 +162,32 @@ class VideoSource:
         self.fps = float(fps) if fps else DEFAULT_FPS
         self.n_frames = len(self._images)
         self.n_frames_exact = True
+        self._check_sizes()
+
+    def _check_sizes(self) -> None:
+        """Refuse a folder of mixed image sizes before any frame is tracked.
+
+        Reads only the image headers, with Pillow when it is installed (it
+        comes with the ``demo`` extra); an image whose header Pillow cannot
+        read is decoded.  Without Pillow the sizes are checked frame by
+        frame as the images are read.
+        """
+        try:
+            from PIL import Image, UnidentifiedImageError
+        except ImportError:
+            return
+        w, h = self.frame_size
+        for p in self._images[1:]:
+            try:
+                with Image.open(p) as im:
+                    size = im.size
+                    if im.format == "JPEG" and im.getexif().get(0x0112, 1) in (5, 6, 7, 8):
+                        size = size[::-1]  # OpenCV applies the EXIF rotation
+            except (UnidentifiedImageError, OSError, ValueError):
+                image = self._read_image(p)
+                size = (image.shape[1], image.shape[0])
+            if size != (w, h):
+                raise GlaamError(f"{p}: image is {size[0]}x{size[1]}, the folder's first is {w}x{h}")
 
     def _init_file(self, fps):
         self.is_folder = False

@@ -38,6 +38,7 @@ from glaam.candide.pose import POSE_KEYS, pose_points
 from glaam.errors import BackendUnavailableError, GlaamError
 from glaam.io.atomic import atomic_path, atomic_write_text
 from glaam.io.cvpath import cv_path
+from glaam.io.video import check_written_video, opencv_quiet
 from glaam.render import composite, make_renderer, match_channels
 from glaam.synth import motion as motion_mod
 
@@ -201,9 +202,11 @@ def _write_frames(path: Path, frames, fourcc: str, fps: float, size) -> None:
         writer.set(cv2.VIDEOWRITER_PROP_QUALITY, 100)
     try:
         for frame in frames:
-            writer.write(to_bgr(frame))
+            with opencv_quiet():
+                writer.write(to_bgr(frame))
     finally:
-        writer.release()
+        with opencv_quiet():
+            writer.release()
 
 
 def to_bgr(frame: np.ndarray) -> np.ndarray:
@@ -293,6 +296,7 @@ def write_sequence(out_dir, frames: Iterator[tuple[np.ndarray, np.ndarray]], mod
                 yield frame
 
         _write_frames(tv, frames_and_truth(), fourcc, fps, size)
+        check_written_video(tv, n, out_dir / VIDEO)  # OpenCV reports no write errors (a full disk)
     info = {"format": FORMAT, "version": VERSION, "frames": n, "fps": fps, "size": list(size),
             "codec": fourcc.strip(), "lossless": lossless,
             "action_units": list(model.action_unit_keys),
