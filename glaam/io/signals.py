@@ -105,16 +105,32 @@ class StopRequest:
         return signum
 
 
+class _NoStop(StopRequest):
+    signum = None
+
+    def __bool__(self) -> bool:
+        return False
+
+    def take(self) -> None:
+        return None
+
+
 @contextlib.contextmanager
-def deferred():
+def deferred(drop_late: bool = False):
     """Record stop signals instead of raising them; yield a :class:`StopRequest`.
 
     The block checks the request at points where stopping is safe (after a
     frame).  A signal the block did not :meth:`~StopRequest.take` is raised
-    as :class:`Interrupted` when the outermost block exits.  A
+    as :class:`Interrupted` when the outermost block exits, unless
+    ``drop_late``: a block that takes the request once its work is done
+    (a frame loop whose outputs are closed) has nothing left to stop.  A
     ``KeyboardInterrupt`` raised by other means (no handler installed) is
-    not deferred.
+    not deferred.  Outside the main thread, where no signal handler runs,
+    the request never fires.
     """
+    if threading.current_thread() is not threading.main_thread():
+        yield _NoStop()
+        return
     with stop_signals():
         if _State.depth == 0:
             _State.pending = None
@@ -125,5 +141,5 @@ def deferred():
             _State.depth -= 1
             signum = _State.pending if _State.depth == 0 else None
             _State.pending = None if _State.depth == 0 else _State.pending
-        if signum is not None:
+        if signum is not None and not drop_late:
             raise Interrupted(signum)

@@ -381,4 +381,7 @@ class TrackOutputs:
                 raise self._abandon(exc) from exc
         else:
             self.close(f"failed: {' '.join(str(exc).split()) or exc_type.__name__}")
+            if isinstance(exc, GlaamError):  # bad input found mid-run: say what the files hold
+                raise GlaamError(f"{exc}; status: failed after {self.n_frames} frames, "
+                                 f"which {self.out_dir} holds") from exc
         return False

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from glaam.activemodel import ActiveModel
 from glaam.candide.model import CandideModel
-from glaam.errors import GlaamError, OutputError
+from glaam.errors import GlaamError
 from glaam.io import signals
 from glaam.warp.base import WarpBackend
 
@@ -70,42 +70,32 @@ def track_video(video_path, active: ActiveModel, model: CandideModel, backend: W
     found = frames = 0
     status, signum = "complete", None
     t0 = time.perf_counter()
-    outputs = None
-    with signals.deferred() as stop:
+    with signals.deferred(drop_late=True) as stop, video, \
+            TrackOutputs(Path(out), info, model, overlay=overlay) as outputs, \
+            tqdm(total=total, unit="frame", desc=Path(video_path).name, file=sys.stderr,
+                 disable=None if progress else True) as bar:
+        reached_max = False
         try:
-            with video, TrackOutputs(Path(out), info, model, overlay=overlay) as outputs, \
-                    tqdm(total=total, unit="frame", desc=Path(video_path).name, file=sys.stderr,
-                         disable=None if progress else True) as bar:
-                reached_max = False
-                try:
-                    for index, timestamp, frame in video:
-                        if max_frames is not None and index >= max_frames:
-                            reached_max = True
-                            break
-                        result = tracker.process(frame, index, timestamp)
-                        result.ms_decode = video.last_decode_ms
-                        outputs.write(frame, result)
-                        frames += 1
-                        found += result.success
-                        bar.update()
-                        if index % 10 == 0:
-                            bar.set_postfix(found=f"{found}/{frames}", it=result.iterations)
-                        if stop:
-                            break
-                except KeyboardInterrupt as exc:  # raised, not deferred: no handler (not the main thread)
-                    signum = getattr(exc, "signum", signals.signal.SIGINT)
-                signum = stop.take() or signum
-                if signum is not None:
-                    status = "interrupted"
-                elif not reached_max and video.n_frames and ended_early(frames, total, video.n_frames_exact):
-                    status = f"input ended early at frame {frames} of {video.n_frames}"
-                outputs.close(status, signum)
-        except OutputError:
-            raise
-        except GlaamError as exc:
-            if outputs is None:
-                raise
-            raise GlaamError(f"{exc}; status: failed after {outputs.n_frames} frames, "
-                             f"which {out} holds") from exc
-        stop.take()  # a signal after the outputs were closed: the run is over, nothing to stop
+            for index, timestamp, frame in video:
+                if max_frames is not None and index >= max_frames:
+                    reached_max = True
+                    break
+                result = tracker.process(frame, index, timestamp)
+                result.ms_decode = video.last_decode_ms
+                outputs.write(frame, result)
+                frames += 1
+                found += result.success
+                bar.update()
+                if index % 10 == 0:
+                    bar.set_postfix(found=f"{found}/{frames}", it=result.iterations)
+                if stop:  # a stop signal: this frame is done, the outputs close with it
+                    break
+        except KeyboardInterrupt as exc:  # raised, not deferred: no handler (not the main thread)
+            signum = getattr(exc, "signum", signals.signal.SIGINT)
+        signum = stop.take() or signum
+        if signum is not None:
+            status = "interrupted"
+        elif not reached_max and video.n_frames and ended_early(frames, total, video.n_frames_exact):
+            status = f"input ended early at frame {frames} of {video.n_frames}"
+        outputs.close(status, signum)
     return TrackSummary(Path(out), frames, found, time.perf_counter() - t0, signum is not None, status, signum)
