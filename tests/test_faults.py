@@ -258,7 +258,8 @@ def test_enospc_while_closing(clip, model, tmp_path, capsys, monkeypatch):
 
     monkeypatch.setattr(glaam.fap.shutil, "copyfileobj", copy)
     out = tmp_path / "out"
-    assert main(track(clip, model, out, "--overlay", "--max-frames", "5")) == 2
+    seed_old_run(out)
+    assert main(track(clip, model, out, "--max-frames", "5")) == 2  # no --overlay: the old one goes too
     line = one_error_line(capsys.readouterr().err)
     assert "track.fap" in line and "No space left on device" in line
     assert sorted(p.name for p in out.iterdir()) == ["timing.json"]

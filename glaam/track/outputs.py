@@ -52,8 +52,8 @@ from glaam.candide.model import CandideModel
 from glaam.errors import GlaamError, OutputError
 from glaam.fap import AuToFap, FapWriter
 from glaam.io import signals
-from glaam.io.cvpath import cv_path
 from glaam.io.atomic import atomic_path, atomic_write_text, output_folder
+from glaam.io.cvpath import cv_path
 from glaam.io.video import check_written_video, opencv_quiet
 from glaam.track.result import FrameResult, TrackInfo
 
@@ -357,7 +357,7 @@ class TrackOutputs:
         else:
             reason = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
             error = OutputError(f"cannot write the outputs in {self.out_dir}: {reason}")
-        for path in self.paths.values():
+        for path in {*self.paths.values(), self.out_dir / "overlay.mp4"}:  # an earlier run's overlay too
             with contextlib.suppress(OSError):
                 path.unlink(missing_ok=True)
         info = self.info
