@@ -114,7 +114,9 @@ def load_active_model(path: str | os.PathLike) -> ActiveModel:
         raise GlaamError(f"{path}: a folder, not a model file")
     if not path.is_file():
         raise GlaamError(f"model file not found: {path}")
-    if not zipfile.is_zipfile(path):
+    with open(path, "rb") as f:
+        zip_magic = f.read(4) == b"PK\x03\x04"
+    if not zip_magic:  # NumPy would read it as a pickle, and advise allow_pickle
         raise GlaamError(f"{path}: not a glaam model file (not an .npz archive)")
     try:
         with np.load(path, allow_pickle=False) as z:

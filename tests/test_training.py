@@ -144,7 +144,7 @@ def test_bad_model_files_give_clear_errors(candide, layout, split, tmp_path):
     meta["version"] = 99
     arrays["meta"] = np.array(json.dumps(meta))
     np.savez(future, **arrays)
-    for name, words in [("trunc.npz", "truncated"), ("text.npz", "truncated"), ("other.npz", "missing"),
+    for name, words in [("trunc.npz", "truncated"), ("text.npz", "not an .npz archive"), ("other.npz", "missing"),
                         ("future.npz", "version 99"), ("absent.npz", "not found")]:
         with pytest.raises(GlaamError, match=words):
             load_active_model(tmp_path / name)
