@@ -22,6 +22,7 @@ import argparse
 import importlib
 import importlib.util
 import os
+import signal
 import sys
 
 from glaam import __version__
@@ -110,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
         return _error(os_error_message(exc))
     except KeyboardInterrupt as exc:
         by = f" by {signals.signal_name(exc.signum)}" if isinstance(exc, signals.Interrupted) \
-            and exc.signum != signals.signal.SIGINT else ""
+            and exc.signum != signal.SIGINT else ""
         print(f"glaam: interrupted{by}", file=sys.stderr)
         return signals.exit_status(exc)
     return int(status or 0)

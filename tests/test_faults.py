@@ -371,6 +371,8 @@ def test_bad_out(command, where, clip, model, tmp_path, capsys, request):
     elif where == "/dev/null":
         folder = Path("/dev/null")
     elif where == "under /proc":
+        if not Path("/proc/self").is_dir():
+            pytest.skip("no /proc on this system")
         folder = Path("/proc/glaam-out")
     else:
         folder = request.getfixturevalue("read_only_folder") / "out"

@@ -48,6 +48,7 @@ def run(args) -> int:
     from glaam.activemodel import load_active_model
     from glaam.candide.locate import load_default_model
     from glaam.io.atomic import output_folder
+    from glaam.io.signals import signal_name
     from glaam.io.video import open_video
     from glaam.track.run import track_video
     from glaam.warp import NormalisedLayout, make_backend
@@ -77,8 +78,6 @@ def run(args) -> int:
                         max_frames=args.max_frames, fps=args.fps)
     finally:
         backend.close()
-    from glaam.io.signals import signal_name
-
     status = s.status + (f" by {signal_name(s.signum)}" if s.signum is not None else "")
     print(f"{s.out}: {s.frames} frames, face found in {s.found} ({100 * s.found / max(s.frames, 1):.1f}%), "
           f"{s.frames / max(s.seconds, 1e-9):.1f} fps overall, mode {active.mode}, backend {backend.name}; "

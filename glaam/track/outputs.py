@@ -41,6 +41,7 @@ import contextlib
 import json
 import math
 import os
+import signal
 import tempfile
 from array import array
 from pathlib import Path
@@ -375,7 +376,7 @@ class TrackOutputs:
         if exc_type is None:
             self.close()
         elif issubclass(exc_type, KeyboardInterrupt):
-            self.close("interrupted", getattr(exc, "signum", signals.signal.SIGINT))
+            self.close("interrupted", getattr(exc, "signum", signal.SIGINT))
         elif issubclass(exc_type, (OSError, OutputError)):
             if not self.closed:
                 raise self._abandon(exc) from exc

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -91,7 +92,7 @@ def track_video(video_path, active: ActiveModel, model: CandideModel, backend: W
                 if stop:  # a stop signal: this frame is done, the outputs close with it
                     break
         except KeyboardInterrupt as exc:  # raised, not deferred: no handler (not the main thread)
-            signum = getattr(exc, "signum", signals.signal.SIGINT)
+            signum = getattr(exc, "signum", signal.SIGINT)
         signum = stop.take() or signum
         if signum is not None:
             status = "interrupted"
