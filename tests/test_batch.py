@@ -63,8 +63,8 @@ def test_batch_isolates_failures_matches_glaam_track_and_resumes(person, inputs,
     assert set(rows) == {"a.avi", "b.mpg", "cut.mp4", "notes.mp4"}
     assert rows["a.avi"].status == rows["b.mpg"].status == "complete"
     assert rows["a.avi"].frames == rows["b.mpg"].frames == 20
-    for bad in ("cut.mp4", "notes.mp4"):
-        assert rows[bad].status == "failed" and rows[bad].message, rows[bad]
+    assert rows["notes.mp4"].status == "failed" and "not a video" in rows["notes.mp4"].message
+    assert rows["cut.mp4"].status.startswith("input ended early at frame") and not rows["cut.mp4"].ok
     # the same files as glaam track on each video, bit for bit
     single = tmp_path / "single"
     assert main(["track", str(inputs / "b.mpg"), "--out", str(single), "--model", str(model),

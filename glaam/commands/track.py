@@ -6,6 +6,8 @@ import os
 import sys
 from pathlib import Path
 
+from glaam.commands.argtypes import frame_rate
+
 
 def add_parser(subparsers):
     p = subparsers.add_parser("track", help="track a face through a video",
@@ -35,7 +37,9 @@ def add_track_options(p) -> None:
                    help="with --adapt: bootstrap on the first N frames only (default: a minute of "
                         "video at 25 fps; the bootstrap tracks them about 12 times)")
     p.add_argument("--max-frames", type=int, default=None, metavar="N")
-    p.add_argument("--fps", type=float, default=None, help="frame rate of an image folder (default 25)")
+    p.add_argument("--fps", type=frame_rate, default=None,
+                   help="frame rate of an image folder (default 25); for a video file it replaces "
+                        "the file's own rate")
     p.add_argument("--candide", metavar="PATH", help="CANDIDE-3 model file")
 
 
@@ -52,7 +56,10 @@ def run(args) -> int:
     out = Path(args.out) if args.out else Path("glaam-out") / Path(args.video).stem
     result = track(args.video, out=out, keep_frames=False, progress=True, **track_options(args))
     print(f"{result.out}: {result}")
+    if result.status.startswith("input ended early"):
+        print(f"glaam: warning: {args.video}: {result.status} (a truncated or corrupt video?); "
+              f"the outputs hold the {result.n_frames} frames read", file=sys.stderr)
     if args.model is None and not args.adapt and not os.environ.get("GLAAM_MODEL"):  # the generic default
         print("note: the default model is a generic one; --adapt first bootstraps a person-specific "
               "one from the video (closer fits, several passes over it)", file=sys.stderr)
-    return 130 if result.interrupted else 0
+    return 128 + result.signum if result.signum is not None else 0

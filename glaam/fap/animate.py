@@ -49,7 +49,8 @@ from glaam.candide.pose import pose_points
 from glaam.errors import GlaamError
 from glaam.fap.encode import FAPU_NAMES, N_FAPS, fap_animation_units, fap_units, head_angles, read_fap
 from glaam.io.atomic import atomic_path
-from glaam.io.video import open_video
+from glaam.io.cvpath import cv_path
+from glaam.io.video import check_written_video, open_video, opencv_quiet
 from glaam.render import composite
 from glaam.render.cpu import Renderer as CpuRenderer
 from glaam.render.cpu import rasterise
@@ -374,7 +375,7 @@ def write_animation(fap_path, out, model: CandideModel, size=(480, 480), fps: fl
         W, H = size
         vw = beside_width(video.frame_size, H) if video is not None else 0
         with FapAnimator(model, size, backend, texture) as anim, atomic_path(out) as tmp:
-            writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*fourcc), rate, (vw + W, H))
+            writer = cv2.VideoWriter(cv_path(tmp), cv2.VideoWriter_fourcc(*fourcc), rate, (vw + W, H))
             if not writer.isOpened():
                 raise GlaamError(f"{out}: OpenCV cannot write {fourcc!r} video")
             used = 0
@@ -385,9 +386,12 @@ def write_animation(fap_path, out, model: CandideModel, size=(480, 480), fps: fl
                     if video is not None:
                         used += vframe is not None
                         img = side_by_side(vframe, img, vw)
-                    writer.write(img)
+                    with opencv_quiet():
+                        writer.write(img)
             finally:
-                writer.release()
+                with opencv_quiet():
+                    writer.release()
+            check_written_video(tmp, len(frames), out)  # OpenCV reports no write errors (a full disk)
     finally:
         if video is not None:
             video.close()

@@ -18,6 +18,8 @@ from glaam.activemodel import ActiveModel, default_model_path, load_active_model
 from glaam.candide.locate import load_default_model
 from glaam.candide.model import CandideModel
 from glaam.errors import GlaamError, TooFewFitsError
+from glaam.io import signals
+from glaam.io.atomic import output_folder
 from glaam.io.video import open_video
 from glaam.outputs.files import TrackOutputs
 from glaam.person.bootstrap import BootstrapReport, BootstrapSettings, bootstrap_person_model
@@ -50,7 +52,7 @@ def resolve_model(model: ActiveModel | str | os.PathLike | None, mode: str | Non
         active, path = model, None
     else:
         path = Path(model) if model is not None else default_model_path(mode or "gray")
-        if model is None and not path.is_file():
+        if model is None and not path.exists():
             raise GlaamError(f"model file not found: {path}; train one with `glaam train "
                              f"../shared/data/faces-300w --out {path}` (or run `make demo`)")
         active = load_active_model(path)
@@ -121,26 +123,33 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
     TrackResult
         Per-frame results and totals; ``out`` is the folder written.
     """
+    if adapt_frames is not None and not adapt:
+        raise GlaamError("--adapt-frames needs --adapt")
+    if max_frames is not None and max_frames < 1:
+        raise GlaamError("--max-frames must be >= 1")
     candide = resolve_candide(candide)
     active = resolve_model(model, mode)
     active.require_action_units(candide)
-    if max_frames is not None and max_frames < 1:
-        raise GlaamError("--max-frames must be >= 1")
-    out = Path(out) if out is not None else None
+    layout = backend.layout if isinstance(backend, WarpBackend) else NormalisedLayout(candide)
+    active.require_layout(layout, str(model) if model is not None and not isinstance(model, ActiveModel)
+                          else "the model")
+    open_video(video, fps=fps).close()  # a missing or unreadable video: its one-line error before any work
+    out = output_folder(out) if out is not None else None  # a bad --out: its error before any work
     if adapt:
         active = _adapted(video, active, candide, backend, out, adapt_frames, max_frames, fps, log)
-    warp = backend if isinstance(backend, WarpBackend) else make_backend(backend, NormalisedLayout(candide))
+    warp = backend if isinstance(backend, WarpBackend) else make_backend(backend, layout)
     try:
         tracker = Tracker(candide, active, warp, detector=detector, settings=settings)
-        source = open_video(video, fps=fps)
-        with source:
+        with open_video(video, fps=fps) as source:
             if out is None:
                 return track_video(tracker, source, max_frames=max_frames, keep_frames=keep_frames,
                                    progress=progress)
-            info = track_info(tracker, source)
-            with TrackOutputs(out, info, candide, overlay=overlay) as outputs:
+            # a stop signal while the outputs close waits for them: they close complete
+            with signals.deferred(drop_late=True), \
+                    TrackOutputs(out, track_info(tracker, source), candide, overlay=overlay) as outputs:
                 result = track_video(tracker, source, max_frames=max_frames, keep_frames=keep_frames,
                                      progress=progress, on_frame=outputs.write)
+                outputs.close(result.status, result.signum)
             result.out = out
             return result
     finally:

@@ -13,6 +13,7 @@ times in milliseconds unless named ``seconds``.
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import time
 from collections.abc import Callable
@@ -23,7 +24,9 @@ import numpy as np
 from tqdm import tqdm
 
 from glaam.errors import GlaamError
+from glaam.io import signals
 from glaam.io.reader import ReadAhead
+from glaam.io.signals import signal_name
 from glaam.io.video import VideoSource, first_frames, open_video
 from glaam.tracking.result import FrameResult, TrackInfo
 from glaam.tracking.tracker import Tracker
@@ -50,8 +53,16 @@ class TrackResult:
     found: int = 0  # frames with a face
     iterations_total: int = 0
     seconds: float = 0.0  # wall time of the loop, decoding and callbacks included
-    interrupted: bool = False  # stopped by Ctrl-C; the frames done are complete
+    #: ``complete``, ``interrupted`` (a stop signal: ``signum``), or ``input ended early at
+    #: frame N of M``, as ``timing.json`` records it
+    status: str = "complete"
+    signum: int | None = None
     out: Path | None = None  # the output folder, when the run wrote one
+
+    @property
+    def interrupted(self) -> bool:
+        """Stopped by a stop signal (Ctrl-C, SIGTERM, SIGHUP); the frames done are complete."""
+        return self.status == "interrupted"
 
     def _need_frames(self) -> list[FrameResult]:
         if len(self.frames) != self.n_frames:
@@ -99,8 +110,8 @@ class TrackResult:
         rate = self.n_frames / max(self.seconds, 1e-9)
         return (f"{self.n_frames} frames, face found in {self.found} "
                 f"({100 * self.found / max(self.n_frames, 1):.1f}%), {rate:.1f} fps overall, "
-                f"mode {self.info.mode}, backend {self.info.backend}"
-                + (" (interrupted)" if self.interrupted else ""))
+                f"mode {self.info.mode}, backend {self.info.backend}; status: {self.status}"
+                + (f" by {signal_name(self.signum)}" if self.signum is not None else ""))
 
 
 class _in_turn:
@@ -118,6 +129,22 @@ class _in_turn:
 
     def __exit__(self, *exc):
         return False
+
+
+def ended_early(frames: int, declared: int | None, exact: bool) -> bool:
+    """Whether a video that gave ``frames`` frames ended before its ``declared`` count.
+
+    An exact count (an image folder) must be met; a video file's count is
+    an estimate (MPEG program streams may be off by a few frames), so it
+    may fall short by 2 frames or 1 %, whichever is more.
+
+    >>> ended_early(1330, 1337, exact=False), ended_early(248, 1337, exact=False)
+    (False, True)
+    """
+    if not declared:
+        return False
+    slack = 0 if exact else max(2, round(0.01 * declared))
+    return frames < declared - slack
 
 
 def track_info(tracker: Tracker, source: VideoSource) -> TrackInfo:
@@ -155,8 +182,12 @@ def track_video(tracker: Tracker, video: str | os.PathLike | VideoSource, *, max
     Returns
     -------
     TrackResult
-        Ctrl-C ends the loop early with ``interrupted`` set; the frames done
-        are in the result and have been passed to ``on_frame``.
+        A stop signal (Ctrl-C, SIGTERM, SIGHUP; :mod:`glaam.io.signals`) ends
+        the loop after the frame it arrives in, with the status
+        ``interrupted``; a video that ends before its declared frame count
+        is tracked as far as it goes, with the status ``input ended early
+        at frame N of M``.  The frames done are in the result and have been
+        passed to ``on_frame``.
     """
     if max_frames is not None and max_frames < 1:
         raise GlaamError("--max-frames must be >= 1")
@@ -167,8 +198,9 @@ def track_video(tracker: Tracker, video: str | os.PathLike | VideoSource, *, max
     t0 = time.perf_counter()
     frames = ReadAhead(source, max_frames) if read_ahead else _in_turn(source, max_frames)
     try:
-        with frames, tqdm(total=total, unit="frame", desc=desc or Path(str(source.path)).name, file=sys.stderr,
-                  disable=None if progress else True) as bar:
+        with signals.deferred(drop_late=True) as stop, frames, \
+                tqdm(total=total, unit="frame", desc=desc or Path(str(source.path)).name, file=sys.stderr,
+                     disable=None if progress else True) as bar:
             try:
                 for index, timestamp, frame, decode_ms in frames:
                     t_frame = time.perf_counter()
@@ -185,10 +217,18 @@ def track_video(tracker: Tracker, video: str | os.PathLike | VideoSource, *, max
                     bar.update()
                     if index % 10 == 0:
                         bar.set_postfix(found=f"{result.found}/{result.n_frames}", it=r.iterations)
-            except KeyboardInterrupt:
-                result.interrupted = True
+                    if stop:  # a stop signal: this frame is done, the caller closes its outputs with it
+                        break
+            except KeyboardInterrupt as exc:  # raised, not deferred: no handler here (not the main thread)
+                result.signum = getattr(exc, "signum", signal.SIGINT)
+            result.signum = stop.take() or result.signum
     finally:
         if owned:
             source.close()
+    reached_max = max_frames is not None and result.n_frames >= max_frames
+    if result.signum is not None:
+        result.status = "interrupted"
+    elif not reached_max and source.n_frames and ended_early(result.n_frames, total, source.n_frames_exact):
+        result.status = f"input ended early at frame {result.n_frames} of {source.n_frames}"
     result.seconds = time.perf_counter() - t0
     return result
