@@ -105,6 +105,9 @@ def main(argv: list[str] | None = None) -> int:
         if os.environ.get("GLAAM_DEBUG"):
             raise
         return _error(str(exc) or type(exc).__name__)
+    except BrokenPipeError:  # the reader went away (`glaam info | head`): stop quietly, as a pipe's writer does
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit's flush
+        return 128 + signal.SIGPIPE
     except OSError as exc:  # an output (or input) the OS refused: bad path, full disk, permissions
         if os.environ.get("GLAAM_DEBUG"):
             raise

@@ -93,3 +93,15 @@ def test_broken_command_module_reports_instead_of_crashing(fake_command, capsys)
     assert cli.main(["fake"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "'fake' is unavailable" in err
+
+
+def test_a_closed_pipe_stops_quietly():
+    """`glaam info | head -1`: the reader leaves; glaam stops without an error line (128 + SIGPIPE)."""
+    import signal
+    import subprocess
+    import sys
+
+    p = subprocess.Popen([sys.executable, "-m", "glaam", "info"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    p.stdout.close()  # before the interpreter has started: every write meets a closed pipe
+    err = p.stderr.read().decode()
+    assert p.wait(timeout=60) == 128 + signal.SIGPIPE and err == ""
