@@ -114,6 +114,9 @@ def test_all_files_headers_and_rows(candide, tmp_path):
     assert t["iterations_per_frame"] == pytest.approx((4 + 2 + 4) / 3)
     assert t["median"]["ms_per_frame"] == pytest.approx(1.0)
     assert t["ms_decode"] == pytest.approx(0.5)
+    # the rates: decoding alone and tracking alone from those means, overall from the writes' clock
+    assert t["fps"]["decode"] == pytest.approx(2000.0) and t["fps"]["track"] == pytest.approx(1000.0)
+    assert t["fps"]["overall"] > 0
 
 
 def test_without_overlay_and_subset_of_units(candide, tmp_path):

@@ -43,6 +43,7 @@ import math
 import os
 import signal
 import tempfile
+import time
 from array import array
 from pathlib import Path
 
@@ -153,8 +154,12 @@ class _Timing:
         self.samples = {k: array("d") for k in self.KEYS}
         self.first: dict | None = None
         self.frames = self.successes = self.reinits = 0
+        self.t_first = self.t_last = 0.0  # perf_counter at the first and the last frame written
 
     def add(self, r: FrameResult) -> None:
+        self.t_last = time.perf_counter()
+        if not self.frames:
+            self.t_first = self.t_last
         s = {
             "iterations_per_frame": float(r.iterations),
             "ms_per_frame": r.ms_search + r.ms_detect,
@@ -194,6 +199,13 @@ def timing_summary(timing: _Timing, info: TrackInfo) -> dict:
     means, medians = {}, {}
     for k in _Timing.KEYS:
         means[k], medians[k] = _stats(samples[k])
+    span = timing.t_last - timing.t_first
+
+    def rate(ms):
+        return round(1e3 / ms, 1) if ms else None
+
+    fps = {"decode": rate(means["ms_decode"]), "track": rate(means["ms_per_frame"]),
+           "overall": round((timing.frames - 1) / span, 1) if timing.frames > 1 and span > 0 else None}
     return {
         "mode": info.mode,
         "backend": info.backend,
@@ -204,6 +216,7 @@ def timing_summary(timing: _Timing, info: TrackInfo) -> dict:
         "warmup_frames_excluded": warmup if timing.frames else 0,
         **means,
         "median": medians,
+        "fps": fps,
         "units": {
             "ms_per_frame": "ms per frame, search + detection",
             "ms_per_iteration": "ms per iteration, whole search / iterations",
@@ -211,6 +224,8 @@ def timing_summary(timing: _Timing, info: TrackInfo) -> dict:
             "ms_warp": "ms per iteration, warp (sample positions, sampling, readback)",
             "ms_window": "ms per iteration, working windows (crop, convert, shrink, upload)",
             "ms_decode": "ms per frame, video decode",
+            "fps": "frames per second: decoding alone, tracking alone (search + detection), and overall "
+                   "(frames written per second of the run; decoding runs beside tracking)",
         },
     }
 
