@@ -5,6 +5,7 @@
 #   make test-fast   the same without the tests marked slow (whole-pipeline runs)
 #   make demo    the end-to-end demo into demo-out/
 #   make bench   warp timings
+#   make gpu-check   GL tests and Table 1 on the machine's GL driver and on llvmpipe
 #   make bench-peer  Table 1 with MediaPipe's FaceMesh timed beside it (own venv)
 #   make clean   build/test litter (keeps .venv; `make distclean` drops it)
 
@@ -37,7 +38,7 @@ define apt_ensure
 	fi
 endef
 
-.PHONY: all venv sysdeps _venv_pkg test test-fast demo bench bench-peer clean distclean
+.PHONY: all venv sysdeps _venv_pkg test test-fast demo bench gpu-check bench-peer clean distclean
 
 all: test
 
@@ -69,6 +70,9 @@ demo: sysdeps venv
 
 bench: sysdeps venv
 	LP_NUM_THREADS=0 $(VENV)/bin/glaam bench warp
+
+gpu-check: sysdeps venv
+	PYTHON=$(PY) bash benchmarks/gpu_check.sh
 
 # MediaPipe's legacy FaceMesh lives in 0.10.x (1.x dropped it and ships no
 # models); it brings the contrib OpenCV, which would replace the headless one,
