@@ -542,7 +542,7 @@ def test_adapt_where_every_face_fails_exits_2(tmp_path, capsys, candide):
 
 def test_adapt_frames_needs_adapt(clip, model, tmp_path, capsys):
     assert main(track(clip, model, tmp_path / "out", "--adapt-frames", "10")) == 2
-    assert one_error_line(capsys.readouterr().err) == "glaam: error: --adapt-frames needs --adapt"
+    assert "--adapt-frames is for learning a person model" in one_error_line(capsys.readouterr().err)
     assert not (tmp_path / "out").exists()
 
 

@@ -269,6 +269,68 @@ def test_track_adapt_bootstraps_a_person_model_first(candide, trained, sequences
 
 
 @pytest.mark.slow
+def test_the_person_model_is_cached_and_rebuilt_when_its_inputs_change(candide, trained, sequences, tmp_path,
+                                                                        capsys):
+    """A second run on the same video and generic model reuses OUT/model.npz; another video or
+    another generic model makes it again."""
+    import shutil
+
+    from glaam.activemodel import load_active_model
+
+    _, path = trained
+    video = tmp_path / "clip.avi"
+    shutil.copy(sequences[0] / "video.avi", video)
+    out = tmp_path / "out"
+    argv = ["track", str(video), "--model", str(path), "--out", str(out), "--backend", "cpu", "--adapt",
+            "--adapt-frames", "30", "--max-frames", "30"]
+    assert main(argv) == 0
+    first = load_active_model(out / "model.npz")
+    capsys.readouterr()
+    assert main(argv) == 0
+    assert "reused" in capsys.readouterr().err
+    np.testing.assert_array_equal(load_active_model(out / "model.npz").update, first.update)
+    shutil.copy(sequences[1] / "video.avi", video)  # the same name, another video
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert "reused" not in err and "person-specific model" in err
+    second = load_active_model(out / "model.npz")
+    assert second.training["cache"]["video"] != first.training["cache"]["video"]
+    generic = load_active_model(path)
+    generic.update = generic.update * np.float32(1.001)  # another generic model
+    other = tmp_path / "other-generic.npz"
+    generic.save(other)
+    assert main(argv[:3] + [str(other)] + argv[4:]) == 0
+    assert "reused" not in capsys.readouterr().err
+    assert load_active_model(out / "model.npz").training["cache"]["generic"] != second.training["cache"]["generic"]
+
+
+def test_adapting_is_the_default_for_generic_models_only(candide, trained, sequences, tmp_path, capsys):
+    """A model trained on one person's faces is used as it is; a generic one (mirrored faces of
+    many people) first gets a person model, unless --no-adapt."""
+    from glaam.activemodel import load_active_model
+
+    _, path = trained
+    person = load_active_model(path)
+    assert person.is_person_model  # trained on a synthetic sequence of one face
+    generic = load_active_model(path)
+    generic.training = dict(generic.training) | {"person": False}
+    generic_path = tmp_path / "generic.npz"
+    generic.save(generic_path)
+    video = sequences[0] / "video.avi"
+    out = tmp_path / "o"
+    for model, flag in ((path, []), (generic_path, ["--no-adapt"])):
+        capsys.readouterr()
+        assert main(["track", str(video), "--model", str(model), "--out", str(out), "--max-frames", "5",
+                     "--backend", "cpu", *flag]) == 0
+        assert "round 1/3" not in capsys.readouterr().err and not (out / "model.npz").exists()
+    assert main(["track", str(video), "--model", str(generic_path), "--out", str(out), "--max-frames", "5",
+                 "--backend", "cpu", "--adapt-frames", "5"]) == 0
+    assert "round 1/3" in capsys.readouterr().err  # the bootstrap ran (5 frames are too few for it to finish)
+    assert main(["track", str(video), "--model", str(generic_path), "--out", str(out), "--no-adapt",
+                 "--adapt-frames", "5"]) == 2
+
+
+@pytest.mark.slow
 def test_track_adapt_frames_limits_the_bootstrap(trained, sequences, tmp_path):
     from glaam.activemodel import load_active_model
 

@@ -48,6 +48,21 @@ class ActiveModel:
         return self.texture.mode
 
     @property
+    def is_person_model(self) -> bool:
+        """Whether this model was trained on one person's face: a person model, used as it is.
+
+        Models trained on faces of many people (mirrored copies added) are
+        generic: ``glaam track`` first learns a person model from the video
+        with them.  The trainer records which (``training["person"]``); for
+        files without the record, a bootstrapped or unmirrored model is a
+        person model.
+        """
+        t = self.training
+        if "person" in t:
+            return bool(t["person"])
+        return "bootstrap" in t or t.get("mirrored") is False
+
+    @property
     def n_params(self) -> int:
         return len(self.param_names)
 

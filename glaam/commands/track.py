@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 from pathlib import Path
@@ -29,12 +30,14 @@ def add_track_options(p) -> None:
     p.add_argument("--backend", choices=("gl", "cpu"), default=None,
                    help="warp backend (default: gl if available, else cpu)")
     p.add_argument("--overlay", action="store_true", help="also write overlay.mp4")
-    p.add_argument("--adapt", action="store_true",
-                   help="first bootstrap a person-specific model from this video with --model as the "
-                        "generic one (as `glaam train --from-video`), save it as OUT/model.npz, and "
-                        "track with it; when the video has too few good fits, track with --model")
+    p.add_argument("--adapt", action=argparse.BooleanOptionalAction, default=None,
+                   help="first learn a person model from this video with --model as the generic one "
+                        "(as `glaam train --from-video`), save it as OUT/model.npz (reused by the next run "
+                        "on the same video and generic model), and track with it; when the video has too "
+                        "few good fits, track with --model.  Default: adapt unless --model is a person "
+                        "model")
     p.add_argument("--adapt-frames", type=int, default=None, metavar="N",
-                   help="with --adapt: bootstrap on the first N frames only (default: a minute of "
+                   help="when adapting: learn from the first N frames only (default: a minute of "
                         "video at 25 fps; the bootstrap tracks them about 12 times)")
     p.add_argument("--max-frames", type=int, default=None, metavar="N")
     p.add_argument("--fps", type=frame_rate, default=None,
@@ -59,7 +62,7 @@ def run(args) -> int:
     if result.status.startswith("input ended early"):
         print(f"glaam: warning: {args.video}: {result.status} (a truncated or corrupt video?); "
               f"the outputs hold the {result.n_frames} frames read", file=sys.stderr)
-    if args.model is None and not args.adapt and not os.environ.get("GLAAM_MODEL"):  # the generic default
-        print("note: the default model is a generic one; --adapt first bootstraps a person-specific "
-              "one from the video (closer fits, several passes over it)", file=sys.stderr)
+    if args.adapt is False and args.model is None and not os.environ.get("GLAAM_MODEL"):
+        print("note: --no-adapt tracked with the generic model; without it a person model is learnt from "
+              "the video first (closer fits, expressions)", file=sys.stderr)
     return 128 + result.signum if result.signum is not None else 0

@@ -2,18 +2,22 @@
 
 For example (``glaam.track`` is :func:`track`)::
 
-    result = glaam.track("my_video.mp4", adapt=True, out="glaam-out/my_video")
+    result = glaam.track("my_video.mp4", out="glaam-out/my_video")
     result.params        # (frames, 12): pose and action units, NaN where no face
     result.landmarks     # (frames, 113, 2): the CANDIDE-3 vertices in frame pixels
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
+
+from glaam._version import __version__
 from glaam.activemodel import ActiveModel, default_model_path, load_active_model
 from glaam.candide.locate import load_default_model
 from glaam.candide.model import CandideModel
@@ -82,7 +86,7 @@ def person_model(video, generic: ActiveModel, candide: CandideModel, backend: st
 
 
 def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=None, mode: str | None = None,
-          adapt: bool = False, adapt_frames: int | None = None,
+          adapt: bool | None = None, adapt_frames: int | None = None,
           candide: CandideModel | str | os.PathLike | None = None, backend: str | WarpBackend | None = None,
           overlay: bool = False, max_frames: int | None = None, fps: float | None = None,
           detector=None, settings: TrackerSettings | None = None, keep_frames: bool = True,
@@ -102,9 +106,12 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
         writes nothing.
     adapt
         First bootstrap a person-specific model from the first
-        ``adapt_frames`` frames (default :data:`ADAPT_FRAMES`) with ``model`` as the generic one (saved as
-        ``out/model.npz``); a video with too few good fits is tracked with
-        ``model``, with a warning through ``log``.
+        ``adapt_frames`` frames (default :data:`ADAPT_FRAMES`) with ``model``
+        as the generic one, saved as ``out/model.npz`` and reused by the next
+        run on the same video and generic model; a video with too few good
+        fits is tracked with ``model``, with a warning through ``log``.
+        ``None`` (the default): adapt unless ``model`` is a person model
+        (:attr:`~glaam.activemodel.ActiveModel.is_person_model`).
     candide
         The CANDIDE-3 model, its file, or ``None`` for the default file.
     backend
@@ -123,12 +130,17 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
     TrackResult
         Per-frame results and totals; ``out`` is the folder written.
     """
-    if adapt_frames is not None and not adapt:
-        raise GlaamError("--adapt-frames needs --adapt")
     if max_frames is not None and max_frames < 1:
         raise GlaamError("--max-frames must be >= 1")
     candide = resolve_candide(candide)
     active = resolve_model(model, mode)
+    if adapt_frames is not None and adapt is False:
+        raise GlaamError("--adapt-frames is for learning a person model, which --no-adapt leaves out")
+    if adapt is None:
+        adapt = not active.is_person_model
+        if adapt_frames is not None and not adapt:
+            raise GlaamError("--adapt-frames is for learning a person model, and the model is one already, "
+                             "used as it is (--adapt learns from it anyway)")
     active.require_action_units(candide)
     layout = backend.layout if isinstance(backend, WarpBackend) else NormalisedLayout(candide)
     active.require_layout(layout, str(model) if model is not None and not isinstance(model, ActiveModel)
@@ -157,18 +169,67 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
             warp.close()
 
 
+def file_fingerprint(path: str | os.PathLike) -> str:
+    """What identifies a video file's content cheaply: its size, modification time and the
+    SHA-256 of its first and last MiB (a folder: the names, sizes and times of its files)."""
+    path = Path(path)
+    h = hashlib.sha256()
+    if path.is_dir():
+        for p in sorted(path.iterdir()):
+            st = p.stat()
+            h.update(f"{p.name}:{st.st_size}:{st.st_mtime_ns};".encode("utf-8", "surrogateescape"))
+        return h.hexdigest()
+    st = path.stat()
+    h.update(f"{st.st_size}:{st.st_mtime_ns}:".encode())
+    with open(path, "rb") as f:
+        h.update(f.read(1 << 20))
+        if st.st_size > 2 << 20:
+            f.seek(-(1 << 20), os.SEEK_END)
+            h.update(f.read())
+    return h.hexdigest()
+
+
+def model_fingerprint(active: ActiveModel) -> str:
+    """The SHA-256 of a model's arrays: the same for the same model, whatever file holds it."""
+    h = hashlib.sha256()
+    for a in (active.texture.mean, active.texture.components, active.update, active.shape_levels):
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
+def person_cache_key(video, generic: ActiveModel, frames: int) -> dict:
+    """What a cached person model must have been made from to be reused."""
+    return {"video": file_fingerprint(video), "generic": model_fingerprint(generic), "frames": int(frames),
+            "glaam": __version__}
+
+
+def _cached_person(path: Path, key: dict) -> ActiveModel | None:
+    if not path.is_file():
+        return None
+    try:
+        cached = load_active_model(path)
+    except GlaamError:
+        return None  # unreadable: made again
+    return cached if cached.training.get("cache") == key else None
+
+
 def _adapted(video, generic: ActiveModel, candide: CandideModel, backend, out: Path | None, adapt_frames: int,
              max_frames: int | None, fps: float | None, log) -> ActiveModel:
     adapt_frames = ADAPT_FRAMES if adapt_frames is None else adapt_frames
     frames = min(adapt_frames, max_frames or adapt_frames)
     if frames < 3:
         raise GlaamError("--adapt needs --adapt-frames and --max-frames >= 3")
+    key = person_cache_key(video, generic, frames)
+    if out is not None and (cached := _cached_person(out / "model.npz", key)) is not None:
+        log(f"{out / 'model.npz'}: the person model made from this video and generic model before, reused")
+        return cached
     name = backend.name if isinstance(backend, WarpBackend) else backend
     try:
         person, report = person_model(video, generic, candide, name, BootstrapSettings(max_frames=frames), fps, log)
     except TooFewFitsError as exc:
         log(f"warning: cannot adapt the model to this video ({exc}); tracking with the generic model")
         return generic
+    person.training = dict(person.training) | {"cache": key}
     if out is not None:
         person.save(out / "model.npz")
         log(f"{out / 'model.npz'}: person-specific model, {report.seconds:.1f} s ({report})")

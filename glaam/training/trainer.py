@@ -84,6 +84,7 @@ def train_active_model(
     acc = GradientAccumulator(len(names), protocol)
     report = TrainingReport()
     shape_sum = np.zeros(model.n_shape_units)
+    mirrored = 0  # faces added mirrored: photos of many people
     t0 = time.perf_counter()
     for src in sources:
         try:
@@ -94,6 +95,7 @@ def train_active_model(
                 on_skip(src.name, str(exc))
         else:
             flip = src.kind != "synthetic" if mirror is None else mirror
+            mirrored += flip
             for view in training_views(model, face, flip):
                 tex, valid = warp_face(model, backend, view, lambda p: perturbed_params(p, protocol))
                 if valid[0].mean() < MIN_VALID_FRACTION:
@@ -129,6 +131,7 @@ def train_active_model(
     active.training = report.to_json(active) | {
         "backend": backend.name,
         "mirrored": "auto" if mirror is None else mirror,
+        "person": not mirrored,  # one person's faces (see ActiveModel.is_person_model)
         "ridge": ridge,
         "error_median": float(np.median(train_errors)),
         "error_p90": float(np.percentile(train_errors, 90)),
