@@ -54,7 +54,8 @@ def write_grid(path, model, faces, results, seed=0, tile=256):
     import cv2
 
     from glaam.adapt.landmarks import read_pts
-    from glaam.commands.adapt import draw_overlay, load_image
+    from glaam.adapt.overlay import draw_fit
+    from glaam.io.images import load_image
 
     rng = np.random.default_rng(seed)
     pick = rng.choice(len(faces), size=min(12, len(faces)), replace=False)
@@ -67,7 +68,7 @@ def write_grid(path, model, faces, results, seed=0, tile=256):
         p = r.params.copy()
         p[3:5] = zoom * (p[3:5] - (x0, y0) + 0.5) - 0.5
         p[5] *= zoom
-        pic = draw_overlay(sub, model, p, r.shape_levels, zoom * (pts - (x0, y0) + 0.5) - 0.5)
+        pic = draw_fit(sub, model, p, r.shape_levels, zoom * (pts - (x0, y0) + 0.5) - 0.5)
         label = f"{Path(lm).stem}  {r.inner_error:.3f} IOD"
         cv2.rectangle(pic, (0, 0), (tile - 1, 19), (0, 0, 0), -1)
         cv2.putText(pic, label, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)

@@ -313,7 +313,7 @@ def test_fit_300w_median_error(candide):
 
 def test_astronaut_asset_loads_and_fits(candide):
     from glaam.candide.adaptation import load_adaptation
-    from glaam.commands.adapt import load_image
+    from glaam.io.images import load_image
 
     pts = read_pts(ASSETS / "astronaut.pts")
     assert (ASSETS / "astronaut.pts").read_text().startswith("version: 1\nn_points: 68\n{\n")

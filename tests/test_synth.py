@@ -217,7 +217,7 @@ def test_missing_inputs_are_one_line_errors(tmp_path, capsys, adaptation_file):
     out = tmp_path / "x"
     assert synth(out, "--face", str(tmp_path / "nope.png"), adaptation_file=adaptation_file) == 2
     err = capsys.readouterr().err
-    assert "face image not found" in err and err.count("\n") == 1
+    assert "image not found" in err and "nope.png" in err and err.count("\n") == 1
     assert synth(out, "--face", str(tmp_path / "nope.png")) == 2
     assert "--face needs --adaptation" in capsys.readouterr().err
     assert synth(out, adaptation_file=tmp_path / "none.json") == 2
@@ -225,7 +225,7 @@ def test_missing_inputs_are_one_line_errors(tmp_path, capsys, adaptation_file):
     bad = tmp_path / "not-an-image.png"
     bad.write_text("hello")
     assert synth(out, "--face", str(bad), adaptation_file=adaptation_file) == 2
-    assert "cannot read face image" in capsys.readouterr().err
+    assert "cannot read image" in capsys.readouterr().err
     assert not out.exists()
     assert synth(bad, adaptation_file=adaptation_file) == 2  # --out is a file
     assert "not a folder" in capsys.readouterr().err

@@ -44,9 +44,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from glaam.adapt import correspondence as corr
+from glaam.adapt.landmarks import read_landmarks
 from glaam.candide.model import CandideModel
 from glaam.candide.pose import N_POSE, pose_points, rotation_matrix
 from glaam.errors import GlaamError
+from glaam.io.images import load_image
 
 
 @dataclass(frozen=True)
@@ -363,3 +365,14 @@ def _failed(model, pts, reason, image_size) -> FitResult:
 
 
 __all__ = ["FitOptions", "FitResult", "fit_landmarks", "project_model", "similarity_init"]
+
+
+def fit_face(model: CandideModel, image, landmarks_path):
+    """Read one annotated face and fit it: ``(FitResult, landmarks (68, 2), BGR image)``.
+
+    ``image`` is an image file or ``skimage:NAME`` (:func:`glaam.io.images.load_image`);
+    ``landmarks_path`` a ``.pts`` / ``.ljson`` file (:func:`glaam.adapt.landmarks.read_landmarks`).
+    """
+    pts = read_landmarks(landmarks_path)
+    img = load_image(image)
+    return fit_landmarks(model, pts, image_size=(img.shape[1], img.shape[0])), pts, img

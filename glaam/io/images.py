@@ -15,6 +15,8 @@ from glaam.errors import GlaamError
 from glaam.io.cvpath import cv_path
 
 MODES = ("gray", "rgb")
+#: An image named ``skimage:NAME`` is ``skimage.data.NAME()`` (the demo face is ``skimage:astronaut``).
+SKIMAGE_PREFIX = "skimage:"
 
 
 def check_mode(mode: str) -> str:
@@ -71,3 +73,31 @@ def read_image(path: str | os.PathLike, mode: str = "rgb", reduce: int = 1) -> n
     if image is None:
         raise GlaamError(f"cannot decode image: {path}")
     return to_mode(image, mode)
+
+
+def load_image(spec: str | os.PathLike) -> np.ndarray:
+    """An image file, or ``skimage:NAME`` (``skimage.data.NAME()``), as ``uint8`` BGR ``(H, W, 3)``.
+
+    Raises :class:`GlaamError` for a missing or undecodable file, an unknown
+    scikit-image picture, or scikit-image missing.
+    """
+    s = os.fspath(spec)
+    if s.startswith(SKIMAGE_PREFIX):
+        name = s[len(SKIMAGE_PREFIX):]
+        try:
+            import skimage.data  # the demo extra: only images named skimage:NAME need it
+        except ImportError:
+            raise GlaamError(f"{s}: needs scikit-image (pip install 'glaam[demo]')") from None
+        loader = getattr(skimage.data, name, None) if name.isidentifier() else None
+        if not callable(loader):
+            raise GlaamError(f"{s}: skimage.data has no image {name!r}")
+        img = np.asarray(loader())
+        if img.ndim == 2:
+            return cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+        return cv2.cvtColor(np.ascontiguousarray(img[..., :3]), cv2.COLOR_RGB2BGR)
+    if not os.path.isfile(s):
+        raise GlaamError(f"image not found: {s}")
+    img = cv2.imread(cv_path(s), cv2.IMREAD_COLOR)
+    if img is None:
+        raise GlaamError(f"cannot read image {s} (not an image OpenCV can decode)")
+    return img

@@ -39,6 +39,7 @@ from glaam.errors import BackendUnavailableError, GlaamError
 from glaam.gl import get_context
 from glaam.io.atomic import atomic_path, atomic_write_text
 from glaam.io.cvpath import cv_path
+from glaam.io.images import load_image
 from glaam.io.paths import package_file
 from glaam.io.video import check_written_video, opencv_quiet
 from glaam.render import composite, make_renderer, match_channels
@@ -60,24 +61,8 @@ CODECS = ("HFYU", "FFV1", "png ", "MJPG")
 
 
 def load_face_image(spec: str) -> np.ndarray:
-    """An RGB ``uint8`` image from a file, or ``skimage:NAME`` (``skimage.data.NAME()``)."""
-    spec = str(spec)
-    if spec.startswith("skimage:"):
-        name = spec.split(":", 1)[1]
-        try:
-            import skimage.data
-        except ImportError:
-            raise GlaamError(f"{spec}: scikit-image is not installed (pip install scikit-image)") from None
-        loader = getattr(skimage.data, name, None)
-        if not callable(loader):
-            raise GlaamError(f"{spec}: skimage.data has no image {name!r}")
-        return np.ascontiguousarray(loader())
-    if not Path(spec).is_file():
-        raise GlaamError(f"face image not found: {spec}")
-    image = cv2.imread(cv_path(spec), cv2.IMREAD_COLOR)
-    if image is None:
-        raise GlaamError(f"cannot read face image {spec} (not an image OpenCV can decode)")
-    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+    """An RGB ``uint8`` image from a file, or ``skimage:NAME`` (:func:`glaam.io.images.load_image`)."""
+    return cv2.cvtColor(load_image(spec), cv2.COLOR_BGR2RGB)
 
 
 def adaptation_image_spec(adaptation: Adaptation) -> str:
