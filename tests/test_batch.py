@@ -78,6 +78,9 @@ def test_batch_isolates_failures_matches_glaam_track_and_resumes(person, inputs,
     assert main(argv) == 1
     rows = {Path(r.video).name: r for r in rows_from_csv((out / "summary.csv").read_text())}
     assert rows["b.mpg"].status == "skipped: complete" and rows["b.mpg"].seconds == 0
+    assert rows["b.mpg"].frames == 20 and rows["b.mpg"].ok
+    assert rows["cut.mp4"].status.startswith("skipped: input ended early") and not rows["cut.mp4"].ok
+    assert rows["notes.mp4"].status == "failed"  # redone: a failure may not happen again
     assert rows["a.avi"].status == "complete" and rows["a.avi"].frames == 20
 
 

@@ -4,9 +4,11 @@ Every input becomes one job: track the video into ``OUT/<name>/`` exactly as
 ``glaam track VIDEO --out OUT/<name>`` does (the same code, the same files).
 A job that fails (a corrupt or truncated file, something that is not a
 video) becomes a row of ``OUT/summary.csv`` with its error; the others go
-on.  A folder whose ``timing.json`` says ``complete`` is skipped on the next
-run (every output is written under a temporary name and renamed when
-complete, so an interrupted video is redone); ``force`` redoes them all.
+on.  A folder whose ``timing.json`` says its input was tracked to the end
+(``complete``, or ``input ended early``, where a rerun would stop at the
+same frame) is skipped on the next run; an interrupted or failed one is
+redone (every output is written under a temporary name and renamed when
+complete, so nothing of it is mistaken for done); ``force`` redoes them all.
 
 Workers are processes (``spawn``: each makes its own GL context, none is
 inherited), or the workers of a Dask distributed cluster, which must see the
@@ -39,6 +41,8 @@ from glaam.pipeline.track import track
 #: taken whatever its suffix).
 VIDEO_SUFFIXES = (".mp4", ".mpg", ".mpeg", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".wmv", ".flv")
 SUMMARY_FIELDS = ("video", "out", "status", "frames", "found", "seconds", "message")
+#: The status of a row an earlier run finished, before that run's status.
+SKIPPED = "skipped: "
 
 
 @dataclass
@@ -56,7 +60,7 @@ class BatchRow:
     @property
     def ok(self) -> bool:
         """Tracked to the end (now or by an earlier run); an input that ended early is not."""
-        return self.status in ("complete", "skipped: complete")
+        return self.status in ("complete", f"{SKIPPED}complete")
 
 
 def _is_image_folder(path: Path) -> bool:
@@ -121,13 +125,15 @@ def output_names(videos: list[Path]) -> list[str]:
             return [f"{n}_{i}" for i, n in enumerate(names)]
 
 
-def run_status(out: Path) -> str | None:
-    """The status ``timing.json`` in ``out`` records, or None when there is none to read."""
+def finished_run(out: Path) -> dict | None:
+    """``timing.json`` of a run in ``out`` that tracked its whole input (``complete``, or ``input
+    ended early``: a rerun would stop at the same frame), else None (none, interrupted, failed)."""
     try:
-        status = json.loads((out / "timing.json").read_text(encoding="utf-8")).get("status")
-    except (OSError, ValueError, AttributeError):
+        timing = json.loads((out / "timing.json").read_text(encoding="utf-8"))
+        status = str(timing["status"])
+    except (OSError, ValueError, KeyError, TypeError):
         return None
-    return None if status is None else str(status)
+    return timing if status == "complete" or status.startswith("input ended early") else None
 
 
 def track_job(video: str, out: str, options: dict) -> BatchRow:
@@ -144,7 +150,7 @@ def track_job(video: str, out: str, options: dict) -> BatchRow:
     except Exception as exc:  # one bad input must not take the batch down
         return BatchRow(video, out, "failed", seconds=time.perf_counter() - t0,
                         message=f"{type(exc).__name__}: {exc}")
-    status = run_status(Path(out)) or ("interrupted" if result.interrupted else "complete")
+    status = result.status
     warnings = [n for n in notes if n.startswith("warning")]
     return BatchRow(video, out, status, result.n_frames, result.found, time.perf_counter() - t0,
                     " | ".join(warnings))
@@ -213,8 +219,10 @@ def run_batch(inputs, out, options: dict | None = None, jobs: int | None = None,
     pending = []
     for i, (video, name) in enumerate(zip(videos, output_names(videos))):
         target = out / name
-        if not force and run_status(target) == "complete":
-            rows[i] = BatchRow(str(video), str(target), "skipped: complete")
+        done = None if force else finished_run(target)
+        if done is not None:
+            rows[i] = BatchRow(str(video), str(target), SKIPPED + done["status"], int(done.get("frames") or 0),
+                               int(done.get("successes") or 0))
             if on_row:
                 on_row(rows[i])
         else:
