@@ -35,6 +35,9 @@ def add_parser(subparsers):
     p.add_argument("--adapt-frames", type=int, default=ADAPT_FRAMES, metavar="N",
                    help=f"with --adapt: bootstrap on the first N frames only (default {ADAPT_FRAMES}; "
                         "the bootstrap tracks them about 12 times)")
+    p.add_argument("--no-teacher", action="store_true",
+                   help="with --adapt: bootstrap from the model's own fits even where the landmark "
+                        "teacher (glaam[teacher]) is installed")
     p.add_argument("--max-frames", type=int, default=None, metavar="N")
     p.add_argument("--fps", type=float, default=None, help="frame rate of an image folder (default 25)")
     p.add_argument("--candide", metavar="PATH", help="CANDIDE-3 model file")
@@ -87,8 +90,14 @@ def adapted_model(args, model, generic, out: Path):
     if frames < 3:
         raise GlaamError("--adapt needs --adapt-frames and --max-frames >= 3")
     generic.require_action_units(model, str(args.model or "the generic model"))
+    from glaam.training.teacher import TeacherSettings, teach_with_progress, teacher_available
+
     try:
-        person, report = bootstrap_with_progress(model, generic, args.video, args.backend, max_frames=frames)
+        if teacher_available() and not args.no_teacher:  # landmark labels, else the self-bootstrap
+            person, report = teach_with_progress(model, generic, args.video, args.backend,
+                                                 TeacherSettings(max_frames=frames))
+        else:
+            person, report = bootstrap_with_progress(model, generic, args.video, args.backend, max_frames=frames)
     except GlaamError as exc:
         print(f"warning: cannot adapt the model to this video ({exc}); tracking with the generic model",
               file=sys.stderr)

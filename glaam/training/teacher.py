@@ -1,0 +1,431 @@
+"""A person model trained on frames a landmark detector labelled: the landmark teacher.
+
+The self-bootstrap (:mod:`glaam.training.bootstrap`) can only learn the
+expressions the generic model already tracks: its labels are its own fits.
+Here another source of labels, a 68-point landmark detector (the
+*teacher*), marks frames of the video itself; the landmark fit
+(:func:`glaam.adapt.fit.fit_landmarks`) turns each frame's points into
+CANDIDE-3 pose and action units, and the trainer
+(:func:`glaam.training.trainer.train_active_model`, no mirroring) learns the
+person's texture and update matrix from them.  The tracker that then runs
+is the paper's active model alone: the teacher labels training frames and
+never produces output.
+
+Steps (:func:`teach_person_model`):
+
+1. *Label*: the teacher marks every ``stride``-th frame, at most
+   :attr:`TeacherSettings.candidates` frames spread over the video.  A frame
+   where it finds no face is dropped.
+2. *Select*: of the labelled frames, :attr:`TeacherSettings.frames` are
+   chosen to span the video and its expressions: a third evenly spaced in
+   time, the rest by greedy farthest-point selection on the landmarks in
+   the face's own frame (eye line horizontal, inter-ocular distance 1), so
+   the open mouths, raised brows and turned heads a clip holds for a few
+   frames are among them.
+3. *Fit*: the person's shape is the median of the shape units fitted
+   freely on the selected frames; every selected frame is then fitted again
+   with that shape held (a per-frame shape absorbs expression: the mouth
+   width unit takes over from the lip stretcher), and frames whose fit
+   leaves a median inner-point residual above
+   :attr:`TeacherSettings.max_fit_error` inter-ocular distances are dropped.
+4. *Train* a person model on the rest (:attr:`TeacherSettings.components`
+   eigentextures: the inside of an open mouth, teeth and tongue, needs
+   texture variation that a mean texture cannot give).
+5. Optionally (:attr:`TeacherSettings.refine`) track the video with that
+   model and retrain on its well-converged frames
+   (:func:`glaam.training.bootstrap.select_frames`) together with the
+   teacher's.
+
+The default teacher (:class:`DlibTeacher`) is dlib's 68-point shape
+predictor with its HOG face detector, from the optional dependencies
+``pip install 'glaam[teacher]'`` (``dlib-bin``, ``face_recognition_models``
+for ``shape_predictor_68_face_landmarks.dat``).  That predictor was trained
+on the iBUG 300-W data set, whose licence restricts it to research use.
+Any callable ``teacher(frame) -> points or None`` can replace it.
+
+Convention: frames OpenCV BGR ``uint8`` ``(H, W, 3)``; landmarks iBUG-68
+``float64`` ``(68, 2)`` frame pixels ``(x, y)``, origin top-left, pixel
+centres at integers; parameters as in :mod:`glaam.candide.pose` (frame
+pixels of the image they label).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from glaam.activemodel import ActiveModel
+from glaam.candide.model import CandideModel
+from glaam.errors import GlaamError
+from glaam.warp.base import WarpBackend
+
+#: ``teacher(frame_bgr) -> (68, 2) landmarks, or None where it finds no face``.
+Teacher = Callable[[np.ndarray], "np.ndarray | None"]
+
+#: iBUG-68 outer eye corners (subject's right, left): the face frame's axis and unit.
+EYE_CORNERS = (36, 45)
+
+
+@dataclass(frozen=True)
+class TeacherSettings:
+    """How many frames the teacher labels and the person model learns from.
+
+    ``frames``: training frames selected from the labelled ones;
+    ``candidates``: at most this many frames are labelled, spread evenly
+    over the video; ``components``: eigentextures of the person model (a
+    count, or a variance fraction; 0 the mean texture alone);
+    ``max_fit_error``: a frame whose landmark fit leaves a median
+    inner-point residual above this fraction of the inter-ocular distance
+    is dropped; ``shape_frames``: selected frames whose free fits give the
+    person's shape; ``min_frames``: fewer usable frames is an error;
+    ``refine``: one round of tracking with the teacher's model and
+    retraining on its well-converged frames with the teacher's;
+    ``max_frames``: only the first frames of the video.
+    """
+
+    frames: int = 60
+    candidates: int = 200
+    components: int | float = 8
+    max_fit_error: float = 0.05
+    shape_frames: int = 15
+    min_frames: int = 8
+    refine: bool = False
+    refine_keep: int = 30
+    max_frames: int | None = None
+
+
+@dataclass
+class TeacherReport:
+    """What the teacher labelled and what the person model was trained on (frame indexes)."""
+
+    frames: int = 0  # frames of the video read
+    labelled: int = 0  # frames the teacher was asked to label
+    found: int = 0  # ... where it found a face
+    selected: list[int] = field(default_factory=list)
+    kept: list[int] = field(default_factory=list)  # selected frames with a good fit
+    refined: list[int] = field(default_factory=list)  # tracked frames added by the refinement
+    shape_levels: list[float] = field(default_factory=list)
+    fit_error_median: float = float("nan")  # over the kept frames, inter-ocular distances
+    seconds: float = 0.0
+    timings: dict = field(default_factory=dict)
+
+    def to_json(self) -> dict:
+        return {"frames": self.frames, "labelled": self.labelled, "found": self.found,
+                "selected": list(self.selected), "kept": list(self.kept), "refined": list(self.refined),
+                "shape_levels": [round(float(v), 4) for v in self.shape_levels],
+                "fit_error_median": round(self.fit_error_median, 5) if math.isfinite(self.fit_error_median)
+                else None, "seconds": round(self.seconds, 3),
+                "timings": {k: round(v, 3) for k, v in self.timings.items()}}
+
+    def __str__(self) -> str:
+        text = (f"teacher found a face in {self.found} of {self.labelled} frames labelled, "
+                f"selected {len(self.selected)}, kept {len(self.kept)} "
+                f"(median fit error {self.fit_error_median:.3f} IOD)")
+        if self.refined:
+            text += f", refined with {len(self.refined)} tracked frames"
+        return text
+
+
+def teacher_available() -> bool:
+    """Whether the default teacher (dlib and its 68-point predictor file) can be loaded."""
+    try:
+        import dlib  # noqa: F401
+        import face_recognition_models
+    except ImportError:
+        return False
+    from pathlib import Path
+
+    return Path(face_recognition_models.pose_predictor_model_location()).is_file()
+
+
+class DlibTeacher:
+    """dlib's HOG face detector and 68-point shape predictor as a :data:`Teacher`.
+
+    The detector runs on the frame shrunk to at most ``detect_side`` pixels
+    a side; once a face was found, the next frame is first searched only
+    around it (a crop ``search`` times the face box, shrunk so the face is
+    about 100 pixels wide: the detector's 80-pixel window with room to
+    grow), which costs a few milliseconds instead of tens.  The predictor
+    then runs on the full-resolution gray frame.
+
+    Convention: ``__call__(frame)``: BGR ``uint8`` ``(H, W, 3)`` -> iBUG-68
+    ``float64`` ``(68, 2)`` frame pixels, or ``None`` without a face.
+    """
+
+    def __init__(self, predictor_path=None, detect_side: int = 480, search: float = 2.0):
+        import dlib
+
+        if predictor_path is None:
+            import face_recognition_models
+
+            predictor_path = face_recognition_models.pose_predictor_model_location()
+        self._dlib = dlib
+        self.detector = dlib.get_frontal_face_detector()
+        self.predictor = dlib.shape_predictor(str(predictor_path))
+        self.detect_side = detect_side
+        self.search = search
+        self.box: tuple[float, float, float, float] | None = None  # last face (x0, y0, x1, y1)
+
+    def _detect(self, gray: np.ndarray, offset=(0.0, 0.0), k: float = 1.0, upsample: int = 0):
+        """The largest face box in ``gray`` shrunk by ``k``, in the frame of ``gray`` moved by ``offset``."""
+        import cv2
+
+        small = gray if k == 1.0 else cv2.resize(gray, None, fx=k, fy=k, interpolation=cv2.INTER_AREA)
+        rects = self.detector(small, upsample)
+        if not len(rects):
+            return None
+        r = max(rects, key=lambda r: r.area())
+        return (offset[0] + r.left() / k, offset[1] + r.top() / k,
+                offset[0] + (r.right() + 1) / k, offset[1] + (r.bottom() + 1) / k)
+
+    def _near(self, gray: np.ndarray):
+        x0, y0, x1, y1 = self.box
+        side = self.search * max(x1 - x0, y1 - y0)
+        cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+        h, w = gray.shape
+        a, b = int(max(0, cx - side / 2)), int(max(0, cy - side / 2))
+        c, d = int(min(w, cx + side / 2)), int(min(h, cy + side / 2))
+        if c - a < 40 or d - b < 40:
+            return None
+        k = min(1.0, 100.0 / max(x1 - x0, 1.0))
+        return self._detect(np.ascontiguousarray(gray[b:d, a:c]), (a, b), k)
+
+    def __call__(self, frame: np.ndarray) -> np.ndarray | None:
+        import cv2
+
+        gray = frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+        box = self._near(gray) if self.box is not None else None
+        if box is None:
+            k = min(1.0, self.detect_side / max(gray.shape))
+            box = self._detect(gray, k=k) or self._detect(gray, k=k, upsample=1)
+        self.box = box
+        if box is None:
+            return None
+        rect = self._dlib.rectangle(*(int(round(v)) for v in box))
+        shape = self.predictor(gray, rect)
+        return np.array([[p.x, p.y] for p in shape.parts()], dtype=np.float64)
+
+
+def face_frame_points(points: np.ndarray) -> np.ndarray:
+    """Landmarks in the face's own frame: eye-corner midpoint at 0, eye line along +x, IOD 1.
+
+    Convention: ``points`` ``(n, 68, 2)`` frame pixels (x right, y down);
+    returns ``(n, 68, 2)`` dimensionless, y down.
+
+    >>> p = np.zeros((1, 68, 2)); p[0, 36] = [10, 20]; p[0, 45] = [10, 40]; p[0, 30] = [0, 30]
+    >>> face_frame_points(p)[0, 30].round(6).tolist()
+    [0.0, 0.5]
+    """
+    p = np.asarray(points, float)
+    a, b = p[:, EYE_CORNERS[0]], p[:, EYE_CORNERS[1]]
+    mid, e = (a + b) / 2, b - a
+    iod = np.linalg.norm(e, axis=1)
+    c, s = e[:, 0] / iod, e[:, 1] / iod
+    q = p - mid[:, None]
+    x = (c[:, None] * q[..., 0] + s[:, None] * q[..., 1]) / iod[:, None]
+    y = (-s[:, None] * q[..., 0] + c[:, None] * q[..., 1]) / iod[:, None]
+    return np.stack([x, y], axis=-1)
+
+
+def select_spread(features: np.ndarray, order: np.ndarray, count: int, time_fraction: float = 1 / 3) -> list[int]:
+    """Up to ``count`` rows of ``features``: a share evenly spaced in ``order``, the rest farthest-point.
+
+    ``order`` ``(n,)`` the rows' frame indexes (increasing); ``features``
+    ``(n, d)`` any units (Euclidean distances).  Returns row indexes, sorted.
+
+    >>> f = np.array([[0.0], [0.1], [0.2], [5.0], [0.15]])
+    >>> select_spread(f, np.arange(5), 2, time_fraction=0.5)
+    [0, 3]
+    """
+    n = len(features)
+    if count >= n:
+        return list(range(n))
+    chosen = sorted({int(round(v)) for v in np.linspace(0, n - 1, max(1, int(count * time_fraction)))})
+    dist = np.min(np.linalg.norm(features[:, None] - features[chosen][None], axis=2), axis=1)
+    while len(chosen) < count:
+        i = int(np.argmax(dist))
+        if dist[i] <= 0:
+            break
+        chosen.append(i)
+        dist = np.minimum(dist, np.linalg.norm(features - features[i], axis=1))
+    return sorted(chosen)
+
+
+class _HeldShape:
+    """``model`` with its shape units fixed at ``levels``: the standard shape moved by them.
+
+    :func:`glaam.adapt.fit.fit_landmarks` on it with no shape units to fit
+    fits pose and action units under the person's shape.
+    """
+
+    def __init__(self, model: CandideModel, levels: np.ndarray):
+        self._model, self._levels = model, np.asarray(levels, float)
+        self.standard_shape = model.standard_shape + model.shape_basis @ self._levels
+
+    def __getattr__(self, name):
+        return getattr(self._model, name)
+
+    def shape(self, sigma, shape_levels=None):
+        extra = 0.0 if shape_levels is None else np.asarray(shape_levels, float)
+        return self._model.shape(sigma, self._levels + extra)
+
+
+def label_video(video, teacher: Teacher, settings: TeacherSettings, model: CandideModel):
+    """Run ``teacher`` on every ``stride``-th frame of ``video``.
+
+    Returns ``(frames read, labelled count, {index: (image, landmarks, factor)})``:
+    each found face's frame shrunk by ``factor`` (1, 2, 4 or 8: the working
+    window shrinks large faces anyway, and the frames are kept in memory)
+    with its landmarks in the shrunk frame's pixels.
+    """
+    import cv2
+
+    from glaam.io.video import open_video
+    from glaam.training.faces import reduction_for
+
+    eyes = model.standard_shape[[53, 20], :2]  # CANDIDE-3 outer eye corners (model units)
+    iod_model = float(np.linalg.norm(eyes[0] - eyes[1]))
+    found, read, labelled = {}, 0, 0
+    with open_video(video) as v:
+        total = v.n_frames or settings.candidates
+        if settings.max_frames is not None:
+            total = min(total, settings.max_frames)
+        stride = max(1, math.ceil(total / max(settings.candidates, 1)))
+        for index, _, frame in v:
+            if settings.max_frames is not None and index >= settings.max_frames:
+                break
+            read += 1
+            if index % stride:
+                continue
+            labelled += 1
+            pts = teacher(frame)
+            if pts is None:
+                continue
+            pts = np.asarray(pts, float)
+            if pts.shape != (68, 2) or not np.isfinite(pts[list(EYE_CORNERS)]).all():
+                continue
+            n = reduction_for(np.linalg.norm(pts[EYE_CORNERS[1]] - pts[EYE_CORNERS[0]]) / iod_model)
+            image = frame if n == 1 else cv2.resize(frame, None, fx=1 / n, fy=1 / n, interpolation=cv2.INTER_AREA)
+            found[index] = (image, (pts + 0.5) / n - 0.5, n)
+    return read, labelled, found
+
+
+def fit_frames(model: CandideModel, labels: dict, indexes, settings: TeacherSettings):
+    """The person's shape and the fits of ``labels[i]`` under it: ``(shape, {i: params}, {i: error})``.
+
+    Convention: ``labels`` index -> ``(image, (68, 2) landmarks, factor)`` as
+    from :func:`label_video`; shape ``(n_shape_units,)`` levels; params
+    ``(6 + k,)`` in the labelled image's pixels; errors in inter-ocular
+    distances.
+    """
+    from glaam.adapt.fit import FitOptions, fit_landmarks
+
+    indexes = list(indexes)
+    free = FitOptions(yaw_starts=(0.0,))
+    step = max(1, len(indexes) // max(settings.shape_frames, 1))
+    shapes = []
+    for i in indexes[::step][:settings.shape_frames]:
+        image, pts, _ = labels[i]
+        r = fit_landmarks(model, pts, image_size=(image.shape[1], image.shape[0]), options=free)
+        if r.success and r.inner_error <= settings.max_fit_error:
+            shapes.append(r.shape_levels)
+    if not shapes:
+        raise GlaamError("no frame's landmarks could be fitted to find the person's shape")
+    shape = np.median(np.array(shapes), axis=0)
+    held = _HeldShape(model, shape)
+    params, errors = {}, {}
+    for i in indexes:
+        image, pts, _ = labels[i]
+        yaw = params[max(params)][1] if params else 0.0  # the last fit's yaw starts the next
+        r = fit_landmarks(held, pts, image_size=(image.shape[1], image.shape[0]),
+                          options=FitOptions(yaw_starts=(yaw,), shape_units=()))
+        if r.success and r.inner_error <= settings.max_fit_error:
+            params[i], errors[i] = r.params, r.inner_error
+    return shape, params, errors
+
+
+def teach_person_model(model: CandideModel, generic: ActiveModel, backend: WarpBackend, video,
+                       settings: TeacherSettings | None = None, teacher: Teacher | None = None,
+                       progress: Callable[[str], None] | None = None) -> tuple[ActiveModel, TeacherReport]:
+    """A person model of ``video`` trained on frames ``teacher`` labelled (see the module docstring).
+
+    ``generic``: gives the texture mode and the perturbation protocol, and
+    (with :attr:`TeacherSettings.refine`) is not used to track: the
+    teacher's own model is.  ``teacher``: default :class:`DlibTeacher`.
+    ``backend``: a training backend (:func:`glaam.warp.training_backend`).
+
+    Returns the model and a :class:`TeacherReport`.  Raises
+    :class:`GlaamError` when fewer than :attr:`TeacherSettings.min_frames`
+    frames have a face the teacher found and a good fit.
+    """
+    from glaam.training.bootstrap import frame_sources, read_frames, select_frames, track_fits
+    from glaam.training.trainer import train_active_model
+
+    settings = settings or TeacherSettings()
+    t0 = time.perf_counter()
+    report = TeacherReport()
+    if teacher is None:
+        teacher = DlibTeacher()
+    report.timings["load"] = time.perf_counter() - t0
+    t = time.perf_counter()
+    report.frames, report.labelled, labels = label_video(video, teacher, settings, model)
+    report.found = len(labels)
+    report.timings["label"] = time.perf_counter() - t
+    if progress:
+        progress(f"teacher: found a face in {report.found} of {report.labelled} frames labelled")
+    if report.found < settings.min_frames:
+        raise GlaamError(f"{video}: the landmark teacher found a face in only {report.found} of "
+                         f"{report.labelled} frames labelled (need {settings.min_frames})")
+    t = time.perf_counter()
+    order = np.array(sorted(labels))
+    points = np.stack([labels[i][1] for i in order])
+    feats = face_frame_points(points)[:, 17:].reshape(len(order), -1)  # brows, nose, eyes, mouth
+    report.selected = [int(order[j]) for j in select_spread(feats, order, settings.frames)]
+    shape, params, errors = fit_frames(model, labels, report.selected, settings)
+    report.kept = sorted(params)
+    report.shape_levels = shape.tolist()
+    report.timings["fit"] = time.perf_counter() - t
+    if len(params) < settings.min_frames:
+        raise GlaamError(f"{video}: only {len(params)} frames with a good landmark fit "
+                         f"(need {settings.min_frames})")
+    report.fit_error_median = float(np.median(list(errors.values())))
+    t = time.perf_counter()
+    name = str(getattr(video, "name", None) or video).rsplit("/", 1)[-1]
+    images = {i: labels[i][0] for i in params}
+    active = train_active_model(model, frame_sources(images, params, shape, name=name), generic.mode, backend,
+                                settings.components, protocol=generic.protocol, mirror=False)[0]
+    report.timings["train"] = time.perf_counter() - t
+    if settings.refine:
+        t = time.perf_counter()
+        fits, _ = track_fits(video, active, model, backend, max_frames=settings.max_frames)
+        chosen, _ = select_frames(fits, settings.refine_keep)
+        more = {fits[j].index: fits[j].params for j in chosen if fits[j].index not in params}
+        report.refined = sorted(more)
+        images.update(read_frames(video, more))
+        params.update(more)
+        active = train_active_model(model, frame_sources(images, params, shape, name=name), generic.mode,
+                                    backend, settings.components, protocol=generic.protocol, mirror=False)[0]
+        report.timings["refine"] = time.perf_counter() - t
+    report.seconds = time.perf_counter() - t0
+    active.training = dict(active.training) | {"teacher": report.to_json() | {
+        "video": str(video), "generic": dict(generic.training)}}
+    return active, report
+
+
+def teach_with_progress(model, generic, video, backend_name, settings: TeacherSettings | None = None):
+    """:func:`teach_person_model` with the default teacher on a training backend
+    (``backend_name``), its progress on stderr; ``(person model, report)``."""
+    import sys
+
+    from glaam.warp import NormalisedLayout, training_backend
+
+    backend = training_backend(backend_name, NormalisedLayout(model))
+    try:
+        return teach_person_model(model, generic, backend, video, settings,
+                                  progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+    finally:
+        backend.close()
