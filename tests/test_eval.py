@@ -104,6 +104,39 @@ def test_lip_opening_is_signed(tmp_path, reference, keypoints):
     assert e.lip_r_distance < 0.97
 
 
+def test_au_proxies_of_the_reference_itself_correlate_exactly(tmp_path, reference, keypoints):
+    """The track written at the reference's own points: every proxy series is the reference's."""
+    e = ev.evaluate(reference, ev.load_track(write_track(tmp_path, reference, keypoints)), keypoints)
+    s = e.summary()
+    for k in ev.PROXIES:
+        assert s[f"{k}_r"] == pytest.approx(1.0, abs=1e-9), k
+
+
+def test_au_proxies_follow_their_own_points(tmp_path, reference, keypoints):
+    """Brows scaled away from the lids by 1.5x (about the lid): brow r stays ~1 (the proxy is
+    linear in the brow-lid gap, the IOD the same); brows moved at random by 0.05 IOD each frame,
+    a few times the reference's own brow motion (0.004-0.03 IOD std over the shared clips):
+    brow r falls, and the mouth proxies, whose points did not move, stay exactly 1."""
+    names = [k.name for k in keypoints]
+    brows = [names.index(f"brow_{p}_{s}") for p in ("inner", "top", "outer") for s in "lr"]
+    lids = {s: names.index(f"upper_lid_{s}") for s in "lr"}
+    pts = reference.points.copy()
+    for b in brows:
+        lid = lids[names[b][-1]]
+        pts[:, b] = pts[:, lid] + 1.5 * (pts[:, b] - pts[:, lid])
+    e = ev.evaluate(reference, ev.load_track(write_track(tmp_path / "scaled", reference, keypoints, pts)), keypoints)
+    assert e.proxy_r["brow_r"] == pytest.approx(1.0, abs=1e-9)
+    iod = np.linalg.norm(reference.points[:, names.index("eye_outer_l")]
+                         - reference.points[:, names.index("eye_outer_r")], axis=1)
+    pts = reference.points.copy()
+    noise = np.random.default_rng(3).normal(0.0, 0.05, size=(len(pts), 1))
+    pts[:, brows, 1] += noise * iod[:, None]  # the same shift of all six brow points, pixels
+    e = ev.evaluate(reference, ev.load_track(write_track(tmp_path / "noisy", reference, keypoints, pts)), keypoints)
+    assert e.proxy_r["brow_r"] < 0.5
+    for k in ("width_r", "corner_r", "upper_lip_r"):
+        assert e.proxy_r[k] == pytest.approx(1.0, abs=1e-9), k
+
+
 def test_face_down_is_the_eye_line_turned_chinwards():
     d = ev.face_down(np.array([[10.0, 0.0], [0.0, 0.0]]), np.array([[0.0, 0.0], [0.0, 5.0]]))
     np.testing.assert_allclose(d, [[0.0, 1.0], [1.0, 0.0]])  # level eyes: +y; eye line up: +x
@@ -229,7 +262,7 @@ def test_cli_eval_track_dirs(tmp_path, keypoints):
     out = tmp_path / "report"
     r = glaam("eval", str(tmp_path / "grid_bbaf2n"), "--data", str(REF_DIR.parent), "--out", str(out))
     assert r.returncode == 0, r.stderr
-    assert "| clip | frames | failed | median | p90 | >0.10 | lip r |" in r.stdout
+    assert "| clip | frames | failed | median | p90 | >0.10 | lip r | brow r | width r | corner r | upper lip r |" in r.stdout
     assert "| grid_bbaf2n | 75 | 1 |" in r.stdout
     doc = json.loads((out / "eval.json").read_text())
     assert doc["clips"]["grid_bbaf2n"]["failed"] == 1 and (out / "eval.md").is_file()

@@ -13,7 +13,7 @@ folder (default ``../shared/data/video``: ``*.mp4`` there and
 GRID clips) in a subprocess, then evaluates them all.
 
 Prints a markdown table (clip | frames | failed | median | p90 | >0.10 |
-lip r), with pooled rows, and the acceptance criteria; with ``--out`` also
+lip r | brow r | width r | corner r | upper lip r), with pooled rows, and the acceptance criteria; with ``--out`` also
 writes ``eval.md`` and ``eval.json`` there.  The metric is defined in
 :mod:`glaam.eval.reference`.  Acceptance is read per clip: every clip's
 median <= 0.05 and frames above 0.10 <= 2%, every GRID clip's lip r >= 0.85
@@ -113,19 +113,25 @@ def _fmt(value, kind: str) -> str:
 
 
 def table(rows: list[tuple[str, dict]], errors: dict[str, str]) -> str:
-    """The markdown results table: one row per clip, pooled rows (their lip r the
-    mean of the clips' r), then the clips that could not be evaluated."""
-    lines = ["| clip | frames | failed | median | p90 | >0.10 | lip r |", "|---|---:|---:|---:|---:|---:|---:|"]
+    """The markdown results table: one row per clip, pooled rows (their r the
+    mean of the clips' r), then the clips that could not be evaluated.  The
+    r columns after lip r are the action-unit proxies
+    (:data:`glaam.eval.reference.PROXIES`)."""
+    from glaam.eval.reference import PROXIES
+
+    lines = ["| clip | frames | failed | median | p90 | >0.10 | lip r | brow r | width r | corner r | upper lip r |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for name, s in rows:
         lip = _fmt(s["lip_r"], "r")
         if "lip_r_min" in s and lip != "—":
             lip = f"mean {lip}"
+        proxies = " | ".join(_fmt(s.get(f"{k}_r"), "r") for k in PROXIES)
         lines.append(f"| {name} | {_fmt(s['frames'], 'int')} | {_fmt(s['failed'], 'int')} | "
                      f"{_fmt(s['median_error'], 'err')} | {_fmt(s['p90'], 'err')} | "
-                     f"{_fmt(s['frac_above_0.10'], 'pct')} | {lip} |")
+                     f"{_fmt(s['frac_above_0.10'], 'pct')} | {lip} | {proxies} |")
     for name, msg in errors.items():
         msg = " ".join(msg.replace("|", "/").split())
-        lines.append(f"| {name}: {msg} | — | — | — | — | — | — |")
+        lines.append(f"| {name}: {msg} |" + " — |" * 10)
     return "\n".join(lines)
 
 

@@ -40,6 +40,21 @@ Metric (per clip):
     ``|(T_87 - m_87) - (T_40 - m_40)|`` with the reference's: a mouth held
     open by a constant amount, re-centred that way, crosses zero on the
     closed frames and folds.
+
+    Action-unit proxies: ``brow_r``, ``width_r``, ``corner_r`` and
+    ``upper_lip_r`` are Pearson's r over compared frames between one
+    geometric proxy of an action unit measured on the tracked vertices (the
+    keypoints' CANDIDE-3 vertices in ``landmarks.csv``, as for ``lip_r``) and
+    the same proxy on the reference keypoints (:func:`au_proxies`).  Each
+    series is measured in its own face frame: origin at the midpoint of the
+    outer eye corners, x along the eye line, y chin-wards, unit the
+    inter-ocular distance of that frame.  ``brow_r``: the brows' height
+    above the upper lids (mean of inner, top and outer brow point minus the
+    upper lid point, both sides; brow raiser and lowerer); ``width_r``: the
+    mouth corners' distance (lip stretcher); ``corner_r``: the mouth
+    corners' height below the nose tip (lip corner depressor);
+    ``upper_lip_r``: the outer upper lip's height below the nose tip (upper
+    lip raiser).
 """
 
 from __future__ import annotations
@@ -56,6 +71,12 @@ from glaam.errors import GlaamError
 #: Keypoint names the metric needs beyond the list itself.
 IOD_KEYPOINTS = ("eye_outer_l", "eye_outer_r")
 LIP_KEYPOINTS = ("upper_lip_inner", "lower_lip_inner")
+#: Keypoint names the action-unit proxies need (:func:`au_proxies`).
+PROXY_KEYPOINTS = ("brow_inner_l", "brow_top_l", "brow_outer_l", "brow_inner_r", "brow_top_r", "brow_outer_r",
+                   "upper_lid_l", "upper_lid_r", "mouth_corner_l", "mouth_corner_r", "nose_tip",
+                   "upper_lip_outer")
+#: The proxies' names, in :func:`au_proxies` order, as they appear in a summary (``<name>_r``).
+PROXIES = ("brow", "width", "corner", "upper_lip")
 THRESHOLD = 0.10
 TRUE_WORDS, FALSE_WORDS = {"1", "true", "yes"}, {"0", "false", "no"}
 
@@ -250,6 +271,43 @@ def signed_opening(upper: np.ndarray, lower: np.ndarray, down: np.ndarray) -> np
     return np.einsum("ij,ij->i", np.asarray(lower, float) - np.asarray(upper, float), down)
 
 
+def au_proxies(points: np.ndarray, names: list[str]) -> dict[str, np.ndarray]:
+    """Geometric proxies of the action units per frame, in the face's frame (see the module docstring).
+
+    Returns ``{name: (n,)}`` for the names in :data:`PROXIES` (inter-ocular
+    distances; NaN where a point is missing); all NaN when the keypoints
+    lack one of :data:`PROXY_KEYPOINTS`.
+
+    Convention: ``points`` ``(n, K, 2)`` frame pixels (x right, y down) of
+    the keypoints ``names`` (``K``, the order of ``keypoints.csv``).
+
+    >>> names = list(IOD_KEYPOINTS + PROXY_KEYPOINTS)
+    >>> P = np.zeros((1, len(names), 2)); at = {n: i for i, n in enumerate(names)}
+    >>> P[0, at["eye_outer_l"]], P[0, at["eye_outer_r"]] = (60, 40), (20, 40)  # IOD 40 px
+    >>> P[0, at["mouth_corner_l"]], P[0, at["mouth_corner_r"]] = (50, 90), (30, 90)
+    >>> P[0, at["nose_tip"]] = (40, 70)
+    >>> {k: float(v[0]) for k, v in au_proxies(P, names).items()}["width"], float(au_proxies(P, names)["corner"][0])
+    (0.5, 0.5)
+    """
+    points = np.asarray(points, float)
+    if any(k not in names for k in IOD_KEYPOINTS + PROXY_KEYPOINTS):
+        return {k: np.full(len(points), np.nan) for k in PROXIES}
+    at = {k: points[:, names.index(k)] for k in IOD_KEYPOINTS + PROXY_KEYPOINTS}
+    left, right = at[IOD_KEYPOINTS[0]], at[IOD_KEYPOINTS[1]]
+    mid, iod = (left + right) / 2, np.linalg.norm(left - right, axis=1)
+    down = face_down(left, right)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        def y(name):  # chin-wards height in the face's frame, IOD units
+            return np.einsum("ij,ij->i", at[name] - mid, down) / iod
+
+        brows = [np.mean([y(f"brow_{p}_{s}") for p in ("inner", "top", "outer")], axis=0) for s in "lr"]
+        brow = np.mean([y(f"upper_lid_{s}") - b for s, b in zip("lr", brows)], axis=0)
+        width = np.linalg.norm(at["mouth_corner_l"] - at["mouth_corner_r"], axis=1) / iod
+        corner = (y("mouth_corner_l") + y("mouth_corner_r")) / 2 - y("nose_tip")
+        upper = y("upper_lip_outer") - y("nose_tip")
+    return dict(zip(PROXIES, (brow, width, corner, upper)))
+
+
 def pearson(a: np.ndarray, b: np.ndarray) -> float:
     """Pearson's r of two ``(n,)`` series; NaN with fewer than 3 points or a constant series."""
     a, b = np.asarray(a, float), np.asarray(b, float)
@@ -284,6 +342,7 @@ class ClipEvaluation:
     lip_r_distance: float
     keypoints: list[Keypoint] = field(repr=False, default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    proxy_r: dict[str, float] = field(default_factory=dict)  # ``<proxy>_r`` -> r (:data:`PROXIES`)
 
     def summary(self) -> dict:
         """The per-clip numbers (Python floats; NaN where undefined)."""
@@ -291,7 +350,8 @@ class ClipEvaluation:
                 "failed": int((self.evaluated & ~self.compared).sum()),
                 "missing_in_track": int(self.missing_in_track.sum()),
                 "reference_missing": int((~self.evaluated).sum()),
-                **error_stats(self.errors[self.evaluated]), "lip_r": self.lip_r, "lip_r_distance": self.lip_r_distance}
+                **error_stats(self.errors[self.evaluated]), "lip_r": self.lip_r, "lip_r_distance": self.lip_r_distance,
+                **self.proxy_r}
 
 
 def error_stats(errors: np.ndarray) -> dict:
@@ -339,6 +399,9 @@ def evaluate(reference: Reference, track: Track, keypoints: list[Keypoint], name
     distance_t = np.linalg.norm((T[:, up] - offsets[up]) - (T[:, lo] - offsets[lo]), axis=1)
     lip_r_distance = pearson(distance_t[compared], np.linalg.norm(R[:, up] - R[:, lo], axis=1)[compared])
 
+    tracked, referenced = au_proxies(T, names), au_proxies(R, names)
+    proxy_r = {f"{k}_r": pearson(tracked[k][compared], referenced[k][compared]) for k in PROXIES}
+
     warnings = []
     track_only = len(set(row) - set(int(f) for f in reference.frames))
     if track_only:
@@ -348,7 +411,7 @@ def evaluate(reference: Reference, track: Track, keypoints: list[Keypoint], name
         warnings.append("track frames look shifted by +1 against the reference (1-based numbering?)")
     return ClipEvaluation(name or reference.path.stem, reference.frames.copy(), evaluated, compared,
                           evaluated & (at < 0), errors, iod, offsets, kp_err, open_t, open_r, lip_r,
-                          lip_r_distance, list(keypoints), warnings)
+                          lip_r_distance, list(keypoints), warnings, proxy_r)
 
 
 def evaluate_files(track_dir, reference_csv, keypoints_csv=None, name: str = "") -> ClipEvaluation:
@@ -359,7 +422,7 @@ def evaluate_files(track_dir, reference_csv, keypoints_csv=None, name: str = "")
 
 
 def pooled_summary(evaluations: list[ClipEvaluation]) -> dict:
-    """Counts and error statistics over all frames of several clips; ``lip_r`` the mean of the clips' r."""
+    """Counts and error statistics over all frames of several clips; each r the mean of the clips' r."""
     if not evaluations:
         return {}
     sums = [e.summary() for e in evaluations]
@@ -369,4 +432,7 @@ def pooled_summary(evaluations: list[ClipEvaluation]) -> dict:
     rs = [s["lip_r"] for s in sums if math.isfinite(s["lip_r"])]
     out["lip_r"] = float(np.mean(rs)) if rs else math.nan
     out["lip_r_min"] = float(min(rs)) if rs else math.nan
+    for key in (f"{k}_r" for k in PROXIES):
+        rs = [s[key] for s in sums if math.isfinite(s.get(key, math.nan))]
+        out[key] = float(np.mean(rs)) if rs else math.nan
     return out
