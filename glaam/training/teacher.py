@@ -384,6 +384,7 @@ def teach_person_model(model: CandideModel, generic: ActiveModel, backend: WarpB
     order = np.array(sorted(labels))
     points = np.stack([labels[i][1] for i in order])
     feats = face_frame_points(points)[:, 17:].reshape(len(order), -1)  # brows, nose, eyes, mouth
+    feats = feats[:, np.isfinite(feats).all(axis=0)]  # points a teacher leaves out
     report.selected = [int(order[j]) for j in select_spread(feats, order, settings.frames)]
     shape, params, errors = fit_frames(model, labels, report.selected, settings)
     report.kept = sorted(params)

@@ -1,0 +1,102 @@
+"""The landmark teacher's person models on the real clips, against the MediaPipe reference keypoints.
+
+    python benchmarks/teacher_clips.py [--mode gray|rgb] [--model GENERIC.npz] [--clip NAME]...
+                                       [--frames N] [--candidates N] [--components K]
+                                       [--max-fit-error E] [--refine] [--out DIR]
+
+For each clip of ``../shared/data/video`` (names as ``glaam eval --clips``;
+``--clip`` takes names or shell patterns), in this process:
+:func:`glaam.training.teacher.teach_person_model` with the given
+:class:`~glaam.training.teacher.TeacherSettings`, then
+:func:`glaam.track.run.track_video` with the person model into
+``DIR/<clip>`` (default a temporary folder), then the ``glaam eval`` metric
+(:mod:`glaam.eval.reference`).  Prints the eval table and, per clip, the
+teacher's time, the tracking time per frame, and both against the clip's
+duration.  ``glaam eval --clips --track-args=--adapt`` is the same
+measurement through the command line (one process per clip, its start and
+the predictor's loading included).
+"""
+
+from __future__ import annotations
+
+import argparse
+import fnmatch
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+DATA = REPO.parent / "shared" / "data" / "video"
+
+
+def components(text: str):
+    value = float(text)
+    return int(value) if value.is_integer() else value
+
+
+def main(argv=None) -> int:
+    from glaam.activemodel import default_model_path, load_active_model
+    from glaam.candide.locate import load_default_model
+    from glaam.commands.eval import discover_clips, table
+    from glaam.eval.reference import evaluate_files, pooled_summary
+    from glaam.io.video import open_video
+    from glaam.track.run import track_video
+    from glaam.training.teacher import DlibTeacher, TeacherSettings, teach_person_model
+    from glaam.warp import NormalisedLayout, make_backend, training_backend
+
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--mode", choices=("gray", "rgb"), default="gray")
+    p.add_argument("--model")
+    p.add_argument("--clip", action="append")
+    p.add_argument("--frames", type=int, default=TeacherSettings.frames)
+    p.add_argument("--candidates", type=int, default=TeacherSettings.candidates)
+    p.add_argument("--components", type=components, default=TeacherSettings.components)
+    p.add_argument("--max-fit-error", type=float, default=TeacherSettings.max_fit_error)
+    p.add_argument("--refine", action="store_true")
+    p.add_argument("--out")
+    args = p.parse_args(argv)
+
+    generic = load_active_model(args.model or default_model_path(args.mode))
+    model = load_default_model()
+    settings = TeacherSettings(frames=args.frames, candidates=args.candidates, components=args.components,
+                               max_fit_error=args.max_fit_error, refine=args.refine)
+    clips = [c for c in discover_clips(DATA) if not args.clip or any(fnmatch.fnmatchcase(c[0], g) for g in args.clip)]
+    out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="teacher-clips-"))
+    train_backend = training_backend(None, NormalisedLayout(model))
+    track_backend = make_backend(None, NormalisedLayout(model))
+    t = time.perf_counter()
+    teacher = DlibTeacher()
+    print(f"teacher loaded in {time.perf_counter() - t:.2f} s", file=sys.stderr)
+    rows, evals, totals = [], [], [0.0, 0.0, 0.0]
+    for name, video, ref in clips:
+        with open_video(video) as v:
+            duration = (v.n_frames or 0) / v.fps
+        teacher.box = None
+        t = time.perf_counter()
+        person, report = teach_person_model(model, generic, train_backend, video, settings, teacher=teacher)
+        teach_s = time.perf_counter() - t
+        s = track_video(video, person, model, track_backend, out / name, progress=False)
+        e = evaluate_files(out / name, ref, name=name)
+        evals.append(e)
+        rows.append((name, e.summary()))
+        totals[0] += duration
+        totals[1] += teach_s
+        totals[2] += s.seconds
+        print(f"{name}: {duration:.1f} s clip, teacher {teach_s:.2f} s ({teach_s / duration:.2f}x; "
+              + ", ".join(f"{k} {v:.2f}" for k, v in report.timings.items())
+              + f"), track {1000 * s.seconds / max(s.frames, 1):.2f} ms/frame ({s.seconds / duration:.2f}x); "
+              f"{report}", file=sys.stderr, flush=True)
+    if len(evals) > 1:
+        rows.append(("**all** (pooled)", pooled_summary(evals)))
+    print(table(rows, {}))
+    print(f"\nsummed: {totals[0]:.1f} s of clips, teacher {totals[1]:.1f} s ({totals[1] / totals[0]:.3f}x), "
+          f"track {totals[2]:.1f} s ({totals[2] / totals[0]:.3f}x); settings {settings}, mode {generic.mode}")
+    train_backend.close()
+    track_backend.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

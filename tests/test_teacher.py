@@ -1,0 +1,189 @@
+"""The landmark teacher (glaam.training.teacher): labels, frame choice, person model, fallbacks.
+
+Most tests use a stand-in teacher on a synthetic sequence: it returns the
+iBUG-68 points of the CANDIDE-3 mesh posed at the sequence's true
+parameters (the points CANDIDE has; NaN for the contour points it has not),
+so the labels are exact and the tests need neither dlib nor ../shared.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from glaam.cli import main
+from glaam.errors import GlaamError
+from glaam.training import teacher as tm
+from glaam.warp import CpuWarp, NormalisedLayout
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+GRID_CLIP = SHARED / "data" / "video" / "grid" / "bbaf2n.mpg"
+
+
+def truth_landmarks(candide, params, shape_levels) -> np.ndarray:
+    """iBUG-68 points ``(68, 2)`` of the mesh at ``params``: frame pixels, NaN where CANDIDE has no vertex."""
+    from glaam.adapt import correspondence as corr
+    from glaam.adapt.fit import project_model
+
+    pts = np.full((68, 2), np.nan)
+    verts = project_model(candide, params, shape_levels)[:, :2]
+    pts[corr.ibug_indices()] = corr.selection_matrix(candide.n_vertices) @ verts
+    return pts
+
+
+class SequenceTeacher:
+    """A stand-in teacher: call ``k`` labels frame ``k * stride`` with its true landmarks,
+    or gives ``None`` for the frame indexes in ``blind``."""
+
+    def __init__(self, candide, seq, stride=1, blind=()):
+        self.candide, self.seq, self.stride, self.blind = candide, seq, stride, set(blind)
+        su = seq.meta.get("shape_units", {})
+        self.shape = np.array([float(su.get(k, 0.0)) for k in candide.shape_unit_keys])
+        self.calls = 0
+        self.frames = []
+
+    def __call__(self, frame):
+        index = self.calls * self.stride
+        self.calls += 1
+        self.frames.append(index)
+        if index in self.blind:
+            return None
+        return truth_landmarks(self.candide, self.seq.params[index], self.shape)
+
+
+@pytest.fixture(scope="module")
+def sequence(small_sequence):
+    from glaam.synth.sequence import load_sequence
+
+    return load_sequence(small_sequence(40))
+
+
+@pytest.fixture(scope="module")
+def generic(candide, sequence, small_sequence):
+    from glaam.training.faces import collect_faces
+    from glaam.training.trainer import train_active_model
+
+    warp = CpuWarp(NormalisedLayout(candide))
+    model, _ = train_active_model(candide, collect_faces(candide, [small_sequence(40)], stride=4).sources, "gray",
+                                  warp, components=0.95, mirror=False)
+    warp.close()
+    return model
+
+
+def test_face_frame_points_undo_roll_scale_and_position():
+    rng = np.random.default_rng(7)
+    base = rng.normal(0.0, 1.0, size=(68, 2))
+    base[36], base[45] = (-0.5, 0.0), (0.5, 0.0)
+    a = 0.4  # roll, radians
+    rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    moved = 37.0 * base @ rot.T + (120.0, 80.0)
+    np.testing.assert_allclose(tm.face_frame_points(moved[None])[0], base, atol=1e-12)
+
+
+def test_select_spread_takes_the_rare_expression():
+    # 100 frames of a closed mouth and 3 of an open one: farthest-point selection takes one of them
+    feats = np.zeros((103, 2))
+    feats[:, 0] = np.linspace(0.0, 0.1, 103)
+    feats[[40, 41, 42], 1] = 1.0
+    chosen = tm.select_spread(feats, np.arange(103), 6)
+    assert len(chosen) == 6 and {40, 41, 42} & set(chosen)
+    assert chosen[0] == 0 and chosen[-1] == 102  # the evenly spaced share spans the video
+    assert tm.select_spread(feats[:4], np.arange(4), 10) == [0, 1, 2, 3]
+
+
+def test_teacher_that_misses_some_frames_drops_them(candide, sequence, generic):
+    """Frames where the teacher finds no face are left out; the others' labels fit the
+    truth closely (exact landmarks, the fit's priors hold back only a little) and train
+    a person model that tracks the sequence."""
+    from glaam.training.bootstrap import track_fits
+
+    blind = set(range(0, 40, 3))
+    teacher = SequenceTeacher(candide, sequence, blind=blind)
+    settings = tm.TeacherSettings(frames=16, candidates=40, components=2, min_frames=4)
+    warp = CpuWarp(NormalisedLayout(candide))
+    person, report = tm.teach_person_model(candide, generic, warp, sequence.video_path, settings, teacher=teacher)
+    assert teacher.frames == list(range(40))  # every frame labelled once, in order
+    assert report.labelled == 40 and report.found == 40 - len(blind)
+    assert not blind & set(report.selected) and not blind & set(report.kept)
+    assert len(report.kept) >= 12 and report.fit_error_median < 0.02
+    assert person.texture.n_components == 2 and person.mode == "gray"
+    assert person.training["teacher"]["kept"] == report.kept
+    # the person model tracks the sequence: the face centre within 3% of the face's scale
+    start = sequence.params[0].copy()
+    fits, _ = track_fits(sequence.video_path, person, candide, warp, detector=lambda f: [start])
+    found = [f for f in fits if f.success]
+    assert len(found) >= 36
+    err = [np.abs(f.params[3:5] - sequence.params[f.index][3:5]).max() / sequence.params[f.index][5] for f in found]
+    assert np.median(err) < 0.03
+    warp.close()
+
+
+def test_fit_frames_holds_one_shape_for_every_frame(candide, sequence):
+    """The person's shape is fitted once; every frame's labels share it, and the jaw drop
+    follows the truth (r over the frames; the sequence's jaw moves by tenths of a level)."""
+    teacher = SequenceTeacher(candide, sequence)
+    settings = tm.TeacherSettings(candidates=40)
+    _, _, labels = tm.label_video(sequence.video_path, teacher, settings, candide)
+    shape, params, errors = tm.fit_frames(candide, labels, sorted(labels), settings)
+    assert shape.shape == (candide.n_shape_units,) and len(params) == 40
+    jaw = list(candide.action_unit_keys).index("jaw_drop")
+    fitted = np.array([params[i][6 + jaw] for i in sorted(params)])
+    true = sequence.params[sorted(params), 6 + jaw]
+    assert np.ptp(true) > 0.1 and np.corrcoef(fitted, true)[0, 1] > 0.95
+
+
+def test_too_few_usable_frames_is_a_glaam_error(candide, sequence, generic):
+    teacher = SequenceTeacher(candide, sequence, blind=set(range(40)) - {5, 20, 33})
+    warp = CpuWarp(NormalisedLayout(candide))
+    with pytest.raises(GlaamError, match="found a face in only 3 of 40"):
+        tm.teach_person_model(candide, generic, warp, sequence.video_path,
+                              tm.TeacherSettings(candidates=40), teacher=teacher)
+    warp.close()
+
+
+def test_track_adapt_falls_back_to_the_generic_model(candide, sequence, generic, tmp_path, monkeypatch, capsys):
+    """A video where the teacher finds no face: ``glaam track --adapt`` warns and tracks
+    with the generic model (no person model written)."""
+
+    class Blind:
+        def __call__(self, frame):
+            return None
+
+    monkeypatch.setattr(tm, "teacher_available", lambda: True)
+    monkeypatch.setattr(tm, "DlibTeacher", Blind)
+    path = tmp_path / "generic.npz"
+    generic.save(path)
+    out = tmp_path / "out"
+    assert main(["track", str(sequence.video_path), "--adapt", "--model", str(path), "--out", str(out),
+                 "--backend", "cpu", "--max-frames", "10"]) == 0
+    err = capsys.readouterr().err
+    assert "warning: cannot adapt the model to this video" in err and "landmark teacher found a face in only 0" in err
+    assert (out / "params.csv").is_file() and not (out / "model.npz").exists()
+
+
+@pytest.mark.skipif(not tm.teacher_available(), reason="dlib and its 68-point predictor are not installed "
+                    "(pip install 'glaam[teacher]')")
+def test_dlib_teacher_labels_a_real_clip(candide, generic):
+    """dlib on the first 30 frames of a GRID clip: a face on every frame, landmark fits well
+    within the fit-error bound, and a person model trained from them."""
+    if not GRID_CLIP.is_file():
+        pytest.skip(f"{GRID_CLIP} not found (../shared/data/video is absent)")
+    warp = CpuWarp(NormalisedLayout(candide))
+    settings = tm.TeacherSettings(frames=12, candidates=30, max_frames=30, components=2)
+    person, report = tm.teach_person_model(candide, generic, warp, GRID_CLIP, settings)
+    warp.close()
+    assert report.frames == 30 and report.labelled == 30 and report.found == 30
+    assert len(report.kept) >= 10 and report.fit_error_median < 0.04
+    assert person.texture.n_components == 2 and person.training["teacher"]["kept"] == report.kept
+    # the points themselves: inside the 360x288 frame, the speaker's eyes 40-80 px apart
+    # (the face is about a third of the frame wide)
+    from glaam.io.video import open_video
+
+    with open_video(GRID_CLIP) as v:
+        frame = next(iter(v))[2]
+    pts = tm.DlibTeacher()(frame)
+    assert pts.shape == (68, 2) and np.isfinite(pts).all()
+    assert (pts >= 0).all() and (pts[:, 0] < 360).all() and (pts[:, 1] < 288).all()
+    assert 40 < np.linalg.norm(pts[45] - pts[36]) < 80
