@@ -43,6 +43,8 @@ def main(argv=None) -> int:
     from glaam.eval.reference import evaluate_files, pooled_summary
     from glaam.io.video import open_video
     from glaam.track.run import track_video
+    from glaam.track.tracker import Tracker, TrackerSettings
+    from glaam.training.bootstrap import MOUTH_RESTARTS
     from glaam.training.teacher import DlibTeacher, TeacherSettings, teach_person_model
     from glaam.warp import NormalisedLayout, make_backend, training_backend
 
@@ -55,13 +57,18 @@ def main(argv=None) -> int:
     p.add_argument("--components", type=components, default=TeacherSettings.components)
     p.add_argument("--max-fit-error", type=float, default=TeacherSettings.max_fit_error)
     p.add_argument("--refine", action="store_true")
+    p.add_argument("--au-scale", type=float, default=None)
+    p.add_argument("--ridge", type=float, default=0.0)
+    p.add_argument("--track-restarts", action="store_true", help="the final track searches again from "
+                   "each fit with the mouth moved (glaam.training.bootstrap.MOUTH_RESTARTS)")
     p.add_argument("--out")
     args = p.parse_args(argv)
 
     generic = load_active_model(args.model or default_model_path(args.mode))
     model = load_default_model()
     settings = TeacherSettings(frames=args.frames, candidates=args.candidates, components=args.components,
-                               max_fit_error=args.max_fit_error, refine=args.refine)
+                               max_fit_error=args.max_fit_error, refine=args.refine,
+                               action_unit_scale=args.au_scale, ridge=args.ridge)
     clips = [c for c in discover_clips(DATA) if not args.clip or any(fnmatch.fnmatchcase(c[0], g) for g in args.clip)]
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="teacher-clips-"))
     train_backend = training_backend(None, NormalisedLayout(model))
@@ -77,7 +84,9 @@ def main(argv=None) -> int:
         t = time.perf_counter()
         person, report = teach_person_model(model, generic, train_backend, video, settings, teacher=teacher)
         teach_s = time.perf_counter() - t
-        s = track_video(video, person, model, track_backend, out / name, progress=False)
+        tracker = Tracker(model, person, track_backend,
+                          settings=TrackerSettings(restarts=MOUTH_RESTARTS) if args.track_restarts else None)
+        s = track_video(video, person, model, track_backend, out / name, progress=False, tracker=tracker)
         e = evaluate_files(out / name, ref, name=name)
         evals.append(e)
         rows.append((name, e.summary()))

@@ -51,6 +51,7 @@ pixels of the image they label).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -84,7 +85,11 @@ class TeacherSettings:
     person's shape; ``min_frames``: fewer usable frames is an error;
     ``refine``: one round of tracking with the teacher's model and
     retraining on its well-converged frames with the teacher's;
-    ``max_frames``: only the first frames of the video.
+    ``max_frames``: only the first frames of the video;
+    ``action_unit_scale``: the perturbation steps of the action units, as a
+    multiple of the pose's (:class:`~glaam.training.perturbation.PerturbationProtocol`;
+    ``None``: the generic model's); ``ridge``: of the update matrix
+    (:func:`~glaam.training.perturbation.update_matrix`).
     """
 
     frames: int = 60
@@ -96,6 +101,8 @@ class TeacherSettings:
     refine: bool = False
     refine_keep: int = 30
     max_frames: int | None = None
+    action_unit_scale: float | None = None
+    ridge: float = 0.0
 
 
 @dataclass
@@ -366,6 +373,9 @@ def teach_person_model(model: CandideModel, generic: ActiveModel, backend: WarpB
     from glaam.training.trainer import train_active_model
 
     settings = settings or TeacherSettings()
+    protocol = generic.protocol
+    if settings.action_unit_scale is not None:
+        protocol = dataclasses.replace(protocol, action_unit_scale=settings.action_unit_scale)
     t0 = time.perf_counter()
     report = TeacherReport()
     if teacher is None:
@@ -398,7 +408,7 @@ def teach_person_model(model: CandideModel, generic: ActiveModel, backend: WarpB
     name = str(getattr(video, "name", None) or video).rsplit("/", 1)[-1]
     images = {i: labels[i][0] for i in params}
     active = train_active_model(model, frame_sources(images, params, shape, name=name), generic.mode, backend,
-                                settings.components, protocol=generic.protocol, mirror=False)[0]
+                                settings.components, protocol=protocol, mirror=False, ridge=settings.ridge)[0]
     report.timings["train"] = time.perf_counter() - t
     if settings.refine:
         t = time.perf_counter()
@@ -409,7 +419,7 @@ def teach_person_model(model: CandideModel, generic: ActiveModel, backend: WarpB
         images.update(read_frames(video, more))
         params.update(more)
         active = train_active_model(model, frame_sources(images, params, shape, name=name), generic.mode,
-                                    backend, settings.components, protocol=generic.protocol, mirror=False)[0]
+                                    backend, settings.components, protocol=protocol, mirror=False, ridge=settings.ridge)[0]
         report.timings["refine"] = time.perf_counter() - t
     report.seconds = time.perf_counter() - t0
     active.training = dict(active.training) | {"teacher": report.to_json() | {

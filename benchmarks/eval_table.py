@@ -1,0 +1,88 @@
+"""Side-by-side table of ``glaam eval --clips`` runs, with each command's time against the clip's length.
+
+    python benchmarks/eval_table.py NAME=OUT/eval.json [NAME=OUT/eval.json ...] [--data DIR]
+
+For each clip: lip r, brow r, median error and frames above 0.10 IOD of
+every run, and the ``glaam track`` command's wall time (``track_seconds``
+in eval.json: the whole subprocess, adaptation included) over the clip's
+duration (frame count / frame rate, from the video itself); then the sums
+over all clips and the count of clips meeting each target.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+#: (summary key, bound, "min" | "max", clip-name prefix it applies to ("" for all)).
+TARGETS = (("lip_r", 0.85, "min", ""), ("median_error", 0.03, "max", ""), ("frac_above_0.10", 0.01, "max", ""),
+           ("brow_r", 0.6, "min", "expressive_"))
+
+
+def durations(data: Path) -> dict[str, float]:
+    from glaam.commands.eval import discover_clips
+    from glaam.io.video import open_video
+
+    out = {}
+    for name, video, _ in discover_clips(data):
+        with open_video(video) as v:
+            out[name] = (v.n_frames or 0) / v.fps
+    return out
+
+
+def fmt(v, kind):
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "—"
+    return {"r": f"{v:.2f}", "err": f"{v:.4f}", "pct": f"{100 * v:.1f}%", "x": f"{v:.2f}x"}[kind]
+
+
+def main(argv=None) -> int:
+    from glaam.commands.eval import DEFAULT_DATA
+
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("runs", nargs="+", metavar="NAME=EVAL.json")
+    p.add_argument("--data", default=str(DEFAULT_DATA))
+    args = p.parse_args(argv)
+    runs = []
+    for spec in args.runs:
+        name, _, path = spec.partition("=")
+        runs.append((name, json.loads(Path(path).read_text())["clips"]))
+    dur = durations(Path(args.data))
+    clips = [c for c in dur if any(c in r for _, r in runs)]
+    head = "| clip | s |" + "".join(f" {n} lip r | {n} brow r | {n} median | {n} >0.10 | {n} time |" for n, _ in runs)
+    print(head)
+    print("|---|---:|" + "---:|" * (5 * len(runs)))
+    for c in clips:
+        cells = []
+        for _, r in runs:
+            s = r.get(c, {})
+            t = s.get("track_seconds")
+            cells += [fmt(s.get("lip_r"), "r"), fmt(s.get("brow_r"), "r"), fmt(s.get("median_error"), "err"),
+                      fmt(s.get("frac_above_0.10"), "pct"), fmt(t / dur[c] if t else None, "x")]
+        print(f"| {c} | {dur[c]:.1f} | " + " | ".join(cells) + " |")
+    total = sum(dur[c] for c in clips)
+    cells = []
+    for _, r in runs:
+        t = sum(r[c]["track_seconds"] or 0.0 for c in clips if c in r)
+        cells += ["", "", "", "", f"{t:.0f} s = {t / total:.2f}x"]
+    print(f"| **sum** | {total:.0f} | " + " | ".join(cells) + " |")
+    print()
+    for n, r in runs:
+        met = []
+        for key, bound, sense, prefix in TARGETS:
+            concerned = [c for c in clips if c.startswith(prefix) and c in r]
+            ok = [c for c in concerned if r[c].get(key) is not None
+                  and (r[c][key] >= bound if sense == "min" else r[c][key] <= bound)]
+            met.append(f"{key} {'>=' if sense == 'min' else '<='} {bound}: {len(ok)}/{len(concerned)}")
+        print(f"- {n}: " + "; ".join(met))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
