@@ -3,10 +3,12 @@
     python benchmarks/eval_table.py NAME=OUT/eval.json [NAME=OUT/eval.json ...] [--data DIR]
 
 For each clip: lip r, brow r, median error and frames above 0.10 IOD of
-every run, and the ``glaam track`` command's wall time (``track_seconds``
-in eval.json: the whole subprocess, adaptation included) over the clip's
-duration (frame count / frame rate, from the video itself); then the sums
-over all clips and the count of clips meeting each target.
+every run, and the ``glaam track`` command's time over the clip's duration
+(frame count / frame rate, from the video itself): wall and CPU seconds from
+``times.json`` beside eval.json where ``benchmarks/command_times.py`` wrote
+one, else the wall time eval.json records (``track_seconds``: the whole
+subprocess, adaptation included); then the sums over all clips and the
+count of clips meeting each target.
 """
 
 from __future__ import annotations
@@ -49,10 +51,17 @@ def main(argv=None) -> int:
     p.add_argument("runs", nargs="+", metavar="NAME=EVAL.json")
     p.add_argument("--data", default=str(DEFAULT_DATA))
     args = p.parse_args(argv)
-    runs = []
+    runs, cpu = [], {}
     for spec in args.runs:
         name, _, path = spec.partition("=")
-        runs.append((name, json.loads(Path(path).read_text())["clips"]))
+        clips = json.loads(Path(path).read_text())["clips"]
+        times = Path(path).parent / "times.json"
+        if times.is_file():
+            for c, t in json.loads(times.read_text())["clips"].items():
+                if c in clips:
+                    clips[c]["track_seconds"] = t["wall_s"]
+                    cpu[(name, c)] = t["cpu_s"]
+        runs.append((name, clips))
     dur = durations(Path(args.data))
     clips = [c for c in dur if any(c in r for _, r in runs)]
     head = "| clip | s |" + "".join(f" {n} lip r | {n} brow r | {n} median | {n} >0.10 | {n} time |" for n, _ in runs)
@@ -60,17 +69,24 @@ def main(argv=None) -> int:
     print("|---|---:|" + "---:|" * (5 * len(runs)))
     for c in clips:
         cells = []
-        for _, r in runs:
+        for n, r in runs:
             s = r.get(c, {})
             t = s.get("track_seconds")
+            took = fmt(t / dur[c] if t else None, "x")
+            if (n, c) in cpu:
+                took += f" ({fmt(cpu[(n, c)] / dur[c], 'x')} CPU)"
             cells += [fmt(s.get("lip_r"), "r"), fmt(s.get("brow_r"), "r"), fmt(s.get("median_error"), "err"),
-                      fmt(s.get("frac_above_0.10"), "pct"), fmt(t / dur[c] if t else None, "x")]
+                      fmt(s.get("frac_above_0.10"), "pct"), took]
         print(f"| {c} | {dur[c]:.1f} | " + " | ".join(cells) + " |")
     total = sum(dur[c] for c in clips)
     cells = []
-    for _, r in runs:
+    for n, r in runs:
         t = sum(r[c]["track_seconds"] or 0.0 for c in clips if c in r)
-        cells += ["", "", "", "", f"{t:.0f} s = {t / total:.2f}x"]
+        took = f"{t:.0f} s = {t / total:.2f}x"
+        if any(k[0] == n for k in cpu):
+            u = sum(cpu.get((n, c), 0.0) for c in clips)
+            took += f" ({u:.0f} s = {u / total:.2f}x CPU)"
+        cells += ["", "", "", "", took]
     print(f"| **sum** | {total:.0f} | " + " | ".join(cells) + " |")
     print()
     for n, r in runs:

@@ -59,6 +59,7 @@ def main(argv=None) -> int:
     p.add_argument("--refine", action="store_true")
     p.add_argument("--au-scale", type=float, default=None)
     p.add_argument("--ridge", type=float, default=0.0)
+    p.add_argument("--redetect", type=int, default=1, help="DlibTeacher: detect the face every N calls")
     p.add_argument("--track-restarts", action="store_true", help="the final track searches again from "
                    "each fit with the mouth moved (glaam.training.bootstrap.MOUTH_RESTARTS)")
     p.add_argument("--out")
@@ -74,13 +75,13 @@ def main(argv=None) -> int:
     train_backend = training_backend(None, NormalisedLayout(model))
     track_backend = make_backend(None, NormalisedLayout(model))
     t = time.perf_counter()
-    teacher = DlibTeacher()
+    teacher = DlibTeacher(redetect=args.redetect)
     print(f"teacher loaded in {time.perf_counter() - t:.2f} s", file=sys.stderr)
     rows, evals, totals = [], [], [0.0, 0.0, 0.0]
     for name, video, ref in clips:
         with open_video(video) as v:
             duration = (v.n_frames or 0) / v.fps
-        teacher.box = None
+        teacher.reset()
         t = time.perf_counter()
         person, report = teach_person_model(model, generic, train_backend, video, settings, teacher=teacher)
         teach_s = time.perf_counter() - t

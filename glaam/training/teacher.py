@@ -157,13 +157,24 @@ class DlibTeacher:
     around it (a crop ``search`` times the face box, shrunk so the face is
     about 100 pixels wide: the detector's 80-pixel window with room to
     grow), which costs a few milliseconds instead of tens.  The predictor
-    then runs on the full-resolution gray frame.
+    runs on the full-resolution gray frame.
+
+    ``redetect > 1`` detects the face only every ``redetect`` calls and in
+    between places the box from the last landmarks as the last detection's
+    box was placed to its landmarks (unless the new landmarks moved by more
+    than half an inter-ocular distance or changed size by more than a
+    quarter; that frame is then detected afresh).  It halves the labelling
+    time, but the labels of those frames differ a little from a detection's,
+    and on the expressive clips (benchmarks/teacher_clips.py --redetect 3)
+    the person models then lost more frames (skyreels_2: 5.8% of frames
+    above 0.10 IOD against 0.4%, xportrait_driving 20% against 5%), so the
+    default detects every frame.
 
     Convention: ``__call__(frame)``: BGR ``uint8`` ``(H, W, 3)`` -> iBUG-68
     ``float64`` ``(68, 2)`` frame pixels, or ``None`` without a face.
     """
 
-    def __init__(self, predictor_path=None, detect_side: int = 480, search: float = 2.0):
+    def __init__(self, predictor_path=None, detect_side: int = 480, search: float = 2.0, redetect: int = 1):
         import dlib
 
         if predictor_path is None:
@@ -175,7 +186,15 @@ class DlibTeacher:
         self.predictor = dlib.shape_predictor(str(predictor_path))
         self.detect_side = detect_side
         self.search = search
+        self.redetect = redetect
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the last face (a new video)."""
         self.box: tuple[float, float, float, float] | None = None  # last face (x0, y0, x1, y1)
+        self._points: np.ndarray | None = None  # the last landmarks (68, 2)
+        self._relation: np.ndarray | None = None  # the last detected box from its landmarks, IOD units
+        self._since = 0  # calls since the last detection
 
     def _detect(self, gray: np.ndarray, offset=(0.0, 0.0), k: float = 1.0, upsample: int = 0):
         """The largest face box in ``gray`` shrunk by ``k``, in the frame of ``gray`` moved by ``offset``."""
@@ -201,20 +220,43 @@ class DlibTeacher:
         k = min(1.0, 100.0 / max(x1 - x0, 1.0))
         return self._detect(np.ascontiguousarray(gray[b:d, a:c]), (a, b), k)
 
+    @staticmethod
+    def _frame_of(points: np.ndarray) -> tuple[np.ndarray, float]:
+        """Centroid ``(2,)`` and inter-ocular distance (pixels) of landmarks ``(68, 2)``."""
+        return points.mean(axis=0), float(np.linalg.norm(points[EYE_CORNERS[1]] - points[EYE_CORNERS[0]]))
+
+    def _predict(self, gray: np.ndarray, box) -> np.ndarray:
+        rect = self._dlib.rectangle(*(int(round(v)) for v in box))
+        shape = self.predictor(gray, rect)
+        return np.array([[p.x, p.y] for p in shape.parts()], dtype=np.float64)
+
     def __call__(self, frame: np.ndarray) -> np.ndarray | None:
         import cv2
 
         gray = frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+        if self._points is not None and self._relation is not None and self._since < self.redetect - 1:
+            c, iod = self._frame_of(self._points)
+            centre, side = c + self._relation[:2] * iod, self._relation[2] * iod
+            pts = self._predict(gray, (*(centre - side / 2), *(centre + side / 2)))
+            c2, iod2 = self._frame_of(pts)
+            if np.linalg.norm(c2 - c) <= 0.5 * iod and abs(np.log(max(iod2, 1e-9) / iod)) <= np.log(1.25):
+                self._points, self._since = pts, self._since + 1
+                return pts
         box = self._near(gray) if self.box is not None else None
         if box is None:
             k = min(1.0, self.detect_side / max(gray.shape))
             box = self._detect(gray, k=k) or self._detect(gray, k=k, upsample=1)
-        self.box = box
+        self.box, self._since = box, 0
         if box is None:
+            self._points = self._relation = None
             return None
-        rect = self._dlib.rectangle(*(int(round(v)) for v in box))
-        shape = self.predictor(gray, rect)
-        return np.array([[p.x, p.y] for p in shape.parts()], dtype=np.float64)
+        pts = self._predict(gray, box)
+        c, iod = self._frame_of(pts)
+        if iod > 0:
+            centre = np.array([(box[0] + box[2]) / 2, (box[1] + box[3]) / 2])
+            self._relation = np.r_[(centre - c) / iod, (box[2] - box[0]) / iod]
+        self._points = pts
+        return pts
 
 
 def face_frame_points(points: np.ndarray) -> np.ndarray:
