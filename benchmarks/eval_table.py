@@ -3,7 +3,8 @@
     python benchmarks/eval_table.py NAME=OUT/eval.json [NAME=OUT/eval.json ...] [--data DIR]
 
 For each clip: lip r, brow r, median error and frames above 0.10 IOD of
-every run, and the ``glaam track`` command's time over the clip's duration
+every run, the tracker's median milliseconds per frame (``timing.json``),
+and the ``glaam track`` command's time over the clip's duration
 (frame count / frame rate, from the video itself): wall and CPU seconds from
 ``times.json`` beside eval.json where ``benchmarks/command_times.py`` wrote
 one, else the wall time eval.json records (``track_seconds``: the whole
@@ -38,6 +39,15 @@ def durations(data: Path) -> dict[str, float]:
     return out
 
 
+def track_ms(summary: dict) -> str:
+    """The tracker's median ms per frame (search and detection, decoding not counted) from the
+    track's ``timing.json``."""
+    path = Path(summary.get("track", "")) / "timing.json"
+    if not path.is_file():
+        return "—"
+    return f"{json.loads(path.read_text())['median']['ms_per_frame']:.2f}"
+
+
 def fmt(v, kind):
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "—"
@@ -64,9 +74,10 @@ def main(argv=None) -> int:
         runs.append((name, clips))
     dur = durations(Path(args.data))
     clips = [c for c in dur if any(c in r for _, r in runs)]
-    head = "| clip | s |" + "".join(f" {n} lip r | {n} brow r | {n} median | {n} >0.10 | {n} time |" for n, _ in runs)
+    head = "| clip | s |" + "".join(f" {n} lip r | {n} brow r | {n} median | {n} >0.10 | {n} ms/frame | {n} time |"
+                                    for n, _ in runs)
     print(head)
-    print("|---|---:|" + "---:|" * (5 * len(runs)))
+    print("|---|---:|" + "---:|" * (6 * len(runs)))
     for c in clips:
         cells = []
         for n, r in runs:
@@ -76,7 +87,7 @@ def main(argv=None) -> int:
             if (n, c) in cpu:
                 took += f" ({fmt(cpu[(n, c)] / dur[c], 'x')} CPU)"
             cells += [fmt(s.get("lip_r"), "r"), fmt(s.get("brow_r"), "r"), fmt(s.get("median_error"), "err"),
-                      fmt(s.get("frac_above_0.10"), "pct"), took]
+                      fmt(s.get("frac_above_0.10"), "pct"), track_ms(s), took]
         print(f"| {c} | {dur[c]:.1f} | " + " | ".join(cells) + " |")
     total = sum(dur[c] for c in clips)
     cells = []
@@ -86,7 +97,7 @@ def main(argv=None) -> int:
         if any(k[0] == n for k in cpu):
             u = sum(cpu.get((n, c), 0.0) for c in clips)
             took += f" ({u:.0f} s = {u / total:.2f}x CPU)"
-        cells += ["", "", "", "", took]
+        cells += ["", "", "", "", "", took]
     print(f"| **sum** | {total:.0f} | " + " | ".join(cells) + " |")
     print()
     for n, r in runs:

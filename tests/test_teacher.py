@@ -171,12 +171,14 @@ def test_dlib_teacher_labels_a_real_clip(candide, generic):
     if not GRID_CLIP.is_file():
         pytest.skip(f"{GRID_CLIP} not found (../shared/data/video is absent)")
     warp = CpuWarp(NormalisedLayout(candide))
-    settings = tm.TeacherSettings(frames=12, candidates=30, max_frames=30, components=2)
+    settings = tm.TeacherSettings(frames=12, candidates=30, max_frames=30)
     person, report = tm.teach_person_model(candide, generic, warp, GRID_CLIP, settings)
     warp.close()
     assert report.frames == 30 and report.labelled == 30 and report.found == 30
     assert len(report.kept) >= 10 and report.fit_error_median < 0.04
-    assert person.texture.n_components == 2 and person.training["teacher"]["kept"] == report.kept
+    # the default 16 eigentextures, capped at a third of the frames kept
+    assert person.texture.n_components == len(report.kept) // 3
+    assert person.training["teacher"]["kept"] == report.kept
     # the points themselves: inside the 360x288 frame, the speaker's eyes 40-80 px apart
     # (the face is about a third of the frame wide)
     from glaam.io.video import open_video

@@ -90,11 +90,20 @@ class TeacherSettings:
     multiple of the pose's (:class:`~glaam.training.perturbation.PerturbationProtocol`;
     ``None``: the generic model's); ``ridge``: of the update matrix
     (:func:`~glaam.training.perturbation.update_matrix`).
+
+    The defaults, measured on the shared clips (docs/expressions.md,
+    benchmarks/teacher_clips.py): 16 eigentextures met the median-error
+    and lost-frame targets on more clips than 0, 3 or 8 at the same lip r
+    (the mean texture alone: brow r >= 0.6 on 6 of the 12 expressive clips,
+    against 9); 120 frames, a refinement round, larger action-unit steps or
+    a ridge changed no count by more than one clip either way, and the
+    refinement doubles the time; 40 of 100 frames cost a third less but
+    lost lip r on cap12 (0.97 to 0.89) and GRID lwbsza (under 0.85).
     """
 
     frames: int = 60
     candidates: int = 200
-    components: int | float = 8
+    components: int | float = 16
     max_fit_error: float = 0.05
     shape_frames: int = 15
     min_frames: int = 8
@@ -402,9 +411,9 @@ def teach_person_model(model: CandideModel, generic: ActiveModel, backend: WarpB
                        progress: Callable[[str], None] | None = None) -> tuple[ActiveModel, TeacherReport]:
     """A person model of ``video`` trained on frames ``teacher`` labelled (see the module docstring).
 
-    ``generic``: gives the texture mode and the perturbation protocol, and
-    (with :attr:`TeacherSettings.refine`) is not used to track: the
-    teacher's own model is.  ``teacher``: default :class:`DlibTeacher`.
+    ``generic``: gives the texture mode and the perturbation protocol (it
+    tracks nothing).  ``teacher``: default :class:`DlibTeacher`.  An integer
+    :attr:`TeacherSettings.components` is capped at a third of the frames kept.
     ``backend``: a training backend (:func:`glaam.warp.training_backend`).
 
     Returns the model and a :class:`TeacherReport`.  Raises
@@ -449,8 +458,13 @@ def teach_person_model(model: CandideModel, generic: ActiveModel, backend: WarpB
     t = time.perf_counter()
     name = str(getattr(video, "name", None) or video).rsplit("/", 1)[-1]
     images = {i: labels[i][0] for i in params}
+    components = settings.components
+    if not isinstance(components, float):
+        # as many eigentextures as faces reproduce every training face: their residuals, and the
+        # action units' gradients with them, would be projected out
+        components = min(int(components), len(params) // 3)
     active = train_active_model(model, frame_sources(images, params, shape, name=name), generic.mode, backend,
-                                settings.components, protocol=protocol, mirror=False, ridge=settings.ridge)[0]
+                                components, protocol=protocol, mirror=False, ridge=settings.ridge)[0]
     report.timings["train"] = time.perf_counter() - t
     if settings.refine:
         t = time.perf_counter()
@@ -461,7 +475,7 @@ def teach_person_model(model: CandideModel, generic: ActiveModel, backend: WarpB
         images.update(read_frames(video, more))
         params.update(more)
         active = train_active_model(model, frame_sources(images, params, shape, name=name), generic.mode,
-                                    backend, settings.components, protocol=protocol, mirror=False, ridge=settings.ridge)[0]
+                                    backend, components, protocol=protocol, mirror=False, ridge=settings.ridge)[0]
         report.timings["refine"] = time.perf_counter() - t
     report.seconds = time.perf_counter() - t0
     active.training = dict(active.training) | {"teacher": report.to_json() | {
