@@ -13,8 +13,9 @@ folder (default ``../shared/data/video``: ``*.mp4`` there and
 GRID clips) in a subprocess, then evaluates them all.
 
 Prints a markdown table (clip | frames | failed | median | p90 | >0.10 |
-lip r | brow r | width r | corner r | upper lip r), with pooled rows, and the acceptance criteria; with ``--out`` also
-writes ``eval.md`` and ``eval.json`` there.  The metric is defined in
+lip r | brow r | width r | corner r | upper lip r), with pooled rows, and
+the acceptance criteria; with ``--out`` also writes ``eval.md`` and
+``eval.json`` there.  The metric is defined in
 :mod:`glaam.eval.reference`.  Acceptance is read per clip: every clip's
 median <= 0.05 and frames above 0.10 <= 2%, every GRID clip's lip r >= 0.85
 (pooled values are shown beside).  Exit status: 1 if a clip could not be

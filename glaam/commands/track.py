@@ -79,9 +79,10 @@ def run(args) -> int:
 
 
 def adapted_model(args, model, generic, out: Path):
-    """The person-specific model bootstrapped from the first ``--adapt-frames`` frames of
-    ``args.video`` (saved as ``out/model.npz``), or ``generic`` with a warning when they hold
-    too few well-converged fits."""
+    """The person-specific model trained from the first ``--adapt-frames`` frames of
+    ``args.video`` (saved as ``out/model.npz``): on frames the landmark teacher labelled
+    where it is installed (:mod:`glaam.training.teacher`), else bootstrapped; ``generic``
+    with a warning when they hold too few usable frames."""
     from glaam.commands.train import bootstrap_with_progress
     from glaam.io.video import open_video
 

@@ -146,16 +146,28 @@ class TeacherReport:
         return text
 
 
-def teacher_available() -> bool:
-    """Whether the default teacher (dlib and its 68-point predictor file) can be loaded."""
-    try:
-        import dlib  # noqa: F401
-        import face_recognition_models
-    except ImportError:
-        return False
+def default_predictor_path():
+    """``shape_predictor_68_face_landmarks.dat`` of the installed ``face_recognition_models``, or None.
+
+    Found from the package's location without importing it: its import loads
+    ``pkg_resources``, a quarter of a second of every ``glaam track --adapt``.
+    """
+    import importlib.util
     from pathlib import Path
 
-    return Path(face_recognition_models.pose_predictor_model_location()).is_file()
+    spec = importlib.util.find_spec("face_recognition_models")
+    for folder in (spec.submodule_search_locations or []) if spec else []:
+        path = Path(folder) / "models" / "shape_predictor_68_face_landmarks.dat"
+        if path.is_file():
+            return path
+    return None
+
+
+def teacher_available() -> bool:
+    """Whether the default teacher (dlib and its 68-point predictor file) can be loaded."""
+    import importlib.util
+
+    return importlib.util.find_spec("dlib") is not None and default_predictor_path() is not None
 
 
 class DlibTeacher:
@@ -186,10 +198,10 @@ class DlibTeacher:
     def __init__(self, predictor_path=None, detect_side: int = 480, search: float = 2.0, redetect: int = 1):
         import dlib
 
+        predictor_path = predictor_path or default_predictor_path()
         if predictor_path is None:
-            import face_recognition_models
-
-            predictor_path = face_recognition_models.pose_predictor_model_location()
+            raise GlaamError("dlib's 68-point shape predictor is not installed "
+                             "(pip install 'glaam[teacher]': face_recognition_models ships it)")
         self._dlib = dlib
         self.detector = dlib.get_frontal_face_detector()
         self.predictor = dlib.shape_predictor(str(predictor_path))
