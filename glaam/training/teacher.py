@@ -23,11 +23,13 @@ Steps (:func:`teach_person_model`):
    the open mouths, raised brows and turned heads a clip holds for a few
    frames are among them.
 3. *Fit*: the person's shape is the median of the shape units fitted
-   freely on the selected frames; every selected frame is then fitted again
-   with that shape held (a per-frame shape absorbs expression: the mouth
-   width unit takes over from the lip stretcher), and frames whose fit
-   leaves a median inner-point residual above
-   :attr:`TeacherSettings.max_fit_error` inter-ocular distances are dropped.
+   freely on :attr:`TeacherSettings.shape_frames` of the selected frames;
+   every selected frame is then fitted with that shape held: the tracker
+   uses one shape for every frame, and a shape fitted per frame would take
+   up part of the expression (the mouth-width unit and the lip stretcher
+   move the same vertices).  Frames whose fit leaves a median inner-point
+   residual above :attr:`TeacherSettings.max_fit_error` inter-ocular
+   distances are dropped.
 4. *Train* a person model on the rest (:attr:`TeacherSettings.components`
    eigentextures: the inside of an open mouth, teeth and tongue, needs
    texture variation that a mean texture cannot give).
