@@ -247,14 +247,14 @@ def test_track_bad_input_exits_2(trained, sequences, tmp_path, capsys, argv, wor
 
 
 def test_track_adapt_bootstraps_a_person_model_first(candide, trained, sequences, tmp_path, capsys):
-    """--adapt: the person model is saved beside the outputs, carries the bootstrap's report, and
-    tracks the sequence within the synthetic criteria."""
+    """--adapt --no-teacher: the person model is saved beside the outputs, carries the bootstrap's
+    report, and tracks the sequence within the synthetic criteria."""
     from glaam.activemodel import load_active_model
 
     _, path = trained
     out = tmp_path / "adapted"
     assert main(["track", str(sequences[0] / "video.avi"), "--model", str(path), "--out", str(out),
-                 "--backend", "cpu", "--adapt"]) == 0
+                 "--backend", "cpu", "--adapt", "--no-teacher"]) == 0
     person = load_active_model(out / "model.npz")
     assert person.texture.n_components == 0 and len(person.training["bootstrap"]["rounds"]) == 3
     assert person.training["bootstrap"]["rounds"][0]["frames"] == 90
@@ -269,7 +269,7 @@ def test_track_adapt_frames_limits_the_bootstrap(trained, sequences, tmp_path):
     _, path = trained
     out = tmp_path / "adapted"
     assert main(["track", str(sequences[0] / "video.avi"), "--model", str(path), "--out", str(out),
-                 "--backend", "cpu", "--adapt", "--adapt-frames", "40"]) == 0
+                 "--backend", "cpu", "--adapt", "--no-teacher", "--adapt-frames", "40"]) == 0
     rounds = load_active_model(out / "model.npz").training["bootstrap"]["rounds"]
     assert all(r["frames"] == 40 for r in rounds)
     assert len((out / "params.csv").read_text().splitlines()) == 1 + 90  # the whole video tracked
