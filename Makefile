@@ -56,7 +56,7 @@ _venv_pkg:
 
 # Reinstall only when the project metadata changed (or the venv is new).
 $(STAMP): pyproject.toml | $(PY)
-	$(PY) -m pip install --disable-pip-version-check -q -e '.[dev,demo,cluster]'
+	$(PY) -m pip install --disable-pip-version-check -q -e '.[dev,demo,cluster,teacher]'
 	touch $@
 
 test: sysdeps venv

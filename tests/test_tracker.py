@@ -252,14 +252,14 @@ def test_track_bad_input_exits_2(trained, sequences, tmp_path, capsys, argv, wor
 
 @pytest.mark.slow
 def test_track_adapt_bootstraps_a_person_model_first(candide, trained, sequences, tmp_path, capsys):
-    """--adapt: the person model is saved beside the outputs, carries the bootstrap's report, and
-    tracks the sequence within the synthetic criteria."""
+    """--adapt --no-teacher: the person model is saved beside the outputs, carries the bootstrap's
+    report, and tracks the sequence within the synthetic criteria."""
     from glaam.activemodel import load_active_model
 
     _, path = trained
     out = tmp_path / "adapted"
     assert main(["track", str(sequences[0] / "video.avi"), "--model", str(path), "--out", str(out),
-                 "--backend", "cpu", "--adapt"]) == 0
+                 "--backend", "cpu", "--adapt", "--no-teacher"]) == 0
     person = load_active_model(out / "model.npz")
     assert person.texture.n_components == 0 and len(person.training["bootstrap"]["rounds"]) == 3
     assert person.training["bootstrap"]["rounds"][0]["frames"] == 90
@@ -322,10 +322,12 @@ def test_adapting_is_the_default_for_generic_models_only(candide, trained, seque
         capsys.readouterr()
         assert main(["track", str(video), "--model", str(model), "--out", str(out), "--max-frames", "5",
                      "--backend", "cpu", *flag]) == 0
-        assert "round 1/3" not in capsys.readouterr().err and not (out / "model.npz").exists()
+        err = capsys.readouterr().err
+        assert "cannot adapt" not in err and "round 1/3" not in err and not (out / "model.npz").exists()
     assert main(["track", str(video), "--model", str(generic_path), "--out", str(out), "--max-frames", "5",
                  "--backend", "cpu", "--adapt-frames", "5"]) == 0
-    assert "round 1/3" in capsys.readouterr().err  # the bootstrap ran (5 frames are too few for it to finish)
+    # a person model was attempted (teacher or bootstrap): 5 frames are too few for either to finish
+    assert "cannot adapt the model to this video" in capsys.readouterr().err
     assert main(["track", str(video), "--model", str(generic_path), "--out", str(out), "--no-adapt",
                  "--adapt-frames", "5"]) == 2
 
@@ -337,7 +339,7 @@ def test_track_adapt_frames_limits_the_bootstrap(trained, sequences, tmp_path):
     _, path = trained
     out = tmp_path / "adapted"
     assert main(["track", str(sequences[0] / "video.avi"), "--model", str(path), "--out", str(out),
-                 "--backend", "cpu", "--adapt", "--adapt-frames", "40"]) == 0
+                 "--backend", "cpu", "--adapt", "--no-teacher", "--adapt-frames", "40"]) == 0
     rounds = load_active_model(out / "model.npz").training["bootstrap"]["rounds"]
     assert all(r["frames"] == 40 for r in rounds)
     assert len((out / "params.csv").read_text().splitlines()) == 1 + 90  # the whole video tracked

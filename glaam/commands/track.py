@@ -39,6 +39,10 @@ def add_track_options(p) -> None:
     p.add_argument("--adapt-frames", type=int, default=None, metavar="N",
                    help="when adapting: learn from the first N frames only (default: a minute of "
                         "video at 25 fps; the bootstrap tracks them about 12 times)")
+    p.add_argument("--teacher", action=argparse.BooleanOptionalAction, default=None,
+                   help="when adapting: learn from frames dlib's landmark teacher labelled (glaam[teacher]; "
+                        "the default where it is installed), or with --no-teacher from the generic model's "
+                        "own fits")
     p.add_argument("--max-frames", type=int, default=None, metavar="N")
     p.add_argument("--fps", type=frame_rate, default=None,
                    help="frame rate of an image folder (default 25); for a video file it replaces "
@@ -50,7 +54,7 @@ def track_options(args) -> dict:
     """:func:`glaam.pipeline.track.track`'s keyword arguments from :func:`add_track_options`' options."""
     return {"model": args.model, "mode": args.mode, "adapt": args.adapt, "adapt_frames": args.adapt_frames,
             "candide": args.candide, "backend": args.backend, "overlay": args.overlay,
-            "max_frames": args.max_frames, "fps": args.fps}
+            "teacher": args.teacher, "max_frames": args.max_frames, "fps": args.fps}
 
 
 def run(args) -> int:

@@ -26,7 +26,8 @@ from glaam.io import signals
 from glaam.io.atomic import output_folder
 from glaam.io.video import open_video
 from glaam.outputs.files import TrackOutputs
-from glaam.person.bootstrap import BootstrapReport, BootstrapSettings, bootstrap_person_model
+from glaam.person.bootstrap import BootstrapSettings, bootstrap_person_model
+from glaam.person.teacher import TeacherSettings, teach_person_model, teacher_available
 from glaam.tracking.tracker import Tracker, TrackerSettings
 from glaam.tracking.video import TrackResult, track_info, track_video
 from glaam.warp import NormalisedLayout, make_backend, training_backend
@@ -67,26 +68,46 @@ def resolve_model(model: ActiveModel | str | os.PathLike | None, mode: str | Non
 
 
 def person_model(video, generic: ActiveModel, candide: CandideModel, backend: str | None = None,
-                 settings: BootstrapSettings | None = None, fps: float | None = None,
-                 log: Callable[[str], None] = _stderr) -> tuple[ActiveModel, BootstrapReport]:
-    """A person-specific model bootstrapped from ``video`` with ``generic``, on a training backend.
+                 settings: BootstrapSettings | TeacherSettings | None = None, fps: float | None = None,
+                 log: Callable[[str], None] = _stderr):
+    """A person-specific model learnt from ``video`` with ``generic``, on a training backend.
 
-    ``backend`` names it (``"gl"``, ``"cpu"``, ``None`` for the default);
-    ``log`` receives the bootstrap's progress lines.  Raises
-    :class:`GlaamError` for an unreadable video, and when the video holds too
-    few well-converged fits.
+    ``settings`` chooses the route: :class:`~glaam.person.teacher.TeacherSettings`
+    trains on frames the landmark teacher labelled
+    (:func:`~glaam.person.teacher.teach_person_model`),
+    :class:`~glaam.person.bootstrap.BootstrapSettings` (the default)
+    bootstraps from the generic model's own fits.  ``backend`` names the
+    backend (``"gl"``, ``"cpu"``, ``None`` for the default); ``log``
+    receives the progress lines.  Returns ``(model, report)``.  Raises
+    :class:`GlaamError` for an unreadable video, and
+    :class:`~glaam.errors.TooFewFitsError` when the video holds too few usable frames.
     """
     open_video(video, fps=fps).close()  # a missing or unreadable video: its one-line error first
     generic.require_action_units(candide, "the generic model")
     warp = training_backend(backend, NormalisedLayout(candide))
     try:
+        if isinstance(settings, TeacherSettings):
+            return teach_person_model(candide, generic, warp, video, settings, progress=log)
         return bootstrap_person_model(candide, generic, warp, video, settings, progress=log)
     finally:
         warp.close()
 
 
+def person_settings(frames: int, teacher: bool | None = None) -> BootstrapSettings | TeacherSettings:
+    """How ``glaam track`` learns a person model from the first ``frames`` frames: with the
+    landmark teacher where it is installed (``teacher=None``) or asked for, else by bootstrap.
+
+    Raises :class:`GlaamError` when the teacher is asked for and not installed.
+    """
+    if teacher and not teacher_available():
+        raise GlaamError("the landmark teacher is not installed: pip install 'glaam[teacher]'")
+    if teacher is None:
+        teacher = teacher_available()
+    return TeacherSettings(max_frames=frames) if teacher else BootstrapSettings(max_frames=frames)
+
+
 def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=None, mode: str | None = None,
-          adapt: bool | None = None, adapt_frames: int | None = None,
+          adapt: bool | None = None, adapt_frames: int | None = None, teacher: bool | None = None,
           candide: CandideModel | str | os.PathLike | None = None, backend: str | WarpBackend | None = None,
           overlay: bool = False, max_frames: int | None = None, fps: float | None = None,
           detector=None, settings: TrackerSettings | None = None, keep_frames: bool = True,
@@ -112,6 +133,10 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
         fits is tracked with ``model``, with a warning through ``log``.
         ``None`` (the default): adapt unless ``model`` is a person model
         (:attr:`~glaam.activemodel.ActiveModel.is_person_model`).
+    teacher
+        Learn the person model from frames the landmark teacher labelled
+        (``glaam[teacher]``); ``False`` bootstraps from the generic model's
+        own fits; ``None``: the teacher where it is installed.
     candide
         The CANDIDE-3 model, its file, or ``None`` for the default file.
     backend
@@ -148,7 +173,7 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
     open_video(video, fps=fps).close()  # a missing or unreadable video: its one-line error before any work
     out = output_folder(out) if out is not None else None  # a bad --out: its error before any work
     if adapt:
-        active = _adapted(video, active, candide, backend, out, adapt_frames, max_frames, fps, log)
+        active = _adapted(video, active, candide, backend, out, adapt_frames, max_frames, fps, teacher, log)
     warp = backend if isinstance(backend, WarpBackend) else make_backend(backend, layout)
     try:
         tracker = Tracker(candide, active, warp, detector=detector, settings=settings)
@@ -197,10 +222,11 @@ def model_fingerprint(active: ActiveModel) -> str:
     return h.hexdigest()
 
 
-def person_cache_key(video, generic: ActiveModel, frames: int) -> dict:
-    """What a cached person model must have been made from to be reused."""
-    return {"video": file_fingerprint(video), "generic": model_fingerprint(generic), "frames": int(frames),
-            "glaam": __version__}
+def person_cache_key(video, generic: ActiveModel, settings) -> dict:
+    """What a cached person model must have been made from to be reused: the video, the generic
+    model, the route and its settings, and this glaam."""
+    return {"video": file_fingerprint(video), "generic": model_fingerprint(generic),
+            "route": type(settings).__name__, "settings": repr(settings), "glaam": __version__}
 
 
 def _cached_person(path: Path, key: dict) -> ActiveModel | None:
@@ -214,18 +240,19 @@ def _cached_person(path: Path, key: dict) -> ActiveModel | None:
 
 
 def _adapted(video, generic: ActiveModel, candide: CandideModel, backend, out: Path | None, adapt_frames: int,
-             max_frames: int | None, fps: float | None, log) -> ActiveModel:
+             max_frames: int | None, fps: float | None, teacher: bool | None, log) -> ActiveModel:
     adapt_frames = ADAPT_FRAMES if adapt_frames is None else adapt_frames
     frames = min(adapt_frames, max_frames or adapt_frames)
     if frames < 3:
         raise GlaamError("--adapt needs --adapt-frames and --max-frames >= 3")
-    key = person_cache_key(video, generic, frames)
+    settings = person_settings(frames, teacher)
+    key = person_cache_key(video, generic, settings)
     if out is not None and (cached := _cached_person(out / "model.npz", key)) is not None:
         log(f"{out / 'model.npz'}: the person model made from this video and generic model before, reused")
         return cached
     name = backend.name if isinstance(backend, WarpBackend) else backend
     try:
-        person, report = person_model(video, generic, candide, name, BootstrapSettings(max_frames=frames), fps, log)
+        person, report = person_model(video, generic, candide, name, settings, fps, log)
     except TooFewFitsError as exc:
         log(f"warning: cannot adapt the model to this video ({exc}); tracking with the generic model")
         return generic
