@@ -27,7 +27,7 @@ sys.path.insert(0, str(REPO))
 
 
 def main(argv=None) -> int:
-    from glaam.commands.eval import DEFAULT_DATA, discover_clips
+    from glaam.eval.clips import DEFAULT_DATA, discover_clips
     from glaam.io.video import open_video
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])

@@ -29,7 +29,7 @@ TARGETS = (("lip_r", 0.85, "min", ""), ("median_error", 0.03, "max", ""), ("frac
 
 
 def durations(data: Path) -> dict[str, float]:
-    from glaam.commands.eval import discover_clips
+    from glaam.eval.clips import discover_clips
     from glaam.io.video import open_video
 
     out = {}
@@ -55,7 +55,7 @@ def fmt(v, kind):
 
 
 def main(argv=None) -> int:
-    from glaam.commands.eval import DEFAULT_DATA
+    from glaam.eval.clips import DEFAULT_DATA
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("runs", nargs="+", metavar="NAME=EVAL.json")

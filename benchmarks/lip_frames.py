@@ -32,7 +32,7 @@ HALF = (40, 30)  # tile half-size (x, y), frame pixels
 
 
 def main(argv=None) -> int:
-    from glaam.commands.eval import discover_clips
+    from glaam.eval.clips import discover_clips
     from glaam.eval.reference import (
         IOD_KEYPOINTS,
         evaluate,

@@ -55,7 +55,8 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
-DATA = REPO.parent / "shared" / "data" / "video"
+from glaam.activemodel import default_model_path  # noqa: E402
+from glaam.eval.clips import DEFAULT_DATA as DATA  # noqa: E402
 
 
 def make_detector(model, which: str):
@@ -97,7 +98,7 @@ def run_clip(video, active, model, backend, detector, max_frames=None, settings=
 
 
 def clips(patterns):
-    from glaam.commands.eval import discover_clips
+    from glaam.eval.clips import discover_clips
 
     out = [c for c in discover_clips(DATA) if not patterns or any(fnmatch.fnmatchcase(c[0], p) for p in patterns)]
     if not out:
@@ -185,7 +186,7 @@ def main(argv=None) -> int:
 
     from glaam.activemodel import load_active_model
     from glaam.candide.locate import load_default_model
-    from glaam.commands.eval import _acceptance_text, acceptance, table
+    from glaam.eval.clips import acceptance, acceptance_text, table
     from glaam.eval.reference import pooled_summary
     from glaam.tracking.search import SearchSettings
     from glaam.tracking.tracker import TrackerSettings
@@ -242,7 +243,7 @@ def main(argv=None) -> int:
         pooled["all"] = pooled_summary(list(evals.values()))
     print(table(rows + [(f"**{k}** (pooled)", v) for k, v in pooled.items()], {}))
     print()
-    print(_acceptance_text(acceptance(per_clip, pooled, {}, grid)))
+    print(acceptance_text(acceptance(per_clip, pooled, {}, grid)))
     print()
     print("\n".join(extra))
     backend.close()

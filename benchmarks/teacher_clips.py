@@ -8,7 +8,7 @@ For each clip of ``../shared/data/video`` (names as ``glaam eval --clips``;
 ``--clip`` takes names or shell patterns), in this process:
 :func:`glaam.person.teacher.teach_person_model` with the given
 :class:`~glaam.person.teacher.TeacherSettings`, then
-:func:`glaam.track.run.track_video` with the person model into
+:func:`glaam.pipeline.track.track` with the person model into
 ``DIR/<clip>`` (default a temporary folder), then the ``glaam eval`` metric
 (:mod:`glaam.eval.reference`).  Prints the eval table and, per clip, the
 teacher's time, the tracking time per frame, and both against the clip's
@@ -39,11 +39,11 @@ def components(text: str):
 def main(argv=None) -> int:
     from glaam.activemodel import default_model_path, load_active_model
     from glaam.candide.locate import load_default_model
-    from glaam.commands.eval import discover_clips, table
+    from glaam.eval.clips import discover_clips, table
     from glaam.eval.reference import evaluate_files, pooled_summary
     from glaam.io.video import open_video
-    from glaam.track.run import track_video
-    from glaam.track.tracker import Tracker, TrackerSettings
+    from glaam.pipeline.track import track
+    from glaam.tracking.tracker import TrackerSettings
     from glaam.person.bootstrap import MOUTH_RESTARTS
     from glaam.person.teacher import DlibTeacher, TeacherSettings, teach_person_model
     from glaam.warp import NormalisedLayout, make_backend, training_backend
@@ -85,9 +85,8 @@ def main(argv=None) -> int:
         t = time.perf_counter()
         person, report = teach_person_model(model, generic, train_backend, video, settings, teacher=teacher)
         teach_s = time.perf_counter() - t
-        tracker = Tracker(model, person, track_backend,
-                          settings=TrackerSettings(restarts=MOUTH_RESTARTS) if args.track_restarts else None)
-        s = track_video(video, person, model, track_backend, out / name, progress=False, tracker=tracker)
+        s = track(video, person, out=out / name, candide=model, backend=track_backend, keep_frames=False,
+                  settings=TrackerSettings(restarts=MOUTH_RESTARTS) if args.track_restarts else None)
         e = evaluate_files(out / name, ref, name=name)
         evals.append(e)
         rows.append((name, e.summary()))
@@ -96,7 +95,7 @@ def main(argv=None) -> int:
         totals[2] += s.seconds
         print(f"{name}: {duration:.1f} s clip, teacher {teach_s:.2f} s ({teach_s / duration:.2f}x; "
               + ", ".join(f"{k} {v:.2f}" for k, v in report.timings.items())
-              + f"), track {1000 * s.seconds / max(s.frames, 1):.2f} ms/frame ({s.seconds / duration:.2f}x); "
+              + f"), track {1000 * s.seconds / max(s.n_frames, 1):.2f} ms/frame ({s.seconds / duration:.2f}x); "
               f"{report}", file=sys.stderr, flush=True)
     if len(evals) > 1:
         rows.append(("**all** (pooled)", pooled_summary(evals)))

@@ -26,21 +26,10 @@ from __future__ import annotations
 
 import fnmatch
 import json
-import math
-import shlex
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 from glaam.errors import GlaamError
-from glaam.io.paths import shared_dir
-
-DEFAULT_DATA = shared_dir() / "data" / "video"
-VIDEO_SUFFIXES = (".mp4", ".mpg", ".avi", ".mov", ".mkv")
-#: (summary key, bound, "max" | "min", which clips) -- the issue's acceptance criteria.
-CRITERIA = (("median_error", 0.05, "max", "all"), ("frac_above_0.10", 0.02, "max", "all"),
-            ("lip_r", 0.85, "min", "grid"))
 
 
 def add_parser(subparsers):
@@ -55,8 +44,9 @@ def add_parser(subparsers):
     p.add_argument("--keypoints", metavar="CSV", help="keypoint -> vertex map (default: keypoints.csv "
                    "beside each reference)")
     p.add_argument("--clips", action="store_true", help="track and evaluate every clip of the data folder")
-    p.add_argument("--data", default=str(DEFAULT_DATA), metavar="DIR",
-                   help="video data folder with reference/ (default: ../shared/data/video)")
+    p.add_argument("--data", default=None, metavar="DIR",
+                   help="video data folder with reference/ (default: data/video of the shared data, "
+                        "$GLAAM_SHARED or ../shared)")
     p.add_argument("--clip", action="append", metavar="NAME", help="with --clips: only these clips "
                    "(names or shell patterns, e.g. 'grid_*'; repeatable)")
     p.add_argument("--model", metavar="MODEL.npz", help="with --clips: passed to glaam track")
@@ -68,122 +58,6 @@ def add_parser(subparsers):
                    "the tracks; default glaam-out/eval)")
     p.add_argument("--check", action="store_true", help="exit 1 unless every acceptance criterion holds")
     p.set_defaults(func=run)
-
-
-def discover_clips(data: Path) -> list[tuple[str, Path, Path]]:
-    """``(name, video, reference csv)`` for each clip in ``data`` (top level and one folder down)."""
-    if not data.is_dir():
-        raise GlaamError(f"video data folder not found: {data} (pass --data DIR)")
-    videos = sorted(v for v in data.iterdir() if v.suffix.lower() in VIDEO_SUFFIXES)
-    videos += sorted(v for d in sorted(data.iterdir()) if d.is_dir() and d.name != "reference"
-                     for v in d.iterdir() if v.suffix.lower() in VIDEO_SUFFIXES)
-    clips = []
-    for v in videos:
-        name = v.stem if v.parent == data else f"{v.parent.name}_{v.stem}"
-        clips.append((name, v, data / "reference" / f"{name}.csv"))
-    if not clips:
-        raise GlaamError(f"no video clips ({', '.join(VIDEO_SUFFIXES)}) in {data}")
-    return clips
-
-
-def track_clip(video: Path, out: Path, model: str | None, extra: str) -> tuple[int, float]:
-    """Run ``glaam track`` in a subprocess (its output goes to stderr); ``(exit status, seconds)``."""
-    cmd = [sys.executable, "-m", "glaam", "track", str(video), "--out", str(out)]
-    if model:
-        cmd += ["--model", str(model)]
-    cmd += shlex.split(extra)
-    print("$ " + shlex.join(cmd), file=sys.stderr, flush=True)
-    t0 = time.perf_counter()
-    status = subprocess.run(cmd, stdout=sys.stderr.fileno() if _has_fileno(sys.stderr) else None).returncode
-    return status, time.perf_counter() - t0
-
-
-def _has_fileno(stream) -> bool:
-    try:
-        stream.fileno()
-        return True
-    except (AttributeError, OSError, ValueError):
-        return False
-
-
-def _fmt(value, kind: str) -> str:
-    if value is None or (isinstance(value, float) and not math.isfinite(value)):
-        return "—"
-    return {"int": f"{int(value)}", "err": f"{value:.4f}", "pct": f"{100 * value:.1f}%",
-            "r": f"{value:.3f}"}[kind]
-
-
-def table(rows: list[tuple[str, dict]], errors: dict[str, str]) -> str:
-    """The markdown results table: one row per clip, pooled rows (their r the
-    mean of the clips' r), then the clips that could not be evaluated.  The
-    r columns after lip r are the action-unit proxies
-    (:data:`glaam.eval.reference.PROXIES`)."""
-    from glaam.eval.reference import PROXIES
-
-    lines = ["| clip | frames | failed | median | p90 | >0.10 | lip r | brow r | width r | corner r | upper lip r |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
-    for name, s in rows:
-        lip = _fmt(s["lip_r"], "r")
-        if "lip_r_min" in s and lip != "—":
-            lip = f"mean {lip}"
-        proxies = " | ".join(_fmt(s.get(f"{k}_r"), "r") for k in PROXIES)
-        lines.append(f"| {name} | {_fmt(s['frames'], 'int')} | {_fmt(s['failed'], 'int')} | "
-                     f"{_fmt(s['median_error'], 'err')} | {_fmt(s['p90'], 'err')} | "
-                     f"{_fmt(s['frac_above_0.10'], 'pct')} | {lip} | {proxies} |")
-    for name, msg in errors.items():
-        msg = " ".join(msg.replace("|", "/").split())
-        lines.append(f"| {name}: {msg} |" + " — |" * 10)
-    return "\n".join(lines)
-
-
-def acceptance(per_clip: dict[str, dict], pooled: dict[str, dict], errors: dict[str, str],
-               grid: set[str]) -> list[dict]:
-    """Each criterion read per clip (the worst clip decides; a clip that could not be
-    evaluated fails it), with the pooled value for information.  ``passed`` is None
-    where no clip is concerned (no GRID clip for lip r)."""
-    out = []
-    for key, bound, sense, which in CRITERIA:
-        concerned = lambda n: which == "all" or n in grid  # noqa: E731
-        vals = {n: s[key] for n, s in per_clip.items() if concerned(n)}
-        meets = (lambda v: v <= bound) if sense == "max" else (lambda v: v >= bound)
-        bad = [n for n, v in vals.items() if not (math.isfinite(v) and meets(v))]
-        bad += [n for n in errors if concerned(n)]
-        finite = {n: v for n, v in vals.items() if math.isfinite(v)}
-        worst = (max if sense == "max" else min)(finite, key=finite.get) if finite else None
-        if which == "grid":  # the mean of the GRID clips' r
-            pool = sum(finite.values()) / len(finite) if finite else None
-        else:  # all frames of all clips together
-            pool = pooled["all"][key] if "all" in pooled else (next(iter(vals.values())) if vals else None)
-        out.append({"criterion": f"{key} {'<=' if sense == 'max' else '>='} {bound}", "clips": which,
-                    "passed": (not bad) if (vals or bad) else None, "failing_clips": bad,
-                    "worst_clip": worst, "worst": finite.get(worst) if worst else None, "pooled": pool})
-    return out
-
-
-def _acceptance_text(acc: list[dict]) -> str:
-    lines = []
-    for a in acc:
-        kind = "pct" if "frac" in a["criterion"] else ("r" if "lip" in a["criterion"] else "err")
-        scope = "every GRID clip" if a["clips"] == "grid" else "every clip"
-        pooled = f"; pooled {'mean ' if kind == 'r' else ''}{_fmt(a['pooled'], kind)}"
-        failing = f"; failing: {', '.join(a['failing_clips'])}" if a["failing_clips"] else ""
-        verdict = {True: "PASS", False: "FAIL", None: "n/a"}[a["passed"]]
-        lines.append(f"- {a['criterion']} on {scope}: {verdict} (worst "
-                     f"{a['worst_clip'] or '—'} {_fmt(a['worst'], kind)}{pooled}{failing})")
-    return "\n".join(lines)
-
-
-def _clean(value):
-    """JSON-safe: NaN / inf -> None, numpy scalars -> Python."""
-    if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
-    if hasattr(value, "item"):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 def _reference_for(dirs: list[Path], refs: list[str] | None, data: Path) -> list[Path]:
@@ -201,10 +75,19 @@ def _reference_for(dirs: list[Path], refs: list[str] | None, data: Path) -> list
 
 
 def run(args) -> int:
+    from glaam.eval.clips import (
+        DEFAULT_DATA,
+        acceptance,
+        acceptance_text,
+        discover_clips,
+        json_safe,
+        table,
+        track_clip,
+    )
     from glaam.eval.reference import evaluate_files, metric_text, pooled_summary
     from glaam.io.atomic import atomic_write_text
 
-    data = Path(args.data)
+    data = Path(args.data) if args.data else DEFAULT_DATA
     if args.clips == bool(args.tracks):
         raise GlaamError("give TRACK_DIR... or --clips (one of the two)")
     jobs, errors, seconds = [], {}, {}  # jobs: (name, track dir, reference)
@@ -254,7 +137,7 @@ def run(args) -> int:
     rows = list(per_clip.items()) + [(f"**{k}** (pooled)", v) for k, v in pooled.items()]
     acc = acceptance(per_clip, pooled, errors, grid)
 
-    text = table(rows, errors) + "\n\n" + _acceptance_text(acc) + "\n"
+    text = table(rows, errors) + "\n\n" + acceptance_text(acc) + "\n"
     for name, e in evals.items():
         for w in e.warnings:
             print(f"glaam eval: warning: {name}: {w}", file=sys.stderr)
@@ -271,7 +154,7 @@ def run(args) -> int:
                          for n, jobs_dir, r in jobs if n in evals},
                "pooled": pooled, "acceptance": acc, "errors": errors}
         atomic_write_text(out / "eval.md", "# glaam eval\n\n" + text)
-        atomic_write_text(out / "eval.json", json.dumps(_clean(doc), indent=2) + "\n")
+        atomic_write_text(out / "eval.json", json.dumps(json_safe(doc), indent=2) + "\n")
         print(f"wrote {out / 'eval.md'} and {out / 'eval.json'}", file=sys.stderr)
     if errors:
         for name, msg in errors.items():

@@ -33,7 +33,7 @@ def add_parser(subparsers):
     p.add_argument("--face", metavar="IMAGE",
                    help="face photo (file, or skimage:NAME); default: the adaptation's image")
     p.add_argument("--adaptation", metavar="FILE",
-                   help=f"adaptation of the model to that photo; default: the astronaut's, shipped with glaam")
+                   help="adaptation of the model to that photo; default: the astronaut's, shipped with glaam")
     p.add_argument("--out", metavar="DIR", required=True, help="output folder (created)")
     p.add_argument("--frames", type=positive_int, default=300, metavar="N", help="frames (default 300)")
     p.add_argument("--seed", type=int, default=0, help="motion, background and noise seed (default 0)")
