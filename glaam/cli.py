@@ -29,7 +29,7 @@ from glaam._version import __version__
 from glaam.errors import GlaamError, os_error_message
 from glaam.io import signals
 
-COMMANDS = ["info", "adapt", "synth", "train", "track", "batch", "eval", "bench", "animate", "demo"]
+COMMANDS = ["info", "fit", "synth", "train", "track", "batch", "eval", "bench", "animate", "demo"]
 
 
 def _broken(name: str, exc: BaseException):

@@ -361,7 +361,7 @@ def _face(tmp_path) -> Path:
     return folder / "f.pts"
 
 
-@pytest.mark.parametrize("command", ["track", "train", "adapt"])
+@pytest.mark.parametrize("command", ["track", "train", "fit"])
 @pytest.mark.parametrize("where", ["regular file", "/dev/null", "under /proc", "read-only folder"])
 def test_bad_out(command, where, clip, model, tmp_path, capsys, request):
     """The output folder (train: the model file's folder) is a file, a device, under /proc, read-only."""
@@ -381,7 +381,7 @@ def test_bad_out(command, where, clip, model, tmp_path, capsys, request):
     elif command == "track":
         args = track(clip, model, folder, "--max-frames", "2")
     else:
-        args = ["adapt", str(_face(tmp_path)), "--out", str(folder)]
+        args = ["fit", str(_face(tmp_path)), "--out", str(folder)]
     assert main(args) == 2
     line = one_error_line(capsys.readouterr().err)
     assert line.startswith("glaam: error: cannot ") and str(folder) in line
@@ -536,8 +536,8 @@ def test_info_parses_the_candide_file(tmp_path, capsys, candide):
 def test_adapt_where_every_face_fails_exits_2(tmp_path, capsys, candide):
     pts = _face(tmp_path)
     pts.write_text("version: 1\nn_points: 67\n{\n" + "50 50\n" * 67 + "}\n")  # one point short
-    assert main(["adapt", str(pts), "--out", str(tmp_path / "out")]) == 2
-    assert "none of the 1 face(s) could be adapted" in one_error_line(capsys.readouterr().err)
+    assert main(["fit", str(pts), "--out", str(tmp_path / "out")]) == 2
+    assert "none of the 1 face(s) could be fitted" in one_error_line(capsys.readouterr().err)
 
 
 def test_adapt_frames_needs_adapt(clip, model, tmp_path, capsys):

@@ -1,6 +1,6 @@
-"""``glaam adapt``: fit CANDIDE-3 to faces annotated with 68 iBUG landmarks.
+"""``glaam fit``: fit CANDIDE-3 to faces annotated with 68 iBUG landmarks.
 
-    glaam adapt INPUT... --out DIR [--overlay] [--candide PATH]
+    glaam fit INPUT... --out DIR [--overlay] [--candide PATH]
 
 INPUT: landmark files (``.pts``, ``.ljson``), images (their ``.pts`` beside
 them) or folders (a 300-W style folder is listed from its ``faces.csv``);
@@ -31,7 +31,7 @@ from glaam.io.cvpath import cv_path
 
 def add_parser(subparsers):
     p = subparsers.add_parser(
-        "adapt", help="fit CANDIDE-3 (pose, shape and action units) to 68-point iBUG landmarks",
+        "fit", help="fit CANDIDE-3 (pose, shape and action units) to 68-point iBUG landmarks",
         description="Fit CANDIDE-3 to faces annotated with 68 iBUG landmarks; write one "
                     "<face>.adaptation.json per face (and <face>.overlay.jpg with --overlay).")
     p.add_argument("inputs", nargs="+", metavar="INPUT", help="landmark files, images or folders")
@@ -77,23 +77,23 @@ def run(args) -> int:
     model = load_default_model(args.candide)
     listing = find_faces(args.inputs)
     for lm, reason in listing.skipped:
-        print(f"glaam adapt: skipping {lm}: {reason}", file=sys.stderr)
+        print(f"glaam fit: skipping {lm}: {reason}", file=sys.stderr)
     if not listing.faces:
         raise GlaamError("no faces found (need landmark files with their images)")
     out = output_folder(args.out)  # a bad --out: its one-line error before any fit
     failed = 0
     names = _face_names(listing.faces)
-    bar = tqdm(list(zip(names, listing.faces)), desc="adapt", unit="face", file=sys.stderr)
+    bar = tqdm(list(zip(names, listing.faces)), desc="fit", unit="face", file=sys.stderr)
     for name, (image_path, lm_path) in bar:
         try:
             result, pts, img = fit_face(model, image_path, lm_path)
         except GlaamError as exc:
             failed += 1
-            tqdm.write(f"glaam adapt: {name}: {exc}", file=sys.stderr)
+            tqdm.write(f"glaam fit: {name}: {exc}", file=sys.stderr)
             continue
         if not result.success:
             failed += 1
-            tqdm.write(f"glaam adapt: {name}: fit failed: {result.reason}", file=sys.stderr)
+            tqdm.write(f"glaam fit: {name}: fit failed: {result.reason}", file=sys.stderr)
             continue
         fit = dict(result.fit_summary(), landmarks=_relative_image(lm_path, out))
         ad = Adaptation.from_params(model, _relative_image(image_path, out), result.params,
@@ -107,7 +107,7 @@ def run(args) -> int:
         bar.set_postfix(err=f"{result.inner_error:.3f}")
     n = len(listing.faces)
     if failed == n:
-        raise GlaamError(f"none of the {n} face(s) could be adapted (see the messages above)")
-    print(f"glaam adapt: {n - failed} of {n} faces adapted into {out}"
+        raise GlaamError(f"none of the {n} face(s) could be fitted (see the messages above)")
+    print(f"glaam fit: {n - failed} of {n} faces fitted into {out}"
           + (f"; {failed} failed" if failed else ""), file=sys.stderr)
     return 1 if failed else 0
