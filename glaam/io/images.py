@@ -85,9 +85,9 @@ def load_image(spec: str | os.PathLike) -> np.ndarray:
     if s.startswith(SKIMAGE_PREFIX):
         name = s[len(SKIMAGE_PREFIX):]
         try:
-            import skimage.data  # the demo extra: only images named skimage:NAME need it
+            import skimage.data  # imported only for the images named skimage:NAME
         except ImportError:
-            raise GlaamError(f"{s}: needs scikit-image (pip install 'glaam[demo]')") from None
+            raise GlaamError(f"{s}: needs scikit-image (pip install scikit-image)") from None
         loader = getattr(skimage.data, name, None) if name.isidentifier() else None
         if not callable(loader):
             raise GlaamError(f"{s}: skimage.data has no image {name!r}")
