@@ -13,14 +13,49 @@ import cv2
 import numpy as np
 
 from glaam.candide.model import CandideModel
-from glaam.detect.face import detect_face, initial_params
+from glaam.detect.face import CALIBRATION, FaceDetection, detect_face, initial_params
+from glaam.detect.finder import FaceBox, FaceFinder, default_finder
 
 #: ``detector(frame_bgr) -> list of starting parameter vectors (frame pixels)``.
 Detector = Callable[[np.ndarray], list]
 
 
+def box_start(model: CandideModel, box: FaceBox) -> np.ndarray:
+    """A frontal, upright starting pose ``(6 + k,)`` over a :class:`~glaam.detect.finder.FaceBox`.
+
+    Convention: ``box`` in frame pixels; the result in the same pixels
+    (:data:`glaam.detect.face.CALIBRATION` of the box's detector).
+    """
+    return initial_params(model, FaceDetection(box.center, (box.w, box.h), 0.0, 1.0, box.method))
+
+
+def params_box(p: np.ndarray, method: str) -> FaceBox:
+    """The box ``method``'s detector would give the face at ``p`` (the inverse of :func:`box_start`).
+
+    Convention: ``p`` ``(6 + k,)`` in frame pixels; the box in the same
+    pixels, upright (roll is left out: under 30 degrees it moves the box's
+    centre by less than a tenth of its width).
+    """
+    c = CALIBRATION[method]
+    w = float(p[5]) / c["k"]
+    return FaceBox(float(p[3]) - w / 2, float(p[4]) + c["dy"] * float(p[5]) - w / 2, w, w, method)
+
+
 def default_detector(model: CandideModel) -> Detector:
-    """Starting points from :func:`glaam.detect.detect_face` (colour, then Haar)."""
+    """Starting points over the faces :func:`glaam.detect.finder.default_finder` finds."""
+    return finder_detector(model, default_finder())
+
+
+def finder_detector(model: CandideModel, finder: FaceFinder) -> Detector:
+    """Starting points over every face ``finder`` finds, most prominent first."""
+    def detect(frame_bgr: np.ndarray) -> list:
+        return [box_start(model, b) for b in finder.find(frame_bgr)]
+
+    return detect
+
+
+def colour_detector(model: CandideModel) -> Detector:
+    """Starting points from :func:`glaam.detect.detect_face` (colour, then Haar): one region, no face check."""
     def detect(frame_bgr: np.ndarray) -> list:
         found = detect_face(frame_bgr)
         return [] if found is None else [initial_params(model, found)]

@@ -354,6 +354,11 @@ def _shrink(img: np.ndarray, n: int) -> np.ndarray:
     return cv2.resize(img[:H, :W], (W // n, H // n), interpolation=cv2.INTER_AREA)
 
 
+def _shrink_factor(long: int, min_size: int) -> int:
+    """The skin stage's integer shrink of a frame whose longer side is ``long`` (see the module docstring)."""
+    return max(1, int(1.0 / max(WORK_SIDE / long, MIN_BLOB_PX / max(min_size, 1))), -(-long // MAX_WORK_SIDE))
+
+
 def _to_frame(n, cx, cy, w, h, roll, score, method, verified=False) -> FaceDetection:
     """A detection in frame pixels from one in an image shrunk ``n`` times (``n`` may be fractional)."""
     return FaceDetection((float((cx + 0.5) * n - 0.5), float((cy + 0.5) * n - 0.5)), (float(n * w), float(n * h)),
@@ -381,8 +386,7 @@ def detect_face(image_bgr: np.ndarray, skin_model: SkinModel | None = None, min_
         raise GlaamError(f"detect_face: expected a uint8 gray or BGR image, got {img.dtype} {img.shape}")
     if img.ndim == 3 and img.shape[2] == 4:
         img = img[..., :3]
-    long = max(img.shape[:2])
-    n = max(1, int(1.0 / max(WORK_SIDE / long, MIN_BLOB_PX / max(min_size, 1))), -(-long // MAX_WORK_SIDE))
+    n = _shrink_factor(max(img.shape[:2]), min_size)
     small = _shrink(img, n)
     gray_small = small if small.ndim == 2 else cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)
     haar = use_haar and haar_available()
@@ -414,6 +418,26 @@ def detect_face(image_bgr: np.ndarray, skin_model: SkinModel | None = None, min_
     return None
 
 
+def skin_candidates(image_bgr: np.ndarray, skin_model: SkinModel | None = None,
+                    min_size: int = 40) -> list[FaceDetection]:
+    """The skin stage's candidates alone, best first (no cascade; a gray frame gives ``[]``).
+
+    Convention: as :func:`detect_face`; the detections have ``method`` ``"skin"``.
+    """
+    img = np.asarray(image_bgr)
+    if img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] not in (3, 4):
+        return []
+    img = img[..., :3]
+    n = _shrink_factor(max(img.shape[:2]), min_size)
+    small = _shrink(img, n)
+    if _is_gray(small):
+        return []
+    gray_small = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)
+    prob = (skin_model or default_skin_model()).likelihood_map(small)
+    return [_to_frame(n, b.cx, b.cy, b.w, b.h, b.roll, b.score, "skin")
+            for b in _candidates(prob, gray_small, min_size / n)]
+
+
 # ---------------------------------------------------------------- to CANDIDE
 
 
@@ -428,7 +452,11 @@ def detect_face(image_bgr: np.ndarray, skin_model: SkinModel | None = None, min_
 #:     dy 0.039 (IQR 0.015..0.059);
 #:   skin (skin stage alone, 154 faces): k 0.715 (IQR 0.657..0.783),
 #:     dy 0.139 (IQR -0.007..0.274).
-#: ``dx`` measured 0.009 / 0.030; set to 0 (the face is symmetric).
+#:   dlib (:class:`glaam.detect.finder.FaceFinder` with dlib's HOG detector,
+#:     500 300-W photos, 412 faces): k 0.724 (IQR 0.679..0.784), dy 0.128
+#:     (IQR 0.092..0.173); the finder's Haar boxes (frontal alt2 and profile
+#:     cascades) measured k 0.620, dy 0.022 there, within the haar entry's IQR.
+#: ``dx`` measured 0.009 / 0.030 (dlib -0.005); set to 0 (the face is symmetric).
 #: ``roll_gain``: least squares of the fitted ``rz`` on the blob's axis
 #: angle gives 0.19-0.26 on 300-W (in-the-wild skin blobs -- hair, hands,
 #: partial faces -- make the axis noisy, and |rz| is mostly < 10 deg there)
@@ -438,6 +466,7 @@ def detect_face(image_bgr: np.ndarray, skin_model: SkinModel | None = None, min_
 CALIBRATION = {
     "skin": {"k": 0.715, "dx": 0.0, "dy": 0.139, "roll_gain": 0.8},
     "haar": {"k": 0.640, "dx": 0.0, "dy": 0.039, "roll_gain": 0.8},
+    "dlib": {"k": 0.724, "dx": 0.0, "dy": 0.128, "roll_gain": 0.8},
 }
 
 

@@ -1,11 +1,14 @@
 """What ``glaam track`` writes: per-frame CSVs, the FAP stream, an overlay video, timing.
 
 Convention (files in ``out_dir``, one row / frame per :meth:`TrackOutputs.write`):
-    ``params.csv``: ``frame,timestamp,success,reinit,iterations,error,
+    ``params.csv``: ``frame,timestamp,success,confidence,reinit,iterations,error,
     pose_Rx,pose_Ry,pose_Rz,pose_Tx,pose_Ty,pose_scale,au_<key>...``
     (OpenFace style; radians, frame pixels of the model origin with the
     origin top-left, pixels per model unit, action-unit levels as
-    :mod:`glaam.candide.pose`); the pose and AU fields are empty when the
+    :mod:`glaam.candide.pose`); ``success`` 1 for a face the detector has
+    confirmed, ``confidence`` in [0, 1] (0.5 and above exactly where
+    ``success`` is 1, higher the further the error is under the tracker's
+    threshold; 0 where no face); the pose and AU fields are empty when the
     frame has no parameters, ``error`` is empty when not finite.
     ``landmarks.csv``: ``frame,x_0..x_{n-1},y_0..y_{n-1}``, the projected
     CANDIDE-3 vertices in frame pixels; empty fields where ``success`` is 0.
@@ -47,7 +50,7 @@ from glaam.io.atomic import atomic_path, atomic_write_text
 from glaam.tracking.result import FrameResult, TrackInfo
 
 PARAMS_HEADER = (
-    "frame,timestamp,success,reinit,iterations,error,"
+    "frame,timestamp,success,confidence,reinit,iterations,error,"
     "pose_Rx,pose_Ry,pose_Rz,pose_Tx,pose_Ty,pose_scale"
 )
 _OK, _REINIT, _LOST = (90, 220, 90), (0, 170, 255), (40, 40, 255)  # BGR
@@ -126,7 +129,7 @@ def _stats(values) -> tuple[float | None, float | None]:
 class _Timing:
     """Per-frame timing samples (floats only), summarised at close."""
 
-    KEYS = ("iterations_per_frame", "ms_per_frame", "ms_decode", "ms_per_iteration", "ms_delta_p", "ms_warp",
+    KEYS = ("iterations_per_frame", "ms_per_frame", "ms_detect", "ms_verify", "ms_decode", "ms_per_iteration", "ms_delta_p", "ms_warp",
             "ms_window")
 
     def __init__(self):
@@ -137,7 +140,9 @@ class _Timing:
     def add(self, r: FrameResult) -> None:
         s = {
             "iterations_per_frame": float(r.iterations),
-            "ms_per_frame": r.ms_search + r.ms_detect,
+            "ms_per_frame": r.ms_search + r.ms_detect + r.ms_verify,
+            "ms_detect": r.ms_detect,
+            "ms_verify": r.ms_verify,
             "ms_decode": r.ms_decode,
         }
         if r.iterations > 0:
@@ -161,8 +166,9 @@ def timing_summary(timing: _Timing, info: TrackInfo) -> dict:
     Means (and medians under ``"median"``) over all frames except the first
     (warm-up: GL shader compilation, caches, the detector's first run),
     failed frames included since they cost time too; with a single frame
-    that frame is used.  ``ms_per_frame`` is search + detection per frame
-    (no decode, no output writing); ``ms_per_iteration``, ``ms_delta_p``,
+    that frame is used.  ``ms_per_frame`` is search + detection
+    + verification (no decode, no output writing), ``ms_detect`` and
+    ``ms_verify`` those two parts; ``ms_per_iteration``, ``ms_delta_p``,
     ``ms_warp`` and ``ms_window`` are per iteration (a frame's totals divided by its
     iterations, frames with at least one); ``ms_decode`` per frame.
     """
@@ -185,7 +191,9 @@ def timing_summary(timing: _Timing, info: TrackInfo) -> dict:
         **means,
         "median": medians,
         "units": {
-            "ms_per_frame": "ms per frame, search + detection",
+            "ms_per_frame": "ms per frame, search + detection + verification",
+            "ms_detect": "ms per frame, the face detector on frames that re-initialise",
+            "ms_verify": "ms per frame, the detector's confirmations of kept tracks",
             "ms_per_iteration": "ms per iteration, whole search / iterations",
             "ms_delta_p": "ms per iteration, residual + error + dp = U r",
             "ms_warp": "ms per iteration, warp (sample positions, sampling, readback)",
@@ -267,7 +275,7 @@ class TrackOutputs:
         if p is not None and p.shape != (self.n_params,):
             raise ValueError(f"frame {r.index}: expected {self.n_params} parameters, got {p.shape}")
         row = [str(int(r.index)), f"{float(r.timestamp):.4f}", str(int(bool(r.success))),
-               str(int(bool(r.reinit))), str(int(r.iterations)), _num(r.error)]
+               f"{float(r.confidence):.3f}", str(int(bool(r.reinit))), str(int(r.iterations)), _num(r.error)]
         row += [_num(v) for v in p] if p is not None else [""] * self.n_params
         lp = self._put(self._params, ",".join(row))
         nv = self.model.n_vertices

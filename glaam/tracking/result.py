@@ -18,7 +18,7 @@ import numpy as np
 class FrameResult:
     index: int
     timestamp: float  # seconds from the start of the video
-    success: bool  # the model sits on a face (converged to a plausible fit)
+    success: bool  # the model sits on a face: a plausible fit, face-like texture, confirmed by the detector
     reinit: bool  # this frame started from the detector rather than the previous frame
     iterations: int  # residual evaluations (warp + residual + dp) spent on this frame
     error: float  # final |r|^2 / D, normalised units
@@ -27,10 +27,12 @@ class FrameResult:
     ms_warp: float = 0.0  # warping: sample positions from p, sampling, readback
     ms_delta_p: float = 0.0  # residual, error and dp = U r
     ms_window: float = 0.0  # working windows: the face's extent, crop, convert, shrink, upload
-    ms_search: float = 0.0  # the whole frame's work, excluding decode and detection
-    ms_detect: float = 0.0
+    ms_search: float = 0.0  # the whole frame's work, excluding decode, detection and verification
+    ms_detect: float = 0.0  # the face detector on frames that re-initialise
+    ms_verify: float = 0.0  # the detector's confirmation of a kept track
     ms_decode: float = 0.0
     ms_frame: float = 0.0  # the tracker's whole call for this frame, as the frame loop timed it
+    confidence: float = 0.0  # 0..1: 0.5 + half the error's margin under the threshold when success, else 0
     extra: dict = field(default_factory=dict)
 
 

@@ -41,6 +41,11 @@ class SearchResult:
     errors: list[float] = field(default_factory=list)  # after each accepted step, first = start
     ms_warp: float = 0.0
     ms_delta_p: float = 0.0
+    #: the backend's sample at ``params`` (what the residual received: ``(j, valid)``
+    #: on the CPU path, a GPU texture on the GL one)
+    sampled: object = None
+    #: the sample's :class:`~glaam.texture.structure.Structure`, when the tracker measured it
+    structure: object = None
 
 
 @dataclass(frozen=True)
@@ -69,6 +74,7 @@ class FixedUpdateSearch:
         self._ms_warp = 0.0
         self._ms_dp = 0.0
         self._geometry: PersonGeometry | None = None
+        self._sampled = None  # the last evaluation's sample
 
     def geometry(self, shape_levels: np.ndarray) -> PersonGeometry:
         """The person's projectors (built once per person, then cached)."""
@@ -84,7 +90,7 @@ class FixedUpdateSearch:
     def evaluate(self, p: np.ndarray, geometry: PersonGeometry) -> tuple[np.ndarray, float]:
         """``(dp, error)`` at ``p`` on the backend's current frame (one iteration)."""
         t0 = time.perf_counter()
-        sampled = self.residual.sample(self.backend, p, geometry)
+        sampled = self._sampled = self.residual.sample(self.backend, p, geometry)
         t1 = time.perf_counter()
         dp, error = self.residual.solve(sampled)
         t2 = time.perf_counter()
@@ -100,6 +106,7 @@ class FixedUpdateSearch:
         feasible = geometry.lips.project if s.lip_contact else (lambda q: q)
         p = feasible(np.asarray(p0, float))
         dp, e = self.evaluate(p, geometry)
+        sampled = self._sampled
         it, errors, converged = 1, [e], False
         while it < s.max_iterations and math.isfinite(e):
             moved = False
@@ -109,7 +116,7 @@ class FixedUpdateSearch:
                 it += 1
                 if et < e:
                     small = e - et < s.min_improvement * e
-                    p, e, dp, moved = pt, et, dpt, True
+                    p, e, dp, moved, sampled = pt, et, dpt, True, self._sampled
                     errors.append(e)
                     if small:
                         converged = True
@@ -120,4 +127,4 @@ class FixedUpdateSearch:
                 converged = True
             if converged or not moved:
                 break
-        return SearchResult(p, e, it, converged, errors, self._ms_warp, self._ms_dp)
+        return SearchResult(p, e, it, converged, errors, self._ms_warp, self._ms_dp, sampled)

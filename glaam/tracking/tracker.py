@@ -9,10 +9,24 @@ on the frame) and its error is under the model's failure threshold, or has
 been above it for fewer than ``error_patience`` frames (the paper
 re-initialises when the error *stays* high); a fit above the threshold is
 first retried at the other start scales.  Otherwise, and on the first frame
-or after a shot cut, the colour-based detector proposes starting points (and
-the last good fit, if recent) and the best plausible result with an error
-under the threshold wins.  A frame without one reports ``success = False``
-and the next frame re-initialises again.
+or after a shot cut, the face detector (:mod:`glaam.detect.finder`) finds
+the faces, and each is tried in order of prominence (the largest, then the
+nearest the frame's centre; the one the track was on first when it was lost
+recently, without a cut) from its box at a few scales (and from the last
+good fit, when that lies on it); the first face with a plausible fit under
+the threshold whose box agrees with the detection's is taken.  A frame
+without one reports ``success = False`` and the next frame re-initialises
+again.
+
+What the error cannot tell, two checks do.  Every fit's warped texture,
+before normalisation, must have a face's structure
+(:mod:`glaam.texture.structure`: contrast and sharpness), so a black, flat
+or blurred frame is never a face whatever its error.  And a kept track is
+re-confirmed by the detector on a crop around it every ``verify_interval``
+frames and whenever its error jumps; a track that fails is dropped
+(``success = False``) and the frame re-initialised.  ``confidence`` (0..1)
+is 0.5 plus half the fit's margin under the error threshold for a face
+reported, 0 otherwise.
 
 Convention: frames are OpenCV BGR ``uint8`` ``(H, W, 3)``; parameters are in
 frame pixels (:mod:`glaam.candide.pose`).
@@ -28,7 +42,9 @@ import numpy as np
 
 from glaam.activemodel import ActiveModel
 from glaam.candide.model import CandideModel
-from glaam.detect.detectors import Detector, default_detector
+from glaam.detect.detectors import Detector, box_start, params_box
+from glaam.detect.finder import FaceBox, FaceFinder, default_finder
+from glaam.texture.structure import texture_structure
 from glaam.tracking.residual_choice import choose_residual
 from glaam.tracking.result import FrameResult
 from glaam.tracking.search import FixedUpdateSearch, SearchSettings
@@ -106,6 +122,27 @@ class TrackerSettings:
     #: restart is another search.  The bootstrap uses them
     #: (:data:`glaam.person.bootstrap.MOUTH_RESTARTS`)
     restarts: tuple[tuple[tuple[str, float], ...], ...] = ()
+    #: frames between the detector's confirmations of a kept track: one
+    #: and a fifth seconds at 25 fps.  A crop check costs ~1-2 ms (dlib), 2-3 tracked frames
+    #: time, so this keeps it near 5-10 % of the tracking time
+    verify_interval: int = 30
+    #: ... and a check when the error exceeds this multiple of the track's
+    #: recent level (a running mean): a fit sliding off the face, or onto
+    #: another, raises its error several times over, while expressions and
+    #: turns move it by a few tens of percent from frame to frame
+    verify_error_jump: float = 2.5
+    #: a face texture's least contrast, in [0, 1] intensity units (the gray
+    #: texture's standard deviation): 6 gray levels.  The eyes, brows,
+    #: nostrils and lips of a face differ from its skin by tens of levels in
+    #: any usable exposure; a black or flat frame by the codec's noise (1-2)
+    min_contrast: float = 6.0 / 255.0
+    #: a face texture's least sharpness (:mod:`glaam.texture.structure`), as a
+    #: fraction of the model's mean texture's.  The mean of many faces is
+    #: smoother than any one of them, so a real face sits above it; a
+    #: Gaussian blur of s texture pixels divides it by about 4 s^2, so 0.25
+    #: rejects a face blurred by more than a texture pixel (~1/40 of its width)
+    #: beyond the mean's own softness
+    min_sharpness_factor: float = 0.25
 
 
 def restart_offsets(model: CandideModel, restarts) -> list[np.ndarray]:
@@ -132,7 +169,13 @@ class Tracker:
 
     def __init__(self, model: CandideModel, active: ActiveModel, backend: WarpBackend,
                  detector: Detector | None = None, shape_levels=None,
-                 settings: TrackerSettings | None = None, residual=None):
+                 settings: TrackerSettings | None = None, residual=None,
+                 finder: FaceFinder | None | str = "default"):
+        """``detector``: starting points for re-initialisation (``None``: every face
+        ``finder`` finds).  ``finder``: the face detector that finds and
+        confirms faces (``"default"``: :func:`~glaam.detect.finder.default_finder`;
+        ``None``: no face checks, the detector's starts are trusted, as for
+        synthetic video with a known start)."""
         self.model = model
         self.active = active
         self.backend = backend
@@ -141,7 +184,14 @@ class Tracker:
         if residual is None:
             residual, self.residual_timings = choose_residual(active, backend)
         self.search = FixedUpdateSearch(model, active, backend, self.settings.search, residual)
-        self.detector = detector if detector is not None else default_detector(model)
+        self.finder = default_finder() if finder == "default" else finder
+        self.detector = detector
+        if detector is None and self.finder is None:
+            raise ValueError("Tracker needs a detector or a face finder")
+        layout = backend.layout
+        mean = np.asarray(active.texture.mean, np.float64).reshape(layout.n_pixels, -1)
+        self.min_sharpness = self.settings.min_sharpness_factor * texture_structure(
+            mean, np.ones(layout.n_pixels, bool), layout).sharpness
         self.shape_levels = np.asarray(active.shape_levels if shape_levels is None else shape_levels, float)
         p90 = float(active.training.get("error_p90", 0.0))
         self.max_error = max(self.settings.max_error_factor * p90, self.settings.min_max_error)
@@ -156,6 +206,8 @@ class Tracker:
         self._high_error = 0  # consecutive frames kept above the error threshold
         self._last_good: tuple[int, np.ndarray] | None = None  # (frame index, params)
         self._last_error = float("inf")  # the error of the fit self.params
+        self._verified_at = -1  # frame index of the last detector confirmation
+        self._level = float("inf")  # running mean of the kept fits' errors
 
     def predicted(self) -> np.ndarray:
         """Where the search starts: the last fit, plus the last motion if enabled."""
@@ -167,7 +219,8 @@ class Tracker:
     def process(self, frame_bgr: np.ndarray, index: int, timestamp: float) -> FrameResult:
         t_start = time.perf_counter()
         cut = self._shot_cut(frame_bgr)
-        stats = {"ms_warp": 0.0, "ms_delta_p": 0.0, "ms_window": 0.0, "iterations": 0, "ms_detect": 0.0}
+        stats = {"ms_warp": 0.0, "ms_delta_p": 0.0, "ms_window": 0.0, "iterations": 0, "ms_detect": 0.0,
+                 "ms_verify": 0.0}
         best = None
         reinit = self.params is None or cut
         if not reinit:
@@ -184,37 +237,94 @@ class Tracker:
                     cand = self._fit(frame_bgr, self._scaled(self.params, f), stats)
                     if cand[1].error < best[1].error:
                         best = cand
-            if not self._keep(best, frame_bgr.shape):
+            if not self._keep(best, frame_bgr.shape) or not self._face_like(best[1]):
                 best, reinit = None, True
+            elif self.finder is not None and self._verification_due(index, best[1].error):
+                t0 = time.perf_counter()
+                confirmed = self.finder.confirm(frame_bgr, params_box(best[0], self.finder.method))
+                stats["ms_verify"] = (time.perf_counter() - t0) * 1e3
+                if confirmed is None:
+                    best, reinit = None, True
+                else:
+                    self._verified_at, self._level = index, best[1].error
         if reinit:
-            t0 = time.perf_counter()
-            starts = [np.array(p0, float) for p0 in self.detector(frame_bgr)]
-            stats["ms_detect"] = (time.perf_counter() - t0) * 1e3
-            scaled = [self._scaled(p0, f) for p0 in starts for f in self.settings.init_scales]
-            if self._last_good is not None and not cut and index - self._last_good[0] <= self.settings.recall_frames:
-                scaled.insert(0, self._last_good[1])
-            for p0 in scaled:
-                cand = self._fit(frame_bgr, p0, stats)
-                if self.plausible(cand[0], cand[1].error, frame_bgr.shape) and \
-                        (best is None or cand[1].error < best[1].error):
-                    best = cand
+            best = self._reinitialise(frame_bgr, index, cut, stats)
             self._high_error = 0
+            if best is not None:
+                self._verified_at, self._level = index, best[1].error
         ms_total = (time.perf_counter() - t_start) * 1e3
         success = best is not None
         self._previous = None if reinit or not success else self.params
         self.params = best[0] if success else None
         self._last_error = float(best[1].error) if success else float("inf")
+        if success:
+            self._level = 0.9 * self._level + 0.1 * self._last_error
         if success and best[1].error <= self.max_error:
             self._last_good = (index, self.params)
         p = self.params
+        margin = max(0.0, 1.0 - self._last_error / self.max_error) if success else 0.0
         return FrameResult(
             index=index, timestamp=timestamp, success=success, reinit=bool(reinit),
             iterations=stats["iterations"], error=float(best[1].error) if success else float("nan"),
             params=None if p is None else p.copy(),
             landmarks=None if p is None else self.search.vertices(p, self.shape_levels),
             ms_warp=stats["ms_warp"], ms_delta_p=stats["ms_delta_p"], ms_window=stats["ms_window"],
-            ms_search=ms_total - stats["ms_detect"], ms_detect=stats["ms_detect"],
+            ms_search=ms_total - stats["ms_detect"] - stats["ms_verify"], ms_detect=stats["ms_detect"],
+            ms_verify=stats["ms_verify"], confidence=0.5 + 0.5 * margin if success else 0.0,
         )
+
+    def _verification_due(self, index: int, error: float) -> bool:
+        """Whether the detector should re-confirm this frame's fit (see ``verify_interval``)."""
+        return (index - self._verified_at >= self.settings.verify_interval
+                or error > self.settings.verify_error_jump * self._level)
+
+    def _reinitialise(self, frame_bgr: np.ndarray, index: int, cut: bool, stats: dict):
+        """The fit of the first face (in order of prominence) that converges and passes the face checks, or None."""
+        t0 = time.perf_counter()
+        boxes: list[FaceBox | None]
+        if self.detector is None:
+            boxes = list(self.finder.find(frame_bgr))
+            faces = [[box_start(self.model, b)] for b in boxes]
+        else:
+            faces, boxes = [[np.array(p0, float) for p0 in self.detector(frame_bgr)]], [None]
+        stats["ms_detect"] = (time.perf_counter() - t0) * 1e3
+        recall = None
+        if self._last_good is not None and not cut and index - self._last_good[0] <= self.settings.recall_frames:
+            recall = self._last_good[1]
+        if recall is not None:
+            # the face the track was on first, with the last good fit as one more start
+            near = [i for i, b in enumerate(boxes) if b is None
+                    or b.matches(params_box(recall, b.method))]
+            if near:
+                i = near[0]
+                faces.insert(0, [recall] + faces.pop(i))
+                boxes.insert(0, boxes.pop(i))
+        for starts, box in zip(faces, boxes):
+            best = None
+            for p0 in [q for s in starts for q in ([s] if s is recall else
+                                                   [self._scaled(s, f) for f in self.settings.init_scales])]:
+                cand = self._fit(frame_bgr, p0, stats)
+                if self.plausible(cand[0], cand[1].error, frame_bgr.shape) and self._face_like(cand[1]) and \
+                        (best is None or cand[1].error < best[1].error):
+                    best = cand
+            if best is not None and self._detected(frame_bgr, best[0], box, stats):
+                return best
+        return None
+
+    def _detected(self, frame_bgr: np.ndarray, p: np.ndarray, box: FaceBox | None, stats: dict) -> bool:
+        """Whether the fit ``p`` lies on the face the detector found (``box``), or on one it confirms."""
+        if self.finder is None:
+            return True
+        if box is not None:
+            return box.matches(params_box(p, box.method))
+        t0 = time.perf_counter()
+        ok = self.finder.confirm(frame_bgr, params_box(p, self.finder.method)) is not None
+        stats["ms_detect"] += (time.perf_counter() - t0) * 1e3
+        return ok
+
+    def _face_like(self, result) -> bool:
+        """Whether a search result's texture, as sampled, has a face's structure (:mod:`glaam.texture.structure`)."""
+        return result.structure.is_face_like(self.settings.min_contrast, self.min_sharpness)
 
     @staticmethod
     def _scaled(p0: np.ndarray, factor: float) -> np.ndarray:
@@ -262,6 +372,10 @@ class Tracker:
         self.backend.set_frame(window.image)
         stats["ms_window"] += (time.perf_counter() - t0) * 1e3
         result = self.search.run(window.to_window(p0), self.shape_levels)
+        sampled = result.sampled
+        if not isinstance(sampled, tuple):  # a GPU texture: sample the fit once more for the checks
+            sampled = self.backend.sample_at(self.search.geometry(self.shape_levels).samples.rows(result.params))
+        result.structure = texture_structure(sampled[0], sampled[1], self.backend.layout)
         stats["ms_warp"] += result.ms_warp
         stats["ms_delta_p"] += result.ms_delta_p
         stats["iterations"] += result.iterations

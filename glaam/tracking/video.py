@@ -38,6 +38,7 @@ class TrackResult:
     Convention: the array properties have one row per frame tracked, in
     order: ``params`` ``(N, 6 + k)`` and ``landmarks`` ``(N, V, 2)`` in frame
     pixels, ``NaN`` where the frame has no face; ``success`` ``(N,)`` bool;
+    ``confidence`` ``(N,)`` in [0, 1] (above 0.5 exactly where ``success``);
     ``errors`` ``(N,)`` ``|r|^2 / D``, ``NaN`` where no face; ``iterations``
     ``(N,)``; ``ms_frame`` ``(N,)`` the tracker's time per frame (decode
     excluded).  They need the frames kept (``keep_frames=True``).
@@ -64,6 +65,10 @@ class TrackResult:
     @property
     def success(self) -> np.ndarray:
         return np.array([r.success for r in self._need_frames()], bool)
+
+    @property
+    def confidence(self) -> np.ndarray:
+        return np.array([r.confidence for r in self._need_frames()], float)
 
     @property
     def errors(self) -> np.ndarray:

@@ -1,0 +1,274 @@
+"""Face detection proper: every face in a frame, and the check that a region still holds one.
+
+The skin-colour stage (:mod:`glaam.detect.face`) finds skin-coloured
+regions; this module decides whether there is a *face*.  Two detectors,
+behind one interface:
+
+- **dlib's HOG detector** (the ``detector`` extra, ``dlib-bin``; built in,
+  no model file): frontal to half-profile faces, few false detections.  Its
+  window is 80 pixels.
+- **OpenCV's Haar cascades** (shipped with ``opencv-python``): the frontal
+  cascade (``alt2``) and the profile cascade, on the frame and on its mirror
+  image (the cascade knows one side only).  The window is 24 pixels; used
+  when dlib is not installed.
+
+:meth:`FaceFinder.find` runs the detector on the frame shrunk so that its
+longer side is at most :data:`WORK_SIDE`, which finds faces from
+``window * long_side / WORK_SIDE`` pixels up.  Smaller faces (down to
+``min_face``) are looked for around the skin-colour candidates (the paper's
+colour model, as a prior): each candidate's surroundings are checked at the
+scale that makes the candidate a window wide, which costs a small crop
+each.  :meth:`FaceFinder.confirm` is that crop check for a given box, and is
+how the tracker re-confirms the face it follows.
+
+Convention:
+    Frames are OpenCV BGR ``uint8`` ``(H, W, 3)`` or gray ``(H, W)``.  Boxes
+    :class:`FaceBox` ``(x, y, w, h)`` in frame pixels, origin top-left,
+    upright (the detectors find faces rolled up to about 30 degrees in an
+    upright box).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from glaam.detect.face import skin_candidates
+from glaam.errors import GlaamError
+
+try:  # the optional `detector` extra
+    import dlib
+except ImportError:  # pragma: no cover - depends on the environment
+    dlib = None
+
+#: Longer side of the frame for the whole-frame pass (cost grows with its
+#: square: ~8 ms for dlib at 360 x 288 on one core of the development machine).
+WORK_SIDE = 480
+#: A crop check (:meth:`FaceFinder.confirm`) scales the box to this many
+#: detector windows: the detectors find faces from one window to about
+#: twice that, and a face box from another detector or from the model's
+#: extent can be a third larger or smaller than the detector's own.
+CONFIRM_WINDOWS = 1.1
+#: ... and the crop extends this many box widths around the box's centre.
+CONFIRM_CROP = 1.35
+#: Skin-colour candidates checked for faces too small for the whole-frame pass.
+MAX_SKIN_CHECKS = 3
+HAAR_FRONTAL = "haarcascade_frontalface_alt2.xml"
+HAAR_PROFILE = "haarcascade_profileface.xml"
+#: Haar neighbours needed for a detection: OpenCV's default (3) admits a
+#: false detection in a few percent of cluttered frames; 5 halves them and
+#: keeps frontal and half-profile faces (the cascade fires 10-30 times on one).
+HAAR_NEIGHBOURS = 5
+
+
+@dataclass(frozen=True)
+class FaceBox:
+    """An upright face box in frame pixels; ``method`` the detector that found it."""
+
+    x: float
+    y: float
+    w: float
+    h: float
+    method: str
+
+    @property
+    def center(self) -> tuple[float, float]:
+        return (self.x + self.w / 2, self.y + self.h / 2)
+
+    def matches(self, other: "FaceBox", max_offset: float = 0.5, max_ratio: float = 1.8) -> bool:
+        """The same face: centres within ``max_offset`` of the larger width, widths within ``max_ratio``."""
+        (ax, ay), (bx, by) = self.center, other.center
+        size = max(self.w, other.w)
+        ratio = max(self.w, other.w) / max(min(self.w, other.w), 1e-9)
+        return math.hypot(ax - bx, ay - by) <= max_offset * size and ratio <= max_ratio
+
+
+def prominent(boxes: list[FaceBox], frame_shape) -> list[FaceBox]:
+    """``boxes`` most prominent first: the largest, then the nearest the frame's centre.
+
+    Widths within 20 % of each other count as the same size (a detector's
+    box width varies by about that over the frames of one face), so two
+    faces of a size are ordered by their distance to the centre.
+
+    Convention: ``frame_shape`` ``(H, W[, C])``.
+    """
+    if not boxes:
+        return []
+    h, w = frame_shape[:2]
+    widest = max(b.w for b in boxes)
+
+    def key(b: FaceBox):
+        if b.w < 0.8 * widest:
+            return (1, -b.w)
+        cx, cy = b.center
+        return (0, math.hypot(cx - (w - 1) / 2, cy - (h - 1) / 2))
+
+    return sorted(boxes, key=key)
+
+
+def _gray(frame: np.ndarray) -> np.ndarray:
+    img = np.asarray(frame)
+    if img.dtype != np.uint8 or not (img.ndim == 2 or (img.ndim == 3 and img.shape[2] in (3, 4))):
+        raise GlaamError(f"face finder: expected a uint8 gray or BGR frame, got {img.dtype} {img.shape}")
+    return img if img.ndim == 2 else cv2.cvtColor(img[..., :3], cv2.COLOR_BGR2GRAY)
+
+
+class _Dlib:
+    window = 80
+    name = "dlib"
+
+    def __init__(self):
+        self._hog = dlib.get_frontal_face_detector()
+
+    def __call__(self, gray: np.ndarray) -> np.ndarray:
+        rects = self._hog(gray, 0)
+        return np.array([[r.left(), r.top(), r.width(), r.height()] for r in rects], float).reshape(-1, 4)
+
+
+class _Haar:
+    window = 24
+    name = "haar"
+
+    def __init__(self):
+        base = getattr(getattr(cv2, "data", None), "haarcascades", "")
+        self._cascades = []
+        for name in (HAAR_FRONTAL, HAAR_PROFILE):
+            path = os.path.join(base, name)
+            c = cv2.CascadeClassifier(path) if hasattr(cv2, "CascadeClassifier") and os.path.isfile(path) else None
+            self._cascades.append(None if c is None or c.empty() else c)
+
+    @property
+    def available(self) -> bool:
+        return self._cascades[0] is not None
+
+    def __call__(self, gray: np.ndarray) -> np.ndarray:
+        frontal, profile = self._cascades
+        kw = {"scaleFactor": 1.15, "minNeighbors": HAAR_NEIGHBOURS, "minSize": (self.window, self.window)}
+        boxes = [np.asarray(frontal.detectMultiScale(gray, **kw), float).reshape(-1, 4)]
+        if profile is not None:
+            boxes.append(np.asarray(profile.detectMultiScale(gray, **kw), float).reshape(-1, 4))
+            mirrored = np.asarray(profile.detectMultiScale(cv2.flip(gray, 1), **kw), float).reshape(-1, 4)
+            mirrored[:, 0] = gray.shape[1] - mirrored[:, 0] - mirrored[:, 2]
+            boxes.append(mirrored)
+        return _merge(np.concatenate(boxes))
+
+
+def _merge(boxes: np.ndarray) -> np.ndarray:
+    """One box per face from several cascades' boxes ``(n, 4)``: the largest of each overlapping group."""
+    order = np.argsort(-boxes[:, 2])
+    kept: list[np.ndarray] = []
+    for b in boxes[order]:
+        c = b[:2] + b[2:] / 2
+        if all(np.hypot(*(c - (k[:2] + k[2:] / 2))) > 0.5 * k[2] for k in kept):
+            kept.append(b)
+    return np.array(kept, float).reshape(-1, 4)
+
+
+class FaceFinder:
+    """Finds faces in frames and confirms them in crops (see the module docstring).
+
+    Parameters
+    ----------
+    method
+        ``"dlib"``, ``"haar"`` or ``None`` (dlib when it is installed, else Haar).
+    min_face, max_face
+        Face widths looked for, frame pixels.
+    work_side
+        Longer side of the frame in the whole-frame pass.
+    """
+
+    def __init__(self, method: str | None = None, min_face: float = 40.0, max_face: float = 600.0,
+                 work_side: int = WORK_SIDE):
+        if method is None:
+            method = "dlib" if dlib is not None else "haar"
+        if method == "dlib":
+            if dlib is None:
+                raise GlaamError("the dlib face detector needs dlib: pip install 'glaam[detector]'")
+            self._detect = _Dlib()
+        elif method == "haar":
+            self._detect = _Haar()
+            if not self._detect.available:
+                raise GlaamError("no face detector: install dlib (pip install 'glaam[detector]') or an "
+                                 "OpenCV with its Haar cascades (opencv-python-headless < 5)")
+        else:
+            raise GlaamError(f"unknown face detector {method!r}; choose dlib or haar")
+        self.method = method
+        self.min_face, self.max_face, self.work_side = float(min_face), float(max_face), int(work_side)
+
+    def _run(self, gray: np.ndarray, factor: float) -> np.ndarray:
+        """Detector boxes in ``gray``'s pixels, run on it resized by ``factor``."""
+        if factor != 1.0:
+            size = (max(1, round(gray.shape[1] * factor)), max(1, round(gray.shape[0] * factor)))
+            gray = cv2.resize(gray, size, interpolation=cv2.INTER_AREA if factor < 1 else cv2.INTER_LINEAR)
+        w = self._detect.window
+        if min(gray.shape[:2]) < w:
+            return np.zeros((0, 4))
+        return self._detect(gray) / factor
+
+    def find(self, frame: np.ndarray) -> list[FaceBox]:
+        """Every face found in ``frame``, most prominent first (:func:`prominent`).
+
+        Convention: ``frame`` BGR or gray ``uint8``; boxes in its pixels.
+        """
+        gray = _gray(frame)
+        h, w = gray.shape
+        factor = min(1.0, self.work_side / max(h, w))
+        boxes = [self._box(b) for b in self._run(gray, factor)]
+        smallest = self._detect.window / factor  # the whole-frame pass finds faces from this width up
+        if smallest > self.min_face and np.asarray(frame).ndim == 3:
+            for cand in skin_candidates(frame, min_size=int(self.min_face))[:MAX_SKIN_CHECKS]:
+                cw = max(cand.size)
+                if cw >= smallest or any(b.matches(FaceBox(*cand.box, "skin")) for b in boxes):
+                    continue
+                boxes += self._crop(gray, cand.center, cw)
+        boxes = [b for b in boxes if self.min_face * 0.8 <= b.w <= self.max_face * 1.25]
+        return prominent(_unique(boxes), gray.shape)
+
+    def confirm(self, frame: np.ndarray, box: FaceBox) -> FaceBox | None:
+        """The detector's box of the face in ``box`` (checked in a crop around it), or None.
+
+        Convention: ``frame`` BGR or gray ``uint8``; ``box`` in its pixels.
+        """
+        found = [b for b in self._crop(frame, box.center, box.w) if b.matches(box)]
+        return max(found, key=lambda b: b.w) if found else None
+
+    def _crop(self, frame: np.ndarray, center, width: float) -> list[FaceBox]:
+        """Faces found in the crop of ``CONFIRM_CROP`` widths around ``center``, scaled to the detector.
+
+        Convention: ``frame`` BGR or gray ``uint8`` (only the crop is converted).
+        """
+        half = 0.5 * CONFIRM_CROP * width
+        h, w = frame.shape[:2]
+        x0, y0 = int(max(0, center[0] - half)), int(max(0, center[1] - half))
+        x1, y1 = int(min(w, center[0] + half + 1)), int(min(h, center[1] + half + 1))
+        if x1 - x0 < 4 or y1 - y0 < 4:
+            return []
+        factor = CONFIRM_WINDOWS * self._detect.window / max(width, 1.0)
+        found = self._run(np.ascontiguousarray(_gray(frame[y0:y1, x0:x1])), factor)
+        return [self._box(b + [x0, y0, 0, 0]) for b in found]
+
+    def _box(self, b) -> FaceBox:
+        return FaceBox(float(b[0]), float(b[1]), float(b[2]), float(b[3]), self.method)
+
+
+def _unique(boxes: list[FaceBox]) -> list[FaceBox]:
+    out: list[FaceBox] = []
+    for b in sorted(boxes, key=lambda b: -b.w):
+        if not any(b.matches(k) for k in out):
+            out.append(b)
+    return out
+
+
+_DEFAULT: FaceFinder | None = None
+
+
+def default_finder() -> FaceFinder:
+    """The process's :class:`FaceFinder` with the best detector installed (made once)."""
+    global _DEFAULT
+    if _DEFAULT is None:
+        _DEFAULT = FaceFinder()
+    return _DEFAULT

@@ -1,0 +1,85 @@
+"""How much structure a warped texture has, before normalisation: is it a face at all?
+
+Normalisation divides a texture by its standard deviation, so a black, flat
+or blurred frame normalises to amplified noise or a smooth ramp that a few
+eigentextures can match closely: its error says nothing.  Two measures of
+the texture as sampled, in ``[0, 1]`` intensities, say what the error
+cannot:
+
+- ``contrast``: the standard deviation of the (gray) texture.  A face's
+  eyes, brows, nostrils and lips differ from its skin by tens of gray levels
+  in any usable exposure; a black or flat frame differs from itself by the
+  codec's noise, one or two.
+- ``sharpness``: the mean squared difference of neighbouring texture
+  pixels over twice the variance, scale-free: 1 for white noise, 0 for a
+  constant, and for an image blurred by a Gaussian of ``s`` texture pixels
+  about ``1 / (4 s^2)`` of its gradient spectrum.  A face's features (the eye
+  corners, the lip line) are a few texture pixels wide.
+
+Convention: textures ``(N,)`` gray or ``(N, 3)`` RGB ``float32`` in
+``[0, 1]`` with validity ``(N,)`` bool, as the warp backends return them,
+the masked pixels of :class:`glaam.warp.layout.NormalisedLayout` in
+row-major order.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from glaam.warp.layout import NormalisedLayout
+
+
+@dataclass(frozen=True)
+class Structure:
+    contrast: float  # standard deviation of the gray texture, [0, 1] intensity units
+    sharpness: float  # mean squared neighbour difference / (2 variance), 0..~1
+
+    def is_face_like(self, min_contrast: float, min_sharpness: float) -> bool:
+        return self.contrast >= min_contrast and self.sharpness >= min_sharpness
+
+
+@lru_cache(maxsize=8)
+def _neighbour_pairs(layout: NormalisedLayout) -> tuple[np.ndarray, np.ndarray]:
+    """Texture indices ``(a, b)`` of every horizontally or vertically adjacent pair of masked pixels."""
+    mask = layout.mask
+    index = np.full(mask.shape, -1, np.int64)
+    index[mask] = np.arange(int(mask.sum()))
+    a, b = [], []
+    for ia, ib in ((index[:, :-1], index[:, 1:]), (index[:-1, :], index[1:, :])):
+        both = (ia >= 0) & (ib >= 0)
+        a.append(ia[both])
+        b.append(ib[both])
+    return np.concatenate(a), np.concatenate(b)
+
+
+def texture_structure(texture: np.ndarray, valid: np.ndarray, layout: NormalisedLayout) -> Structure:
+    """The :class:`Structure` of a sampled texture (see the module docstring).
+
+    Parameters
+    ----------
+    texture
+        ``(N,)`` or ``(N, 3)`` float in [0, 1], un-normalised.
+    valid
+        ``(N,)`` bool: samples inside the frame; the others are left out.
+    layout
+        The texture's layout (its neighbours).
+
+    Returns
+    -------
+    Structure
+        Zero contrast and sharpness when fewer than a tenth of the samples are valid.
+    """
+    t = np.asarray(texture, np.float64)
+    gray = t.mean(axis=1) if t.ndim == 2 else t
+    ok = np.asarray(valid, bool)
+    if ok.sum() < 0.1 * len(gray):
+        return Structure(0.0, 0.0)
+    var = float(gray[ok].var())
+    a, b = _neighbour_pairs(layout)
+    both = ok[a] & ok[b]
+    d = gray[a[both]] - gray[b[both]]
+    sharp = float(np.mean(d * d) / (2.0 * var)) if var > 0 and len(d) else 0.0
+    return Structure(float(np.sqrt(var)), sharp)
