@@ -49,10 +49,10 @@ except ImportError:  # pragma: no cover - depends on the environment
 #: square: ~8 ms for dlib at 360 x 288 on one core of the development machine).
 WORK_SIDE = 480
 #: A crop check (:meth:`FaceFinder.confirm`) scales the box to this many
-#: detector windows: the detectors find faces from one window to about
-#: twice that, and a face box from another detector or from the model's
-#: extent can be a third larger or smaller than the detector's own.
-CONFIRM_WINDOWS = 1.1
+#: detector windows (``confirm_windows`` of each detector): dlib's 80-pixel
+#: window is checked at 1.1 windows (its cost grows with the crop's area:
+#: ~1 ms at 110 pixels), the Haar cascade's 24-pixel one at 2 windows, since
+#: it needs several neighbouring detections (scales, shifts) to fire.
 #: ... and the crop extends this many box widths around the box's centre.
 CONFIRM_CROP = 1.35
 #: Skin-colour candidates checked for faces too small for the whole-frame pass.
@@ -119,6 +119,7 @@ def _gray(frame: np.ndarray) -> np.ndarray:
 
 class _Dlib:
     window = 80
+    confirm_windows = 1.1
     name = "dlib"
 
     def __init__(self):
@@ -131,6 +132,7 @@ class _Dlib:
 
 class _Haar:
     window = 24
+    confirm_windows = 2.0
     name = "haar"
 
     def __init__(self):
@@ -247,7 +249,7 @@ class FaceFinder:
         x1, y1 = int(min(w, center[0] + half + 1)), int(min(h, center[1] + half + 1))
         if x1 - x0 < 4 or y1 - y0 < 4:
             return []
-        factor = CONFIRM_WINDOWS * self._detect.window / max(width, 1.0)
+        factor = self._detect.confirm_windows * self._detect.window / max(width, 1.0)
         found = self._run(np.ascontiguousarray(_gray(frame[y0:y1, x0:x1])), factor)
         return [self._box(b + [x0, y0, 0, 0]) for b in found]
 
