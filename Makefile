@@ -55,7 +55,7 @@ _venv_pkg:
 
 # Reinstall only when the project metadata changed (or the venv is new).
 $(STAMP): pyproject.toml | $(PY)
-	$(PY) -m pip install --disable-pip-version-check -q -e '.[dev,demo]'
+	$(PY) -m pip install --disable-pip-version-check -q -e '.[dev,demo,detector]'
 	touch $@
 
 test: sysdeps venv

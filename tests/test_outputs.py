@@ -34,7 +34,7 @@ def _result(model, index, success=True, reinit=False, jaw=0.0, ms=1.0) -> FrameR
     lm = pose_points(model.shape(p[6:]), p)[:, :2]
     return FrameResult(index, index / 25, True, reinit, 4, 0.0123, p, lm,
                        ms_warp=0.4 * ms, ms_delta_p=0.2 * ms, ms_window=0.2 * ms, ms_search=ms, ms_detect=0.0,
-                       ms_decode=0.5)
+                       ms_decode=0.5, confidence=0.875)
 
 
 def _frame(index):
@@ -69,13 +69,14 @@ def test_all_files_headers_and_rows(candide, tmp_path):
 
     rows = _rows(tmp_path / "params.csv")
     assert ",".join(rows[0]) == PARAMS_HEADER + "".join(f",au_{k}" for k in info.action_units)
-    assert rows[0][12:] == ["au_jaw_drop", "au_lip_stretcher", "au_lip_corner_depressor",
+    assert rows[0][2:4] == ["success", "confidence"]
+    assert rows[0][13:] == ["au_jaw_drop", "au_lip_stretcher", "au_lip_corner_depressor",
                             "au_upper_lip_raiser", "au_brow_lowerer", "au_outer_brow_raiser"]
     assert len(rows) == 5 and all(len(r) == len(rows[0]) for r in rows)
-    assert rows[1][:5] == ["0", "0.0000", "1", "1", "4"]
-    assert float(rows[2][6]) == pytest.approx(0.05) and float(rows[2][9]) == pytest.approx(W / 2 + 1)
-    assert float(rows[2][12]) == pytest.approx(0.5)
-    assert rows[3][2:4] == ["0", "1"] and rows[3][5:] == [""] * 13  # failed: no error, no params
+    assert rows[1][:6] == ["0", "0.0000", "1", "0.875", "1", "4"]
+    assert float(rows[2][7]) == pytest.approx(0.05) and float(rows[2][10]) == pytest.approx(W / 2 + 1)
+    assert float(rows[2][13]) == pytest.approx(0.5)
+    assert rows[3][2:5] == ["0", "0.000", "1"] and rows[3][6:] == [""] * 13  # failed: no error, no params
 
     lm = _rows(tmp_path / "landmarks.csv")
     n = candide.n_vertices

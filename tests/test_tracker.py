@@ -165,6 +165,7 @@ def test_prediction_and_the_retry_from_the_last_fit(candide, trained, sequences)
     """The start is the constant-velocity prediction; when the search from it ends well
     above the last frame's error, the last fit itself is tried too and the better kept."""
     from glaam.synth.sequence import load_sequence
+    from glaam.texture.structure import Structure
     from glaam.tracking.search import SearchResult
 
     active, _ = trained
@@ -180,7 +181,8 @@ def test_prediction_and_the_retry_from_the_last_fit(candide, trained, sequences)
         starts.append(p0.copy())
         stats["iterations"] += 1
         error = 0.01 if np.array_equal(p0, now) else 5 * tracker.settings.retry_factor * 0.01
-        return p0.copy(), SearchResult(p0.copy(), error, 1, True)
+        face_like = Structure(contrast=0.2, sharpness=1.0)  # the frame is a stand-in: its texture is not measured
+        return p0.copy(), SearchResult(p0.copy(), error, 1, True, structure=face_like)
 
     tracker._fit = fake_fit
     frame = np.zeros((480, 640, 3), np.uint8)
