@@ -294,3 +294,64 @@ def test_track_adapt_without_a_face_falls_back_to_the_generic_model(trained, tmp
     assert not (out / "model.npz").exists()
     rows = (out / "params.csv").read_text().splitlines()[1:]
     assert len(rows) == 6 and all(r.split(",")[2] == "0" for r in rows)
+
+
+class _StubFinder:
+    """A face finder that finds nothing and confirms as told, counting its crop checks."""
+
+    method = "dlib"
+
+    def __init__(self, confirm=True):
+        self.answer, self.checks = confirm, []
+
+    def find(self, frame):
+        return []
+
+    def confirm(self, frame, box):
+        self.checks.append(box)
+        return box if self.answer else None
+
+
+def _astronaut(sequences, n):
+    from glaam.synth.sequence import load_sequence
+
+    seq = load_sequence(sequences[0])
+    frames = [cv2.cvtColor(f, cv2.COLOR_RGB2BGR) for _, f in zip(range(n), seq.read_frames(rgb=True))]
+    return seq, frames
+
+
+def test_verification_at_the_interval_drops_an_unconfirmed_track(candide, trained, sequences):
+    """The finder re-confirms a kept track every verify_interval frames; a track it does not confirm is lost."""
+    from glaam.tracking.tracker import TrackerSettings
+
+    active, _ = trained
+    seq, frames = _astronaut(sequences, 12)
+    finder = _StubFinder(confirm=True)
+    tracker = Tracker(candide, active, CpuWarp(NormalisedLayout(candide)), detector=lambda f: [seq.params[0]],
+                      settings=TrackerSettings(verify_interval=4), finder=finder)
+    results = [tracker.process(f, i, i / 25) for i, f in enumerate(frames)]
+    assert all(r.success for r in results)
+    # frame 0 re-initialises (confirmed there), then a check at 4 and 8 (no error jump on this sequence)
+    assert len(finder.checks) == 3 and [r.ms_verify > 0 for r in results].count(True) == 2
+    assert all(0.5 <= r.confidence <= 1.0 for r in results)
+    finder.answer = False
+    late = [tracker.process(f, 12 + i, (12 + i) / 25) for i, f in enumerate(frames[:5])]
+    assert not late[0].success and late[0].confidence == 0.0  # frame 12 is due: not confirmed, lost
+    assert all(not r.success and r.landmarks is None for r in late)  # and the re-initialisations need a confirmation
+
+
+@pytest.mark.parametrize("kind", ["black", "gray", "blur"])
+def test_a_texture_without_structure_is_never_a_face(candide, trained, sequences, kind):
+    """Black, flat and blurred frames after a good track: no success, whatever the error."""
+    active, _ = trained
+    seq, frames = _astronaut(sequences, 6)
+    tracker = Tracker(candide, active, CpuWarp(NormalisedLayout(candide)), detector=lambda f: [seq.params[0]],
+                      finder=None)
+    assert all(tracker.process(f, i, i / 25).success for i, f in enumerate(frames))
+    last = frames[-1]
+    bad = {"black": np.zeros_like(last), "gray": np.full_like(last, 128),
+           "blur": cv2.GaussianBlur(last, (0, 0), 12.0)}[kind]
+    tracker.settings = type(tracker.settings)(shot_cut=1.0)  # no cut: the track itself meets the frame
+    for i in range(6, 10):
+        r = tracker.process(bad, i, i / 25)
+        assert not r.success and r.landmarks is None and r.confidence == 0.0
