@@ -1,7 +1,10 @@
 """Find a face in a frame and turn it into an initial CANDIDE-3 pose.
 
-The tracker's first frame, and every frame after it loses the face, starts
-here (the paper's "colour-based face detector").  Strategy:
+The paper's "colour-based face detector".  The tracker starts from the face
+finder (:mod:`glaam.detect.finder`), which uses the skin candidates
+(:func:`skin_candidates`) as a prior for faces too small for its
+whole-frame pass; :func:`detect_face` is the colour detector alone, with
+the cascade's check.  Strategy:
 
 1. Skin blobs: the frame is shrunk by an integer factor (longer side ~160
    pixels, finer when ``min_size`` asks for it, at most 320), and

@@ -13,8 +13,9 @@ behind one interface:
   when dlib is not installed.
 
 :meth:`FaceFinder.find` runs the detector on the frame shrunk so that its
-longer side is at most :data:`WORK_SIDE`, which finds faces from
-``window * long_side / WORK_SIDE`` pixels up.  Smaller faces (down to
+longer side is at most ``work_side`` (480 pixels for dlib, 320 for the
+three Haar cascades, which cost more per pixel), which finds faces from
+``window * long_side / work_side`` pixels up.  Smaller faces (down to
 ``min_face``) are looked for around the skin-colour candidates (the paper's
 colour model, as a prior): each candidate's surroundings are checked at the
 scale that makes the candidate a window wide, which costs a small crop
@@ -45,9 +46,6 @@ try:  # the optional `detector` extra
 except ImportError:  # pragma: no cover - depends on the environment
     dlib = None
 
-#: Longer side of the frame for the whole-frame pass (cost grows with its
-#: square: ~8 ms for dlib at 360 x 288 on one core of the development machine).
-WORK_SIDE = 480
 #: A crop check (:meth:`FaceFinder.confirm`) scales the box to this many
 #: detector windows (``confirm_windows`` of each detector): dlib's 80-pixel
 #: window is checked at 1.1 windows (its cost grows with the crop's area:
@@ -120,6 +118,9 @@ def _gray(frame: np.ndarray) -> np.ndarray:
 class _Dlib:
     window = 80
     confirm_windows = 1.1
+    #: the whole-frame pass's longer side: ~8 ms at 360 x 288 on one core of
+    #: the development machine, growing with the area
+    work_side = 480
     name = "dlib"
 
     def __init__(self):
@@ -133,6 +134,10 @@ class _Dlib:
 class _Haar:
     window = 24
     confirm_windows = 2.0
+    #: three cascades cost ~5x dlib's time per pixel (measured on the shared
+    #: clips' frames); the 24-pixel window still finds faces from 7.5 % of the
+    #: longer side at 320
+    work_side = 320
     name = "haar"
 
     def __init__(self):
@@ -180,11 +185,11 @@ class FaceFinder:
     min_face, max_face
         Face widths looked for, frame pixels.
     work_side
-        Longer side of the frame in the whole-frame pass.
+        Longer side of the frame in the whole-frame pass (``None``: the detector's own).
     """
 
     def __init__(self, method: str | None = None, min_face: float = 40.0, max_face: float = 600.0,
-                 work_side: int = WORK_SIDE):
+                 work_side: int | None = None):
         if method is None:
             method = "dlib" if dlib is not None else "haar"
         if method == "dlib":
@@ -199,7 +204,8 @@ class FaceFinder:
         else:
             raise GlaamError(f"unknown face detector {method!r}; choose dlib or haar")
         self.method = method
-        self.min_face, self.max_face, self.work_side = float(min_face), float(max_face), int(work_side)
+        self.min_face, self.max_face = float(min_face), float(max_face)
+        self.work_side = int(work_side or self._detect.work_side)
 
     def _run(self, gray: np.ndarray, factor: float) -> np.ndarray:
         """Detector boxes in ``gray``'s pixels, run on it resized by ``factor``."""
