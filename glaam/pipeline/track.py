@@ -83,7 +83,7 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
           adapt: bool = False, adapt_frames: int | None = None,
           candide: CandideModel | str | os.PathLike | None = None, backend: str | WarpBackend | None = None,
           overlay: bool = False, max_frames: int | None = None, fps: float | None = None,
-          detector=None, settings: TrackerSettings | None = None, keep_frames: bool = True,
+          detector=None, finder="default", settings: TrackerSettings | None = None, keep_frames: bool = True,
           progress: bool = False, log: Callable[[str], None] = _stderr) -> TrackResult:
     """Track the face in ``video`` (a file OpenCV reads, or a folder of images).
 
@@ -110,8 +110,10 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
         instance (left open).
     max_frames, fps
         Track the first ``max_frames`` frames only; an image folder's rate.
-    detector, settings
-        The tracker's (re)initialisation detector and settings.
+    detector, finder, settings
+        The tracker's (re)initialisation detector, face finder
+        (:class:`~glaam.detect.finder.FaceFinder`; ``"default"`` the best
+        installed, ``None`` no face checks) and settings.
     keep_frames
         Keep every frame's result in memory (the array properties of
         :class:`TrackResult`); ``False`` keeps totals only.
@@ -131,7 +133,7 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
         active = _adapted(video, active, candide, backend, out, adapt_frames, max_frames, fps, log)
     warp = backend if isinstance(backend, WarpBackend) else make_backend(backend, NormalisedLayout(candide))
     try:
-        tracker = Tracker(candide, active, warp, detector=detector, settings=settings)
+        tracker = Tracker(candide, active, warp, detector=detector, settings=settings, finder=finder)
         source = open_video(video, fps=fps)
         with source:
             if out is None:
