@@ -82,6 +82,11 @@ class TrackerSettings:
     shot_cut: float = 0.18
     #: relative scales tried around each detection
     init_scales: tuple[float, ...] = (1.0, 0.9, 1.1)
+    #: rolls (radians) tried from each upright detector box, the face
+    #: detectors' boxes carrying none: a start 15 degrees off a rolled face
+    #: can settle in another minimum (on GRID pwij3p, upright starts alone
+    #: changed which frames the person bootstrap kept, and its model)
+    init_rolls: tuple[float, ...] = (0.0, -0.26, 0.26)
     #: start each frame from a constant-velocity prediction (all parameters)
     #: of the last two frames.  Predicting the action units too matters on
     #: speech: pose-only prediction raised the generic model's pooled median
@@ -284,7 +289,7 @@ class Tracker:
         boxes: list[FaceBox | None]
         if self.detector is None:
             boxes = list(self.finder.find(frame_bgr))
-            faces = [[box_start(self.model, b)] for b in boxes]
+            faces = [[self._rolled(box_start(self.model, b), r) for r in self.settings.init_rolls] for b in boxes]
         else:
             faces, boxes = [[np.array(p0, float) for p0 in self.detector(frame_bgr)]], [None]
         stats["ms_detect"] = (time.perf_counter() - t0) * 1e3
@@ -325,6 +330,12 @@ class Tracker:
     def _face_like(self, result) -> bool:
         """Whether a search result's texture, as sampled, has a face's structure (:mod:`glaam.texture.structure`)."""
         return result.structure.is_face_like(self.settings.min_contrast, self.min_sharpness)
+
+    @staticmethod
+    def _rolled(p0: np.ndarray, roll: float) -> np.ndarray:
+        p = p0.copy()
+        p[2] += roll
+        return p
 
     @staticmethod
     def _scaled(p0: np.ndarray, factor: float) -> np.ndarray:
