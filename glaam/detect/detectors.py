@@ -54,6 +54,18 @@ def finder_detector(model: CandideModel, finder: FaceFinder) -> Detector:
     return detect
 
 
+def colour_first_detector(model: CandideModel, finder: FaceFinder | None = None) -> Detector:
+    """The colour detector's start (:func:`colour_detector`, with the skin blob's roll) when it has
+    one, else starts over the faces ``finder`` finds (default :func:`~glaam.detect.finder.default_finder`)."""
+    colour = colour_detector(model)
+    faces = finder_detector(model, finder or default_finder())
+
+    def detect(frame_bgr: np.ndarray) -> list:
+        return colour(frame_bgr) or faces(frame_bgr)
+
+    return detect
+
+
 def colour_detector(model: CandideModel) -> Detector:
     """Starting points from :func:`glaam.detect.detect_face` (colour, then Haar): one region, no face check."""
     def detect(frame_bgr: np.ndarray) -> list:

@@ -47,6 +47,7 @@ import numpy as np
 
 from glaam.activemodel import ActiveModel
 from glaam.candide.model import CandideModel
+from glaam.detect.detectors import colour_first_detector
 from glaam.errors import GlaamError, TooFewFitsError
 from glaam.io.images import to_mode
 from glaam.io.video import first_frames, open_video
@@ -179,6 +180,12 @@ def track_fits(video, active: ActiveModel, model: CandideModel, backend: WarpBac
 
     The tracker uses ``active.shape_levels`` (the person's shape a model was trained with).
     """
+    if detector is None:
+        # the colour detector's starts, which carry the skin blob's roll, are what the
+        # bootstrap's frame selection was measured with; the tracker's face finder
+        # still confirms every start it takes (Tracker: custom detectors are confirmed
+        # on a crop), and finds the faces the colour stage misses
+        detector = colour_first_detector(model)
     tracker = Tracker(model, active, backend, detector=detector, settings=settings)
     result = track_video(tracker, video, max_frames=max_frames)
     fits = [FrameFit(r.index, r.success, r.reinit, r.error, r.params) for r in result.frames]
