@@ -109,6 +109,7 @@ def prominent(boxes: list[FaceBox], frame_shape) -> list[FaceBox]:
 
 
 def _gray(frame: np.ndarray) -> np.ndarray:
+    """Convention: a BGR(A) or gray ``uint8`` frame -> gray ``uint8`` ``(H, W)``."""
     img = np.asarray(frame)
     if img.dtype != np.uint8 or not (img.ndim == 2 or (img.ndim == 3 and img.shape[2] in (3, 4))):
         raise GlaamError(f"face finder: expected a uint8 gray or BGR frame, got {img.dtype} {img.shape}")
@@ -127,6 +128,7 @@ class _Dlib:
         self._hog = dlib.get_frontal_face_detector()
 
     def __call__(self, gray: np.ndarray) -> np.ndarray:
+        """Convention: ``gray`` ``uint8`` ``(H, W)``; boxes ``(n, 4)`` ``(x, y, w, h)`` in its pixels."""
         rects = self._hog(gray, 0)
         return np.array([[r.left(), r.top(), r.width(), r.height()] for r in rects], float).reshape(-1, 4)
 
@@ -153,6 +155,7 @@ class _Haar:
         return self._cascades[0] is not None
 
     def __call__(self, gray: np.ndarray) -> np.ndarray:
+        """Convention: ``gray`` ``uint8`` ``(H, W)``; boxes ``(n, 4)`` ``(x, y, w, h)`` in its pixels, merged."""
         frontal, profile = self._cascades
         kw = {"scaleFactor": 1.15, "minNeighbors": HAAR_NEIGHBOURS, "minSize": (self.window, self.window)}
         boxes = [np.asarray(frontal.detectMultiScale(gray, **kw), float).reshape(-1, 4)]
@@ -165,7 +168,10 @@ class _Haar:
 
 
 def _merge(boxes: np.ndarray) -> np.ndarray:
-    """One box per face from several cascades' boxes ``(n, 4)``: the largest of each overlapping group."""
+    """One box per face from several cascades' boxes: the largest of each overlapping group.
+
+    Convention: ``boxes`` ``(n, 4)`` ``(x, y, w, h)`` pixels -> ``(m, 4)``, widest first.
+    """
     order = np.argsort(-boxes[:, 2])
     kept: list[np.ndarray] = []
     for b in boxes[order]:
@@ -208,7 +214,10 @@ class FaceFinder:
         self.work_side = int(work_side or self._detect.work_side)
 
     def _run(self, gray: np.ndarray, factor: float) -> np.ndarray:
-        """Detector boxes in ``gray``'s pixels, run on it resized by ``factor``."""
+        """Detector boxes in ``gray``'s pixels, run on it resized by ``factor``.
+
+        Convention: ``gray`` ``uint8`` ``(H, W)``; boxes ``(n, 4)`` ``(x, y, w, h)`` in its pixels.
+        """
         if factor != 1.0:
             size = (max(1, round(gray.shape[1] * factor)), max(1, round(gray.shape[0] * factor)))
             gray = cv2.resize(gray, size, interpolation=cv2.INTER_AREA if factor < 1 else cv2.INTER_LINEAR)

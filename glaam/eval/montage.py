@@ -131,7 +131,11 @@ def _clip_frames(clip: Clip, keypoints: list[Keypoint]) -> Iterator[tuple[np.nda
 
 
 def _place(canvas: np.ndarray, frame: np.ndarray, box, pts: np.ndarray | None) -> np.ndarray | None:
-    """Draw ``frame`` scaled into ``box`` of ``canvas``; returns ``pts`` moved the same way."""
+    """Draw ``frame`` scaled into ``box`` of ``canvas``; returns ``pts`` moved the same way.
+
+    Convention: ``canvas`` and ``frame`` BGR ``uint8``; ``box`` ``(x, y, w, h)``
+    canvas pixels; ``pts`` ``(K, 2)`` frame pixels -> ``(K, 2)`` canvas pixels.
+    """
     m = _fit((frame.shape[1], frame.shape[0]), box)
     x, y, w, h = (int(v) for v in box)
     sub = cv2.warpAffine(frame, m - [[0, 0, x], [0, 0, y]], (w, h), flags=cv2.INTER_AREA,
@@ -237,7 +241,11 @@ def write_montage(segments: list[Segment], keypoints: list[Keypoint], path, size
 
 
 def _distance(landmarks: np.ndarray, faces: np.ndarray, vertices: np.ndarray, iod: np.ndarray) -> float:
-    """The smallest over ``faces`` of the mean keypoint distance from ``landmarks``, in that face's IOD."""
+    """The smallest over ``faces`` of the mean keypoint distance from ``landmarks``, in that face's IOD.
+
+    Convention: ``landmarks`` ``(V, 2)``, ``faces`` ``(F, K, 2)`` frame pixels;
+    ``vertices`` ``(K,)`` the keypoints' vertex indices; ``iod`` ``(F,)`` pixels.
+    """
     if not len(faces):
         return float("inf")
     d = np.linalg.norm(landmarks[vertices][None] - faces, axis=-1).mean(axis=1)
@@ -247,6 +255,8 @@ def _distance(landmarks: np.ndarray, faces: np.ndarray, vertices: np.ndarray, io
 def score(truth: MontageTruth, landmarks: np.ndarray, keypoints: list[Keypoint],
           max_distance: float = 0.25) -> dict:
     """False locks, missed frames and re-acquisition delays of a track (see the module docstring).
+
+    Convention: ``landmarks`` ``(n, V, 2)`` frame pixels, one row per montage frame.
 
     Parameters
     ----------

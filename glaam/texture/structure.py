@@ -58,6 +58,9 @@ def _neighbour_pairs(layout: NormalisedLayout) -> tuple[np.ndarray, np.ndarray]:
 def texture_structure(texture: np.ndarray, valid: np.ndarray, layout: NormalisedLayout) -> Structure:
     """The :class:`Structure` of a sampled texture (see the module docstring).
 
+    Convention: ``texture`` ``(N,)`` / ``(N, 3)`` in [0, 1], the layout's masked
+    pixels in row-major order; ``valid`` ``(N,)`` bool.
+
     Parameters
     ----------
     texture

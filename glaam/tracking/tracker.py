@@ -83,9 +83,9 @@ class TrackerSettings:
     #: relative scales tried around each detection
     init_scales: tuple[float, ...] = (1.0, 0.9, 1.1)
     #: rolls (radians) tried from each upright detector box, the face
-    #: detectors' boxes carrying none: a start 15 degrees off a rolled face
-    #: can settle in another minimum (on GRID pwij3p, upright starts alone
-    #: changed which frames the person bootstrap kept, and its model)
+    #: detectors' boxes carrying none: the update matrix is learned from
+    #: perturbations of up to 0.1 radians (6 degrees), and a start 15 degrees off a rolled
+    #: face can settle in another minimum
     init_rolls: tuple[float, ...] = (0.0, -0.26, 0.26)
     #: start each frame from a constant-velocity prediction (all parameters)
     #: of the last two frames.  Predicting the action units too matters on
@@ -284,7 +284,10 @@ class Tracker:
                 or error > self.settings.verify_error_jump * self._level)
 
     def _reinitialise(self, frame_bgr: np.ndarray, index: int, cut: bool, stats: dict):
-        """The fit of the first face (in order of prominence) that converges and passes the face checks, or None."""
+        """The fit of the first face (in order of prominence) that converges and passes the face checks, or None.
+
+        Convention: ``frame_bgr`` BGR ``uint8``; returns ``(p in frame pixels, SearchResult)``.
+        """
         t0 = time.perf_counter()
         boxes: list[FaceBox | None]
         if self.detector is None:
@@ -317,7 +320,10 @@ class Tracker:
         return None
 
     def _detected(self, frame_bgr: np.ndarray, p: np.ndarray, box: FaceBox | None, stats: dict) -> bool:
-        """Whether the fit ``p`` lies on the face the detector found (``box``), or on one it confirms."""
+        """Whether the fit ``p`` lies on the face the detector found (``box``), or on one it confirms.
+
+        Convention: ``frame_bgr`` BGR ``uint8``; ``p`` ``(6 + k,)`` and ``box`` in its pixels.
+        """
         if self.finder is None:
             return True
         if box is not None:
@@ -333,6 +339,7 @@ class Tracker:
 
     @staticmethod
     def _rolled(p0: np.ndarray, roll: float) -> np.ndarray:
+        """Convention: ``p0`` ``(6 + k,)``; ``roll`` radians added to ``rz``."""
         p = p0.copy()
         p[2] += roll
         return p
