@@ -181,12 +181,15 @@ def track_fits(video, active: ActiveModel, model: CandideModel, backend: WarpBac
     The tracker uses ``active.shape_levels`` (the person's shape a model was trained with).
     """
     if detector is None:
-        # the colour detector's starts, which carry the skin blob's roll, are what the
-        # bootstrap's frame selection was measured with; the tracker's face finder
-        # still confirms every start it takes (Tracker: custom detectors are confirmed
-        # on a crop), and finds the faces the colour stage misses
+        # the colour detector's starts (with the skin blob's roll), and the face
+        # finder's where colour finds nothing
         detector = colour_first_detector(model)
-    tracker = Tracker(model, active, backend, detector=detector, settings=settings)
+    # No detector confirmations while bootstrapping: the bootstrap keeps the frames
+    # whose error ranks best and needs their fits in sequence; dropping the frames a
+    # crop check misses (turned heads) changes which frames it keeps and can cost the
+    # person model its mouth.  The structure check still holds (no black, flat or
+    # blurred frame is a fit), and the final track confirms its face as usual.
+    tracker = Tracker(model, active, backend, detector=detector, settings=settings, finder=None)
     result = track_video(tracker, video, max_frames=max_frames)
     fits = [FrameFit(r.index, r.success, r.reinit, r.error, r.params) for r in result.frames]
     return fits, result.mean_iterations
