@@ -127,10 +127,10 @@ class TrackerSettings:
     #: restart is another search.  The bootstrap uses them
     #: (:data:`glaam.person.bootstrap.MOUTH_RESTARTS`)
     restarts: tuple[tuple[tuple[str, float], ...], ...] = ()
-    #: frames between the detector's confirmations of a kept track: one
-    #: and a fifth seconds at 25 fps.  A crop check costs ~1-2 ms (dlib), 2-3 tracked frames
-    #: time, so this keeps it near 5-10 % of the tracking time
-    verify_interval: int = 30
+    #: frames between the detector's confirmations of a kept track: 1.6 s at
+    #: 25 fps.  A crop check costs ~1.5-2 ms (dlib), the time of 2-3 tracked
+    #: frames, so this keeps it at about 5-8 % of the tracking time
+    verify_interval: int = 40
     #: ... and a check when the error exceeds this multiple of the track's
     #: recent level (a running mean): a fit sliding off the face, or onto
     #: another, raises its error several times over, while expressions and
