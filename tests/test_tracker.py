@@ -166,6 +166,7 @@ def test_prediction_and_the_retry_from_the_last_fit(candide, trained, sequences)
     """The start is the constant-velocity prediction; when the search from it ends well
     above the last frame's error, the last fit itself is tried too and the better kept."""
     from glaam.synth.sequence import load_sequence
+    from glaam.texture.structure import Structure
     from glaam.tracking.search import SearchResult
 
     active, _ = trained
@@ -181,7 +182,8 @@ def test_prediction_and_the_retry_from_the_last_fit(candide, trained, sequences)
         starts.append(p0.copy())
         stats["iterations"] += 1
         error = 0.01 if np.array_equal(p0, now) else 5 * tracker.settings.retry_factor * 0.01
-        return p0.copy(), SearchResult(p0.copy(), error, 1, True)
+        face_like = Structure(contrast=0.2, sharpness=1.0)  # the frame is a stand-in: its texture is not measured
+        return p0.copy(), SearchResult(p0.copy(), error, 1, True, structure=face_like)
 
     tracker._fit = fake_fit
     frame = np.zeros((480, 640, 3), np.uint8)
@@ -377,3 +379,64 @@ def test_reading_ahead_tracks_as_reading_in_turn(candide, trained, sequences):
     # the same frames through the same search: the same floats, whatever thread decoded them
     np.testing.assert_array_equal(ahead.params, in_turn.params)
     assert (ahead.ms_frame > 0).all() and all(r.ms_decode >= 0 for r in ahead.frames)
+
+
+class _StubFinder:
+    """A face finder that finds nothing and confirms as told, counting its crop checks."""
+
+    method = "dlib"
+
+    def __init__(self, confirm=True):
+        self.answer, self.checks = confirm, []
+
+    def find(self, frame):
+        return []
+
+    def confirm(self, frame, box):
+        self.checks.append(box)
+        return box if self.answer else None
+
+
+def _astronaut(sequences, n):
+    from glaam.synth.sequence import load_sequence
+
+    seq = load_sequence(sequences[0])
+    frames = [cv2.cvtColor(f, cv2.COLOR_RGB2BGR) for _, f in zip(range(n), seq.read_frames(rgb=True))]
+    return seq, frames
+
+
+def test_verification_at_the_interval_drops_an_unconfirmed_track(candide, trained, sequences):
+    """The finder re-confirms a kept track every verify_interval frames; a track it does not confirm is lost."""
+    from glaam.tracking.tracker import TrackerSettings
+
+    active, _ = trained
+    seq, frames = _astronaut(sequences, 12)
+    finder = _StubFinder(confirm=True)
+    tracker = Tracker(candide, active, CpuWarp(NormalisedLayout(candide)), detector=lambda f: [seq.params[0]],
+                      settings=TrackerSettings(verify_interval=4), finder=finder)
+    results = [tracker.process(f, i, i / 25) for i, f in enumerate(frames)]
+    assert all(r.success for r in results)
+    # frame 0 re-initialises (confirmed there), then a check at 4 and 8 (no error jump on this sequence)
+    assert len(finder.checks) == 3 and [r.ms_verify > 0 for r in results].count(True) == 2
+    assert all(0.5 <= r.confidence <= 1.0 for r in results)
+    finder.answer = False
+    late = [tracker.process(f, 12 + i, (12 + i) / 25) for i, f in enumerate(frames[:5])]
+    assert not late[0].success and late[0].confidence == 0.0  # frame 12 is due: not confirmed, lost
+    assert all(not r.success and r.landmarks is None for r in late)  # and the re-initialisations need a confirmation
+
+
+@pytest.mark.parametrize("kind", ["black", "gray", "blur"])
+def test_a_texture_without_structure_is_never_a_face(candide, trained, sequences, kind):
+    """Black, flat and blurred frames after a good track: no success, whatever the error."""
+    active, _ = trained
+    seq, frames = _astronaut(sequences, 6)
+    tracker = Tracker(candide, active, CpuWarp(NormalisedLayout(candide)), detector=lambda f: [seq.params[0]],
+                      finder=None)
+    assert all(tracker.process(f, i, i / 25).success for i, f in enumerate(frames))
+    last = frames[-1]
+    bad = {"black": np.zeros_like(last), "gray": np.full_like(last, 128),
+           "blur": cv2.GaussianBlur(last, (0, 0), 12.0)}[kind]
+    tracker.settings = type(tracker.settings)(shot_cut=1.0)  # no cut: the track itself meets the frame
+    for i in range(6, 10):
+        r = tracker.process(bad, i, i / 25)
+        assert not r.success and r.landmarks is None and r.confidence == 0.0

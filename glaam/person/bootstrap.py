@@ -47,6 +47,7 @@ import numpy as np
 
 from glaam.activemodel import ActiveModel
 from glaam.candide.model import CandideModel
+from glaam.detect.detectors import colour_first_detector
 from glaam.errors import GlaamError, TooFewFitsError
 from glaam.io.images import to_mode
 from glaam.io.video import first_frames, open_video
@@ -179,7 +180,16 @@ def track_fits(video, active: ActiveModel, model: CandideModel, backend: WarpBac
 
     The tracker uses ``active.shape_levels`` (the person's shape a model was trained with).
     """
-    tracker = Tracker(model, active, backend, detector=detector, settings=settings)
+    if detector is None:
+        # the colour detector's starts (with the skin blob's roll), and the face
+        # finder's where colour finds nothing
+        detector = colour_first_detector(model)
+    # No detector confirmations while bootstrapping: the bootstrap keeps the frames
+    # whose error ranks best and needs their fits in sequence; dropping the frames a
+    # crop check misses (turned heads) changes which frames it keeps and can cost the
+    # person model its mouth.  The structure check still holds (no black, flat or
+    # blurred frame is a fit), and the final track confirms its face as usual.
+    tracker = Tracker(model, active, backend, detector=detector, settings=settings, finder=None)
     result = track_video(tracker, video, max_frames=max_frames)
     fits = [FrameFit(r.index, r.success, r.reinit, r.error, r.params) for r in result.frames]
     return fits, result.mean_iterations

@@ -110,7 +110,7 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
           adapt: bool | None = None, adapt_frames: int | None = None, teacher: bool | None = None,
           candide: CandideModel | str | os.PathLike | None = None, backend: str | WarpBackend | None = None,
           overlay: bool = False, max_frames: int | None = None, fps: float | None = None,
-          detector=None, settings: TrackerSettings | None = None, keep_frames: bool = True,
+          detector=None, finder="default", settings: TrackerSettings | None = None, keep_frames: bool = True,
           progress: bool = False, log: Callable[[str], None] = _stderr) -> TrackResult:
     """Track the face in ``video`` (a file OpenCV reads, or a folder of images).
 
@@ -144,8 +144,10 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
         instance (left open).
     max_frames, fps
         Track the first ``max_frames`` frames only; an image folder's rate.
-    detector, settings
-        The tracker's (re)initialisation detector and settings.
+    detector, finder, settings
+        The tracker's (re)initialisation detector, face finder
+        (:class:`~glaam.detect.finder.FaceFinder`; ``"default"`` the best
+        installed, ``None`` no face checks) and settings.
     keep_frames
         Keep every frame's result in memory (the array properties of
         :class:`TrackResult`); ``False`` keeps totals only.
@@ -176,7 +178,7 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
         active = _adapted(video, active, candide, backend, out, adapt_frames, max_frames, fps, teacher, log)
     warp = backend if isinstance(backend, WarpBackend) else make_backend(backend, layout)
     try:
-        tracker = Tracker(candide, active, warp, detector=detector, settings=settings)
+        tracker = Tracker(candide, active, warp, detector=detector, settings=settings, finder=finder)
         with open_video(video, fps=fps) as source:
             if out is None:
                 return track_video(tracker, source, max_frames=max_frames, keep_frames=keep_frames,
