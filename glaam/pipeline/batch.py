@@ -17,6 +17,7 @@ inputs and ``OUT`` at the same paths (shared storage).
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import glob
 import io
@@ -174,6 +175,27 @@ def _frame_estimate(video: Path) -> int:
         return 0
 
 
+#: The BLAS thread counts every worker runs with: one, as Dask's workers do.  Several workers
+#: already fill the cores, and the person model's training then sums in the same order in every
+#: worker, local or on a cluster, so a job's files are the same whichever worker ran it.
+WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+@contextlib.contextmanager
+def _worker_environment():
+    """:data:`WORKER_ENV` in ``os.environ`` while workers are spawned (they inherit it)."""
+    saved = {k: os.environ.get(k) for k in WORKER_ENV}
+    os.environ.update(WORKER_ENV)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 def _local_executor(jobs: int):
     return ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"))
 
@@ -251,7 +273,7 @@ def run_batch(inputs, out, options: dict | None = None, jobs: int | None = None,
 def _run_jobs(pending, options: dict, jobs: int, dask: str | None):
     """``(index, BatchRow)`` as each job of ``pending`` ``(index, video, out)`` ends."""
     if dask is None:
-        with _local_executor(min(jobs, len(pending))) as pool:
+        with _worker_environment(), _local_executor(min(jobs, len(pending))) as pool:
             futures = {pool.submit(track_job, video, target, options): i for i, video, target in pending}
             for future in as_completed(futures):
                 yield futures[future], _row_of(future, pending, futures[future])
