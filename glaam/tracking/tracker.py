@@ -59,8 +59,8 @@ class Plausibility:
     max_pitch: float = 0.9
     max_yaw: float = 1.0
     max_roll: float = 1.0
-    #: beyond 2 units an action unit has left CANDIDE's sense; -1.5 (the first
-    #: choice) threw away good fits of pursed lips (GRID swiz3n, lip stretcher)
+    #: beyond 2 units an action unit has left CANDIDE's sense; pursed lips fit
+    #: the lip stretcher down to about -2
     au_range: tuple[float, float] = (-2.0, 2.5)
     min_face_px: float = 24.0  # face width (the standard shape's, ~1.22 model units) in pixels
 
@@ -71,9 +71,9 @@ class TrackerSettings:
     plausibility: Plausibility = field(default_factory=Plausibility)
     #: failure threshold on the error, as a multiple of the training faces'
     #: 90th-percentile error (the model file records it).  Real frames sit
-    #: well above a person model's training errors; 10 (not 4) halved the
-    #: frames lost on cap12/cap13 without admitting wrong fits (measured with
-    #: benchmarks/real_clips.py: frames above 0.10 IOD 3.7% -> 1.6% and 0.5%)
+    #: well above a person model's training errors, so the factor is large;
+    #: wrong fits are caught by the plausibility ranges, the texture's
+    #: structure and the detector's confirmations, not by the error alone
     max_error_factor: float = 10.0
     #: a floor for that threshold (normalised units), for models whose
     #: training errors are tiny (synthetic, person-specific)
@@ -89,22 +89,18 @@ class TrackerSettings:
     init_rolls: tuple[float, ...] = (0.0, -0.26, 0.26)
     #: start each frame from a constant-velocity prediction (all parameters)
     #: of the last two frames.  Predicting the action units too matters on
-    #: speech: pose-only prediction raised the generic model's pooled median
-    #: error on the GRID clips and cap13 from 0.048 to 0.071 IOD (measured)
+    #: speech, where the mouth moves as much between frames as the head
     predict_motion: bool = True
     #: ... but a noisy action-unit velocity can throw the start off: when the
     #: search from the prediction ends above this multiple of the last frame's
-    #: error, it is also run from the last fit itself and the better kept (on a
-    #: 90-frame synthetic sequence, 1e-5 px changes in the sample positions
-    #: moved the worst AU RMSE between 0.04 and 0.09 without this, 0.04-0.05
-    #: with it; with the earlier square window, up to 0.9 without it)
+    #: error, it is also run from the last fit itself and the better kept: it
+    #: makes the action units' accuracy insensitive to tiny changes of the
+    #: sample positions
     retry_factor: float = 1.5
     #: ... and above this fraction of the failure threshold.  Lower, the
     #: retry also fires on the error's frame-to-frame noise, and choosing the
-    #: lower error there made the real clips worse (GRID and cap13 with the
-    #: bootstrap, benchmarks/real_clips.py: floor 0.05 put cap13 at 4.6% of
-    #: frames above 0.10 IOD and two more GRID clips under lip r 0.85; 0.3
-    #: held every clip within the limits, and the synthetic AU RMSE at 0.04-0.05)
+    #: lower of two noisy errors there tracks the real clips' lips worse
+    #: (``benchmarks/real_clips.py --bootstrap``)
     retry_floor: float = 0.3
     #: the working window is the face's extent at the starting parameters plus
     #: this margin (model units, ~0.16 of the face's width) all round: room
