@@ -565,6 +565,14 @@ def test_fps_replaces_a_video_files_rate_as_its_help_says(clip, model, tmp_path,
     assert p == pytest.approx([0.0, 0.1, 0.2], abs=5e-5)  # timestamps written with 4 decimals
 
 
+def _until(condition, seconds: float = 2.0) -> None:
+    """Wait for ``condition()``: a signal sent to this process may reach another of its threads
+    first (a library's worker thread), and Python runs the handler in the main thread a moment later."""
+    end = time.monotonic() + seconds
+    while not condition() and time.monotonic() < end:
+        time.sleep(0.005)
+
+
 def test_signal_policy_outside_and_inside_a_frame_loop():
     """Outside deferred() a stop signal raises at once (temporary files unwind); inside it waits."""
     from glaam.io import signals
@@ -577,11 +585,14 @@ def test_signal_policy_outside_and_inside_a_frame_loop():
         assert exc.value.exit_status == 143
         with signals.deferred() as stop:
             os.kill(os.getpid(), signal.SIGHUP)
+            _until(lambda: stop)
             os.kill(os.getpid(), signal.SIGINT)  # later ones are ignored: the first is the one
+            time.sleep(0.05)
             assert stop.signum == signal.SIGHUP
             assert stop.take() == signal.SIGHUP and not stop
         with pytest.raises(signals.Interrupted) as exc:
-            with signals.deferred():
+            with signals.deferred() as stop:
                 os.kill(os.getpid(), signal.SIGINT)
+                _until(lambda: stop)
         assert exc.value.exit_status == 130
     assert {s: signal.getsignal(s) for s in signals.STOP_SIGNALS} == before  # handlers restored
