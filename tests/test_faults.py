@@ -574,25 +574,36 @@ def _until(condition, seconds: float = 2.0) -> None:
 
 
 def test_signal_policy_outside_and_inside_a_frame_loop():
-    """Outside deferred() a stop signal raises at once (temporary files unwind); inside it waits."""
+    """Outside deferred() a stop signal raises at once (temporary files unwind); inside it waits.
+
+    The signals used are those this process does not ignore: a job started in the background by
+    a shell ignores SIGINT, and the policy leaves an ignored signal ignored.
+    """
     from glaam.io import signals
 
     before = {s: signal.getsignal(s) for s in signals.STOP_SIGNALS}
+    live = [s for s in signals.STOP_SIGNALS if before[s] is not signal.SIG_IGN]
+    if len(live) < 2:
+        pytest.skip("fewer than two of SIGINT, SIGTERM, SIGHUP are handled in this process")
+    first, second = live[-1], live[0]
     with signals.stop_signals():
+        for s in signals.STOP_SIGNALS:
+            if before[s] is signal.SIG_IGN:
+                assert signal.getsignal(s) is signal.SIG_IGN  # stays ignored
         with pytest.raises(signals.Interrupted) as exc:
-            os.kill(os.getpid(), signal.SIGTERM)
+            os.kill(os.getpid(), first)
             time.sleep(1)  # the handler runs before this returns
-        assert exc.value.exit_status == 143
+        assert exc.value.exit_status == 128 + first
         with signals.deferred() as stop:
-            os.kill(os.getpid(), signal.SIGHUP)
+            os.kill(os.getpid(), first)
             _until(lambda: stop)
-            os.kill(os.getpid(), signal.SIGINT)  # later ones are ignored: the first is the one
+            os.kill(os.getpid(), second)  # later ones are ignored: the first is the one
             time.sleep(0.05)
-            assert stop.signum == signal.SIGHUP
-            assert stop.take() == signal.SIGHUP and not stop
+            assert stop.signum == first
+            assert stop.take() == first and not stop
         with pytest.raises(signals.Interrupted) as exc:
             with signals.deferred() as stop:
-                os.kill(os.getpid(), signal.SIGINT)
+                os.kill(os.getpid(), second)
                 _until(lambda: stop)
-        assert exc.value.exit_status == 130
+        assert exc.value.exit_status == 128 + second
     assert {s: signal.getsignal(s) for s in signals.STOP_SIGNALS} == before  # handlers restored
