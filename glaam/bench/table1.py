@@ -86,10 +86,10 @@ PEERS = ("mediapipe",)
 
 # ------------------------------------------------------------------ inputs
 
-def colour_detector(model: CandideModel, required: bool):
-    """The tracker's default (colour, then Haar) detector, guarded: when glaam's
-    detector cannot be imported it raises a :class:`GlaamError` if ``required``,
-    else it finds nothing."""
+def guarded_detector(model: CandideModel, required: bool):
+    """The tracker's default detector (:func:`glaam.detect.detectors.default_detector`), guarded:
+    when it cannot be imported it raises a :class:`GlaamError` if ``required``, else it finds
+    nothing (a synthetic sequence's truth gives the first frame's start)."""
     inner = default_detector(model)
 
     def detect(frame_bgr):
@@ -300,8 +300,8 @@ def run_table1(model: CandideModel, video_path, actives: dict[str, ActiveModel],
             tracked = []
             try:
                 for _ in range(runs):  # a fresh detector per run: the truth start is used once
-                    detector = (colour_detector(model, required=True) if truth is None else
-                                truth_start_detector(truth.params[0], colour_detector(model, required=False)))
+                    detector = (guarded_detector(model, required=True) if truth is None else
+                                truth_start_detector(truth.params[0], guarded_detector(model, required=False)))
                     tracked.append(track_column(model, actives[mode], backend, video_path, detector, max_frames,
                                                 None if truth is None else truth.landmarks, progress))
             except BackendUnavailableError as exc:
