@@ -35,7 +35,7 @@ from tqdm import tqdm
 
 from glaam.errors import GlaamError
 from glaam.io.atomic import atomic_write_text
-from glaam.io.video import IMAGE_SUFFIXES, open_video
+from glaam.io.video import IMAGE_SUFFIXES
 from glaam.pipeline.track import track
 
 #: File suffixes a folder's videos are recognised by (a file named on the command line is
@@ -167,14 +167,6 @@ def summary_csv(rows: list[BatchRow]) -> str:
     return buf.getvalue()
 
 
-def _frame_estimate(video: Path) -> int:
-    try:
-        with open_video(video) as v:
-            return int(v.n_frames or 0)
-    except GlaamError:
-        return 0
-
-
 #: The BLAS thread counts every worker runs with: one, as Dask's workers do.  Several workers
 #: already fill the cores, and the person model's training then sums in the same order in every
 #: worker, local or on a cluster, so a job's files are the same whichever worker ran it.
@@ -258,14 +250,14 @@ def run_batch(inputs, out, options: dict | None = None, jobs: int | None = None,
 
     atomic_write_text(out / "summary.csv", summary_csv([r for r in rows if r is not None]))
     if pending:
-        total = sum(_frame_estimate(Path(v)) for _, v, _ in pending)
-        with tqdm(total=total, unit="frame", desc=f"batch ({len(pending)} videos)", file=sys.stderr,
+        # videos as they end, their frames beside: a frame total would open every video first
+        frames = 0
+        with tqdm(total=len(pending), unit="video", desc="batch", file=sys.stderr,
                   disable=None if progress else True) as bar:
-            done = 0
             for i, row in _run_jobs(pending, options, jobs, dask):
-                done += 1
-                bar.update(row.frames)
-                bar.set_postfix(videos=f"{done}/{len(pending)}")
+                frames += row.frames
+                bar.update()
+                bar.set_postfix(frames=frames)
                 finish(i, row)
     return [r for r in rows if r is not None]
 

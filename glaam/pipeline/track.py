@@ -68,7 +68,7 @@ def resolve_model(model: ActiveModel | str | os.PathLike | None, mode: str | Non
 
 
 def person_model(video, generic: ActiveModel, candide: CandideModel, backend: str | None = None,
-                 settings: BootstrapSettings | TeacherSettings | None = None, fps: float | None = None,
+                 settings: BootstrapSettings | TeacherSettings | None = None,
                  log: Callable[[str], None] = _stderr):
     """A person-specific model learnt from ``video`` with ``generic``, on a training backend.
 
@@ -82,7 +82,6 @@ def person_model(video, generic: ActiveModel, candide: CandideModel, backend: st
     :class:`GlaamError` for an unreadable video, and
     :class:`~glaam.errors.TooFewFitsError` when the video holds too few usable frames.
     """
-    open_video(video, fps=fps).close()  # a missing or unreadable video: its one-line error first
     generic.require_action_units(candide, "the generic model")
     warp = training_backend(backend, NormalisedLayout(candide))
     try:
@@ -172,14 +171,14 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
     layout = backend.layout if isinstance(backend, WarpBackend) else NormalisedLayout(candide)
     active.require_layout(layout, str(model) if model is not None and not isinstance(model, ActiveModel)
                           else "the model")
-    open_video(video, fps=fps).close()  # a missing or unreadable video: its one-line error before any work
-    out = output_folder(out) if out is not None else None  # a bad --out: its error before any work
-    if adapt:
-        active = _adapted(video, active, candide, backend, out, adapt_frames, max_frames, fps, teacher, log)
-    warp = backend if isinstance(backend, WarpBackend) else make_backend(backend, layout)
-    try:
-        tracker = Tracker(candide, active, warp, detector=detector, settings=settings, finder=finder)
-        with open_video(video, fps=fps) as source:
+    source = open_video(video, fps=fps)  # a missing or unreadable video: its one-line error before any work
+    with source:
+        out = output_folder(out) if out is not None else None  # a bad --out: its error before any work
+        if adapt:
+            active = _adapted(video, active, candide, backend, out, adapt_frames, max_frames, teacher, log)
+        warp = backend if isinstance(backend, WarpBackend) else make_backend(backend, layout)
+        try:
+            tracker = Tracker(candide, active, warp, detector=detector, settings=settings, finder=finder)
             if out is None:
                 return track_video(tracker, source, max_frames=max_frames, keep_frames=keep_frames,
                                    progress=progress)
@@ -191,9 +190,9 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
                 outputs.close(result.status, result.signum)
             result.out = out
             return result
-    finally:
-        if warp is not backend:
-            warp.close()
+        finally:
+            if warp is not backend:
+                warp.close()
 
 
 def file_fingerprint(path: str | os.PathLike) -> str:
@@ -242,7 +241,7 @@ def _cached_person(path: Path, key: dict) -> ActiveModel | None:
 
 
 def _adapted(video, generic: ActiveModel, candide: CandideModel, backend, out: Path | None, adapt_frames: int,
-             max_frames: int | None, fps: float | None, teacher: bool | None, log) -> ActiveModel:
+             max_frames: int | None, teacher: bool | None, log) -> ActiveModel:
     adapt_frames = ADAPT_FRAMES if adapt_frames is None else adapt_frames
     frames = min(adapt_frames, max_frames or adapt_frames)
     if frames < 3:
@@ -254,7 +253,7 @@ def _adapted(video, generic: ActiveModel, candide: CandideModel, backend, out: P
         return cached
     name = backend.name if isinstance(backend, WarpBackend) else backend
     try:
-        person, report = person_model(video, generic, candide, name, settings, fps, log)
+        person, report = person_model(video, generic, candide, name, settings, log)
     except TooFewFitsError as exc:
         log(f"warning: cannot adapt the model to this video ({exc}); tracking with the generic model")
         return generic

@@ -70,29 +70,32 @@ class TrackResult:
             raise ValueError("this result did not keep its frames (keep_frames=False)")
         return self.frames
 
+    def _column(self, value, dtype) -> np.ndarray:
+        return np.array([value(r) for r in self._need_frames()], dtype)
+
     @property
     def index(self) -> np.ndarray:
-        return np.array([r.index for r in self._need_frames()], np.int64)
+        return self._column(lambda r: r.index, np.int64)
 
     @property
     def success(self) -> np.ndarray:
-        return np.array([r.success for r in self._need_frames()], bool)
+        return self._column(lambda r: r.success, bool)
 
     @property
     def confidence(self) -> np.ndarray:
-        return np.array([r.confidence for r in self._need_frames()], float)
+        return self._column(lambda r: r.confidence, float)
 
     @property
     def errors(self) -> np.ndarray:
-        return np.array([r.error if r.success else np.nan for r in self._need_frames()], float)
+        return self._column(lambda r: r.error if r.success else np.nan, float)
 
     @property
     def iterations(self) -> np.ndarray:
-        return np.array([r.iterations for r in self._need_frames()], np.int64)
+        return self._column(lambda r: r.iterations, np.int64)
 
     @property
     def ms_frame(self) -> np.ndarray:
-        return np.array([r.ms_frame for r in self._need_frames()], float)
+        return self._column(lambda r: r.ms_frame, float)
 
     @property
     def params(self) -> np.ndarray:
