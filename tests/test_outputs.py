@@ -136,6 +136,15 @@ def test_without_overlay_and_subset_of_units(candide, tmp_path):
     assert not _hidden(tmp_path)
 
 
+def test_run_without_overlay_removes_an_earlier_runs(candide, tmp_path):
+    with TrackOutputs(tmp_path, _info(candide), candide, overlay=True) as out:
+        out.write(_frame(0), _result(candide, 0))
+    assert (tmp_path / "overlay.mp4").stat().st_size > 0
+    with TrackOutputs(tmp_path, _info(candide), candide, overlay=False) as out:
+        out.write(None, _result(candide, 0))
+    assert not (tmp_path / "overlay.mp4").exists()  # it showed a track these files no longer hold
+
+
 def test_keyboard_interrupt_leaves_complete_files(candide, tmp_path):
     with pytest.raises(KeyboardInterrupt):
         with TrackOutputs(tmp_path, _info(candide), candide, overlay=True) as out:

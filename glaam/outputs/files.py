@@ -14,7 +14,8 @@ Convention (files in ``out_dir``, one row / frame per :meth:`TrackOutputs.write`
     CANDIDE-3 vertices in frame pixels; empty fields where ``success`` is 0.
     ``track.fap``: MPEG-4 FAPs (:mod:`glaam.fap.encode`), an all-zero mask for
     frames without success; its frame numbers count the frames written.
-    ``overlay.mp4`` (``overlay=True``, codec mp4v): the wireframe over the
+    ``overlay.mp4`` (``overlay=True``, codec mp4v; a run without it removes
+    an earlier run's): the wireframe over the
     frame, green when tracked, orange on a re-initialised frame, red when
     lost, with ``frame, iterations, error, REINIT / LOST`` in the corner; not
     written when no frame was.
@@ -355,6 +356,8 @@ class TrackOutputs:
             try:
                 self._truncate()
                 self._stack.close()
+                if self._overlay is None:  # an earlier run's overlay shows another track
+                    (self.out_dir / "overlay.mp4").unlink(missing_ok=True)
                 summary = {"status": status}
                 if signum is not None:
                     summary["signal"] = signals.signal_name(signum)
