@@ -484,6 +484,31 @@ def teach_person_model(model: CandideModel, generic: ActiveModel, backend: WarpB
                                     backend, components, protocol=protocol, mirror=False, ridge=settings.ridge)[0]
         report.timings["refine"] = time.perf_counter() - t
     report.seconds = time.perf_counter() - t0
-    active.training = dict(active.training) | {"teacher": report.to_json() | {
-        "video": str(video), "generic": dict(generic.training)}}
+    active.training = dict(active.training) | label_record(np.array([params[i] for i in sorted(params)])) | {
+        "teacher": report.to_json() | {"video": str(video), "generic": dict(generic.training)}}
     return active, report
+
+
+#: action-unit vectors of the training labels a person model keeps as re-initialisation starts
+#: (:func:`label_record`): the tracker searches from each at the last good pose after losing the
+#: face, and 8 cover a clip's expressions (farthest-point spread) at the cost of 8 searches
+EXAMPLES = 8
+
+
+def label_record(params: np.ndarray) -> dict:
+    """What a person model keeps of its training labels for the tracker
+    (:func:`glaam.tracking.tracker.action_unit_bounds`): each action unit's
+    range, and :data:`EXAMPLES` action-unit vectors spread over them.
+
+    Convention: ``params`` ``(n, 6 + k)`` the labels' parameters; returns
+    JSON-ready lists of AU levels (``action_unit_range`` ``[low, high]``,
+    each ``(k,)``; ``action_unit_examples`` ``(<= EXAMPLES, k)``).
+
+    >>> record = label_record(np.array([[0.0] * 6 + [0.1, -1.0], [0.0] * 6 + [0.9, 0.5]]))
+    >>> record["action_unit_range"], len(record["action_unit_examples"])
+    ([[0.1, -1.0], [0.9, 0.5]], 2)
+    """
+    aus = np.asarray(params, float)[:, 6:]
+    chosen = select_spread(aus, np.arange(len(aus)), EXAMPLES, time_fraction=0.0)
+    return {"action_unit_range": [aus.min(axis=0).round(4).tolist(), aus.max(axis=0).round(4).tolist()],
+            "action_unit_examples": aus[chosen].round(4).tolist()}

@@ -9,7 +9,8 @@ computing ``dp`` this way).  From the current ``p`` the search tries
 the error; when none does, or the gain is under ``min_improvement``, it has
 converged.  Every point tried, and the start, is first put back where the
 lips touch when it would pass them through each other
-(:mod:`glaam.candide.lips`).
+(:mod:`glaam.candide.lips`), and its action units are held within
+:attr:`FixedUpdateSearch.bounds` when it has them.
 
 Convention: ``p`` ``(6 + k,)`` in the pixels of the image the backend holds
 (a working window, :mod:`glaam.warp.window`); ``shape_levels``
@@ -75,6 +76,9 @@ class FixedUpdateSearch:
         self._ms_dp = 0.0
         self._geometry: PersonGeometry | None = None
         self._sampled = None  # the last evaluation's sample
+        #: ``(low, high)`` ``(k,)`` arrays, each action unit's range (``None``: unbounded):
+        #: every point tried is clipped into it, so a unit that would leave it stops at its bound
+        self.bounds: tuple[np.ndarray, np.ndarray] | None = None
 
     def geometry(self, shape_levels: np.ndarray) -> PersonGeometry:
         """The person's projectors (built once per person, then cached)."""
@@ -98,12 +102,23 @@ class FixedUpdateSearch:
         self._ms_dp += (t2 - t1) * 1e3
         return dp, error
 
+    def _bounded(self, p: np.ndarray) -> np.ndarray:
+        """``p`` ``(6 + k,)`` with its action units clipped into :attr:`bounds` (a copy when any moves)."""
+        low, high = self.bounds
+        aus = p[6:]
+        if (aus >= low).all() and (aus <= high).all():
+            return p
+        q = p.copy()
+        np.clip(aus, low, high, out=q[6:])
+        return q
+
     def run(self, p0: np.ndarray, shape_levels: np.ndarray) -> SearchResult:
         """Search from ``p0``; the backend must hold the frame (``set_frame``)."""
         s = self.settings
         self._ms_warp = self._ms_dp = 0.0
         geometry = self.geometry(shape_levels)
-        feasible = geometry.lips.project if s.lip_contact else (lambda q: q)
+        lips = geometry.lips.project if s.lip_contact else (lambda q: q)
+        feasible = lips if self.bounds is None else (lambda q: lips(self._bounded(q)))
         p = feasible(np.asarray(p0, float))
         dp, e = self.evaluate(p, geometry)
         sampled = self._sampled

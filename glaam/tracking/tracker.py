@@ -62,6 +62,15 @@ class Plausibility:
     #: beyond 2 units an action unit has left CANDIDE's sense; pursed lips fit
     #: the lip stretcher down to about -2
     au_range: tuple[float, float] = (-2.0, 2.5)
+    #: a person model whose training labels recorded their range
+    #: (``training["action_unit_range"]``, the landmark teacher's) keeps each
+    #: unit within it, widened on each side by this fraction of its width plus
+    #: ``person_pad`` units: the labels span the video's expressions, and a fit
+    #: far outside them is a wrong minimum (a wide-open mouth fitted closed by
+    #: the upper-lip raiser), not a new expression.  A tracked fit outside is
+    #: dropped; the re-initialisation searches within it
+    person_margin: float = 0.25
+    person_pad: float = 0.1
     min_face_px: float = 24.0  # face width (the standard shape's, ~1.22 model units) in pixels
 
 
@@ -146,6 +155,25 @@ class TrackerSettings:
     min_sharpness_factor: float = 0.25
 
 
+def action_unit_bounds(active: ActiveModel, plausibility: Plausibility):
+    """Each action unit's plausible range for ``active``: ``(low, high)`` ``(k,)`` arrays, or ``None``.
+
+    The range its training labels recorded (``training["action_unit_range"]``,
+    a person model's), widened by :attr:`Plausibility.person_margin` and
+    :attr:`Plausibility.person_pad`, within :attr:`Plausibility.au_range`;
+    ``None`` for a model without the record (generic models: their labels
+    are other people's).
+    """
+    record = active.training.get("action_unit_range")
+    k = len(active.action_units)
+    if record is None or np.shape(record) != (2, k):
+        return None
+    low, high = np.asarray(record, float)
+    widen = plausibility.person_margin * (high - low) + plausibility.person_pad
+    lo, hi = plausibility.au_range
+    return np.clip(low - widen, lo, hi), np.clip(high + widen, lo, hi)
+
+
 def restart_offsets(model: CandideModel, restarts) -> list[np.ndarray]:
     """:attr:`TrackerSettings.restarts` as parameter offsets ``(6 + k,)``, skipping units ``model`` lacks.
 
@@ -198,6 +226,10 @@ class Tracker:
         self.max_error = max(self.settings.max_error_factor * p90, self.settings.min_max_error)
         self._face_width = float(np.ptp(model.standard_shape[:, 0]))  # model units (~1.22)
         self._restarts = restart_offsets(model, self.settings.restarts)
+        self._au_bounds = action_unit_bounds(active, self.settings.plausibility)
+        examples = np.asarray(active.training.get("action_unit_examples", []), float)
+        self._au_examples = examples if examples.ndim == 2 and examples.shape[1] == len(active.action_units) \
+            else np.zeros((0, len(active.action_units)))
         self.reset()
 
     def reset(self) -> None:
@@ -295,25 +327,32 @@ class Tracker:
         recall = None
         if self._last_good is not None and not cut and index - self._last_good[0] <= self.settings.recall_frames:
             recall = self._last_good[1]
+        as_is = []  # starts searched as they are, not at the other scales
         if recall is not None:
-            # the face the track was on first, with the last good fit as one more start
+            # the face the track was on first, with the last good fit as one more start, and that
+            # pose with each of the person's recorded expressions: the fit that was lost had left them
+            as_is = [recall] + [np.r_[recall[:6], aus] for aus in self._au_examples]
             near = [i for i, b in enumerate(boxes) if b is None
                     or b.matches(params_box(recall, b.method))]
             if near:
                 i = near[0]
-                faces.insert(0, [recall] + faces.pop(i))
+                faces.insert(0, as_is + faces.pop(i))
                 boxes.insert(0, boxes.pop(i))
-        for starts, box in zip(faces, boxes):
-            best = None
-            for p0 in [q for s in starts for q in ([s] if s is recall else
-                                                   [self._scaled(s, f) for f in self.settings.init_scales])]:
-                cand = self._fit(frame_bgr, p0, stats)
-                if self.plausible(cand[0], cand[1].error, frame_bgr.shape) and self._face_like(cand[1]) and \
-                        (best is None or cand[1].error < best[1].error):
-                    best = cand
-            if best is not None and self._detected(frame_bgr, best[0], box, stats):
-                return best
-        return None
+        self.search.bounds = self._au_bounds  # every start's search stays within the plausible range
+        try:
+            for starts, box in zip(faces, boxes):
+                best = None
+                for p0 in [q for s in starts for q in ([s] if any(s is a for a in as_is) else
+                                                       [self._scaled(s, f) for f in self.settings.init_scales])]:
+                    cand = self._fit(frame_bgr, p0, stats)
+                    if self.plausible(cand[0], cand[1].error, frame_bgr.shape) and self._face_like(cand[1]) and \
+                            (best is None or cand[1].error < best[1].error):
+                        best = cand
+                if best is not None and self._detected(frame_bgr, best[0], box, stats):
+                    return best
+            return None
+        finally:
+            self.search.bounds = None
 
     def _detected(self, frame_bgr: np.ndarray, p: np.ndarray, box: FaceBox | None, stats: dict) -> bool:
         """Whether the fit ``p`` lies on the face the detector found (``box``), or on one it confirms.
@@ -400,7 +439,8 @@ class Tracker:
         return bool(np.isfinite(error)) and error <= self.max_error and self.plausible_geometry(p, frame_shape)
 
     def plausible_geometry(self, p: np.ndarray, frame_shape) -> bool:
-        """Finite parameters within :class:`Plausibility`'s ranges, the face on the frame.
+        """Finite parameters within :class:`Plausibility`'s ranges (and the model's
+        :func:`action_unit_bounds`), the face on the frame.
 
         Convention: ``p`` in frame pixels; ``frame_shape`` ``(H, W[, C])``.
         """
@@ -411,7 +451,9 @@ class Tracker:
         return (abs(rx) <= r.max_pitch and abs(ry) <= r.max_yaw and abs(rz) <= r.max_roll
                 and r.min_face_px <= self._face_width * scale <= 3.0 * max(h, w)
                 and 0 <= tx < w and 0 <= ty < h
-                and all(lo <= a <= hi for a in aus))
+                and all(lo <= a <= hi for a in aus)
+                and (self._au_bounds is None or bool((self._au_bounds[0] <= p[6:]).all()
+                                                     and (p[6:] <= self._au_bounds[1]).all())))
 
     def _shot_cut(self, frame_bgr: np.ndarray) -> bool:
         h, w = frame_bgr.shape[:2]
