@@ -31,6 +31,7 @@ Convention:
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from dataclasses import dataclass
@@ -116,6 +117,15 @@ def _gray(frame: np.ndarray) -> np.ndarray:
     return img if img.ndim == 2 else cv2.cvtColor(img[..., :3], cv2.COLOR_BGR2GRAY)
 
 
+@functools.lru_cache(maxsize=None)
+def hog_detector():
+    """dlib's HOG frontal face detector, built once per process and shared (the face
+    finder's and the landmark teacher's): building one takes 0.3-0.8 s."""
+    if dlib is None:
+        raise GlaamError("the dlib face detector needs dlib: pip install 'glaam[detector]'")
+    return dlib.get_frontal_face_detector()
+
+
 class _Dlib:
     window = 80
     confirm_windows = 1.1
@@ -125,7 +135,7 @@ class _Dlib:
     name = "dlib"
 
     def __init__(self):
-        self._hog = dlib.get_frontal_face_detector()
+        self._hog = hog_detector()
 
     def __call__(self, gray: np.ndarray) -> np.ndarray:
         """Convention: ``gray`` ``uint8`` ``(H, W)``; boxes ``(n, 4)`` ``(x, y, w, h)`` in its pixels."""
