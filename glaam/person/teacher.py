@@ -56,7 +56,6 @@ from __future__ import annotations
 import dataclasses
 import importlib.util
 import math
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -198,10 +197,6 @@ class DlibTeacher:
     above 0.10 IOD against 0.4%, xportrait_driving 20% against 5%), so the
     default detects every frame.
 
-    The predictor (0.6-0.9 s to load) loads in a thread from construction:
-    :meth:`detect` works meanwhile, and :func:`label_video` detects the faces
-    of the first frames while it loads (:attr:`ready`).
-
     Convention: ``__call__(frame)``: BGR ``uint8`` ``(H, W, 3)`` -> iBUG-68
     ``float64`` ``(68, 2)`` frame pixels, or ``None`` without a face.
     """
@@ -214,33 +209,12 @@ class DlibTeacher:
             raise GlaamError("dlib's 68-point shape predictor is not installed "
                              "(pip install 'glaam[teacher]': face_recognition_models ships it)")
         self._dlib = dlib
-        self.detector = hog_detector()
-        self._predictor, self._load_error = None, None
-        self._loader = threading.Thread(target=self._load, args=(str(predictor_path),), daemon=True)
-        self._loader.start()
+        self.detector = hog_detector()  # the face finder's too: building one takes 0.3-0.8 s
+        self.predictor = dlib.shape_predictor(str(predictor_path))
         self.detect_side = detect_side
         self.search = search
         self.redetect = redetect
         self.reset()
-
-    def _load(self, path: str) -> None:
-        try:
-            self._predictor = self._dlib.shape_predictor(path)
-        except RuntimeError as exc:  # dlib's error for an unreadable or wrong file
-            self._load_error = exc
-
-    @property
-    def ready(self) -> bool:
-        """Whether the predictor has finished loading."""
-        return not self._loader.is_alive()
-
-    @property
-    def predictor(self):
-        """dlib's shape predictor, once loaded (waits for the loading thread)."""
-        self._loader.join()
-        if self._predictor is None:
-            raise GlaamError(f"cannot load dlib's 68-point shape predictor: {self._load_error}")
-        return self._predictor
 
     def reset(self) -> None:
         """Forget the last face (a new video)."""
@@ -281,22 +255,6 @@ class DlibTeacher:
         shape = self.predictor(gray, rect)
         return np.array([[p.x, p.y] for p in shape.parts()], dtype=np.float64)
 
-    def detect(self, frame: np.ndarray):
-        """The face box ``(x0, y0, x1, y1)`` in ``frame``'s pixels (searched near the last one
-        first), or ``None``; :meth:`landmarks` then places the points."""
-        gray = frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
-        box = self._near(gray) if self.box is not None else None
-        if box is None:
-            k = min(1.0, self.detect_side / max(gray.shape))
-            box = self._detect(gray, k=k) or self._detect(gray, k=k, upsample=1)
-        self.box, self._since = box, 0
-        return box
-
-    def landmarks(self, frame: np.ndarray, box) -> np.ndarray:
-        """The predictor's points ``(68, 2)`` for the face in ``box`` (from :meth:`detect`)."""
-        gray = frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
-        return self._predict(gray, box)
-
     def __call__(self, frame: np.ndarray) -> np.ndarray | None:
         gray = frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
         if self._points is not None and self._relation is not None and self._since < self.redetect - 1:
@@ -307,7 +265,11 @@ class DlibTeacher:
             if np.linalg.norm(c2 - c) <= 0.5 * iod and abs(np.log(max(iod2, 1e-9) / iod)) <= np.log(1.25):
                 self._points, self._since = pts, self._since + 1
                 return pts
-        box = self.detect(gray)
+        box = self._near(gray) if self.box is not None else None
+        if box is None:
+            k = min(1.0, self.detect_side / max(gray.shape))
+            box = self._detect(gray, k=k) or self._detect(gray, k=k, upsample=1)
+        self.box, self._since = box, 0
         if box is None:
             self._points = self._relation = None
             return None
@@ -384,18 +346,8 @@ class _HeldShape:
         return self._model.shape(sigma, self._levels + extra)
 
 
-#: frames :func:`label_video` holds (bytes) while the teacher's predictor loads: 64 MiB, 10
-#: frames of 1920x1080, the whole of a 3-second clip at 360x288
-PENDING_BYTES = 64 << 20
-
-
 def label_video(video, teacher: Teacher, settings: TeacherSettings, model: CandideModel):
     """Run ``teacher`` on every ``stride``-th frame of ``video``.
-
-    A teacher that detects apart from placing its points (:class:`DlibTeacher`'s
-    :meth:`~DlibTeacher.detect`, :meth:`~DlibTeacher.landmarks`) and is still
-    loading its predictor has the first frames' faces detected meanwhile (up
-    to :data:`PENDING_BYTES` of frames held); the labels are the same.
 
     Returns ``(frames read, labelled count, {index: (image, landmarks, factor)})``:
     each found face's frame shrunk by ``factor`` (1, 2, 4 or 8: the working
@@ -406,24 +358,6 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
     eyes = model.standard_shape[[53, 20], :2]  # CANDIDE-3 outer eye corners (model units)
     iod_model = float(np.linalg.norm(eyes[0] - eyes[1]))
     found, read, labelled = {}, 0, 0
-    pending: list = []  # (index, frame, box) detected while the predictor loads
-    split = callable(getattr(teacher, "detect", None)) and getattr(teacher, "redetect", 1) == 1
-
-    def add(index: int, frame: np.ndarray, pts) -> None:
-        if pts is None:
-            return
-        pts = np.asarray(pts, float)
-        if pts.shape != (68, 2) or not np.isfinite(pts[list(EYE_CORNERS)]).all():
-            return
-        n = reduction_for(np.linalg.norm(pts[EYE_CORNERS[1]] - pts[EYE_CORNERS[0]]) / iod_model)
-        image = frame if n == 1 else cv2.resize(frame, None, fx=1 / n, fy=1 / n, interpolation=cv2.INTER_AREA)
-        found[index] = (image, (pts + 0.5) / n - 0.5, n)
-
-    def flush() -> None:
-        for index, frame, box in pending:
-            add(index, frame, teacher.landmarks(frame, box))
-        pending.clear()
-
     with open_video(video) as v:
         total = v.n_frames or settings.candidates
         if settings.max_frames is not None:
@@ -436,15 +370,15 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
             if index % stride:
                 continue
             labelled += 1
-            if split and (pending or not teacher.ready):
-                box = teacher.detect(frame)
-                if box is not None:
-                    pending.append((index, frame, box))
-                if teacher.ready or sum(f.nbytes for _, f, _ in pending) >= PENDING_BYTES:
-                    flush()
+            pts = teacher(frame)
+            if pts is None:
                 continue
-            add(index, frame, teacher(frame))
-    flush()
+            pts = np.asarray(pts, float)
+            if pts.shape != (68, 2) or not np.isfinite(pts[list(EYE_CORNERS)]).all():
+                continue
+            n = reduction_for(np.linalg.norm(pts[EYE_CORNERS[1]] - pts[EYE_CORNERS[0]]) / iod_model)
+            image = frame if n == 1 else cv2.resize(frame, None, fx=1 / n, fy=1 / n, interpolation=cv2.INTER_AREA)
+            found[index] = (image, (pts + 0.5) / n - 0.5, n)
     return read, labelled, found
 
 

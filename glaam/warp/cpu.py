@@ -5,7 +5,9 @@ of three projected vertices, so all of them are ``B @ V`` for a constant
 ``(N, n)`` matrix ``B`` (three non-zeros a row).  A dense float32 ``B``
 multiplies faster here than any gather (NumPy call overhead dominates at
 N = 1280), and one ``cv2.remap`` on the float frame interpolates a whole
-batch at once.
+batch at once.  A batch (training's perturbed copies, 241 a face) instead
+gathers each pixel's three vertices: a dense ``B`` multiplies 113 vertices
+a pixel where three count, and took 7-28 ms a face against 1-5 ms.
 
 ``cv2.remap`` rounds every sample position to 1/32 pixel (its interpolation
 table), even for a float frame; the float frame keeps the interpolated
@@ -33,6 +35,10 @@ class CpuWarp(WarpBackend):
         super().__init__(layout)
         # (n, N): V^T @ B^T gives the (2, N) rows remap takes
         self._BT = np.ascontiguousarray(layout.barycentric_matrix.T, np.float32)
+        # (3, N): each pixel's three vertices (a vertex pixel's spare ones at weight 0) and weights
+        B = np.asarray(layout.barycentric_matrix)
+        self._corners = np.ascontiguousarray(np.argsort(-np.abs(B), axis=1, kind="stable")[:, :3].T)
+        self._weights = np.ascontiguousarray(np.take_along_axis(B, self._corners.T, axis=1).T, np.float32)
         self._frame: np.ndarray | None = None
         self._ones: dict[tuple, np.ndarray] = {}
 
@@ -46,8 +52,11 @@ class CpuWarp(WarpBackend):
         """``(K, 2, N)`` float32 frame x and y sampled for ``(K, n, 2)`` vertices."""
         v = np.asarray(frame_vertices, np.float32)
         k, n = v.shape[:2]
-        vt = np.ascontiguousarray(v.transpose(0, 2, 1)).reshape(2 * k, n)  # one GEMM for the batch
-        return (vt @ self._BT).reshape(k, 2, -1)
+        vt = np.ascontiguousarray(v.transpose(0, 2, 1)).reshape(2 * k, n)
+        out = vt[:, self._corners[0]] * self._weights[0]
+        out += vt[:, self._corners[1]] * self._weights[1]
+        out += vt[:, self._corners[2]] * self._weights[2]
+        return out.reshape(k, 2, -1)
 
     def warp(self, frame_vertices):
         return self.sample_at(np.asarray(frame_vertices, np.float32).T @ self._BT)
