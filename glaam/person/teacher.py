@@ -53,6 +53,7 @@ pixels of the image they label).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import importlib.util
 import math
@@ -69,7 +70,7 @@ from glaam.adapt.fit import FitOptions, fit_landmarks
 from glaam.candide.model import CandideModel
 from glaam.detect.finder import hog_detector
 from glaam.errors import GlaamError, TooFewFitsError
-from glaam.io.video import open_video
+from glaam.io.video import VideoSource, open_video
 from glaam.person.bootstrap import frame_sources, read_frames, select_frames, track_fits
 from glaam.training.faces import reduction_for
 from glaam.training.trainer import train_active_model
@@ -347,7 +348,8 @@ class _HeldShape:
 
 
 def label_video(video, teacher: Teacher, settings: TeacherSettings, model: CandideModel):
-    """Run ``teacher`` on every ``stride``-th frame of ``video``.
+    """Run ``teacher`` on every ``stride``-th frame of ``video`` (a path, or an open
+    :class:`~glaam.io.video.VideoSource`, read from its start and left open).
 
     Returns ``(frames read, labelled count, {index: (image, landmarks, factor)})``:
     each found face's frame shrunk by ``factor`` (1, 2, 4 or 8: the working
@@ -358,7 +360,7 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
     eyes = model.standard_shape[[53, 20], :2]  # CANDIDE-3 outer eye corners (model units)
     iod_model = float(np.linalg.norm(eyes[0] - eyes[1]))
     found, read, labelled = {}, 0, 0
-    with open_video(video) as v:
+    with contextlib.nullcontext(video) if isinstance(video, VideoSource) else open_video(video) as v:
         total = v.n_frames or settings.candidates
         if settings.max_frames is not None:
             total = min(total, settings.max_frames)
@@ -417,13 +419,16 @@ def fit_frames(model: CandideModel, labels: dict, indexes, settings: TeacherSett
 
 def teach_person_model(model: CandideModel, generic: ActiveModel, backend: WarpBackend, video,
                        settings: TeacherSettings | None = None, teacher: Teacher | None = None,
-                       progress: Callable[[str], None] | None = None) -> tuple[ActiveModel, TeacherReport]:
+                       progress: Callable[[str], None] | None = None,
+                       source: VideoSource | None = None) -> tuple[ActiveModel, TeacherReport]:
     """A person model of ``video`` trained on frames ``teacher`` labelled (see the module docstring).
 
     ``generic``: gives the texture mode and the perturbation protocol (it
     tracks nothing).  ``teacher``: default :class:`DlibTeacher`.  An integer
     :attr:`TeacherSettings.components` is capped at a third of the frames kept.
     ``backend``: a training backend (:func:`glaam.warp.training_backend`).
+    ``source``: ``video`` already open, labelled from without opening it
+    again (an HEVC file's decoder takes seconds to start).
 
     Returns the model and a :class:`TeacherReport`.  Raises
     :class:`~glaam.errors.TooFewFitsError` when fewer than :attr:`TeacherSettings.min_frames`
@@ -440,7 +445,8 @@ def teach_person_model(model: CandideModel, generic: ActiveModel, backend: WarpB
         teacher = DlibTeacher()
     report.timings["load"] = time.perf_counter() - t0
     t = time.perf_counter()
-    report.frames, report.labelled, labels = label_video(video, teacher, settings, model)
+    report.frames, report.labelled, labels = label_video(video if source is None else source, teacher,
+                                                         settings, model)
     report.found = len(labels)
     report.timings["label"] = time.perf_counter() - t
     if progress:

@@ -69,7 +69,7 @@ def resolve_model(model: ActiveModel | str | os.PathLike | None, mode: str | Non
 
 def person_model(video, generic: ActiveModel, candide: CandideModel, backend: str | None = None,
                  settings: BootstrapSettings | TeacherSettings | None = None,
-                 log: Callable[[str], None] = _stderr):
+                 log: Callable[[str], None] = _stderr, source=None):
     """A person-specific model learnt from ``video`` with ``generic``, on a training backend.
 
     ``settings`` chooses the route: :class:`~glaam.person.teacher.TeacherSettings`
@@ -78,7 +78,9 @@ def person_model(video, generic: ActiveModel, candide: CandideModel, backend: st
     :class:`~glaam.person.bootstrap.BootstrapSettings` (the default)
     bootstraps from the generic model's own fits.  ``backend`` names the
     backend (``"gl"``, ``"cpu"``, ``None`` for the default); ``log``
-    receives the progress lines.  Returns ``(model, report)``.  Raises
+    receives the progress lines; ``source``: ``video`` already open
+    (:class:`~glaam.io.video.VideoSource`), which the teacher labels from.
+    Returns ``(model, report)``.  Raises
     :class:`GlaamError` for an unreadable video, and
     :class:`~glaam.errors.TooFewFitsError` when the video holds too few usable frames.
     """
@@ -86,7 +88,7 @@ def person_model(video, generic: ActiveModel, candide: CandideModel, backend: st
     warp = training_backend(backend, NormalisedLayout(candide))
     try:
         if isinstance(settings, TeacherSettings):
-            return teach_person_model(candide, generic, warp, video, settings, progress=log)
+            return teach_person_model(candide, generic, warp, video, settings, progress=log, source=source)
         return bootstrap_person_model(candide, generic, warp, video, settings, progress=log)
     finally:
         warp.close()
@@ -175,7 +177,7 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
     with source:
         out = output_folder(out) if out is not None else None  # a bad --out: its error before any work
         if adapt:
-            active = _adapted(video, active, candide, backend, out, adapt_frames, max_frames, teacher, log)
+            active = _adapted(video, active, candide, backend, out, adapt_frames, max_frames, teacher, log, source)
         warp = backend if isinstance(backend, WarpBackend) else make_backend(backend, layout)
         try:
             tracker = Tracker(candide, active, warp, detector=detector, settings=settings, finder=finder)
@@ -241,7 +243,7 @@ def _cached_person(path: Path, key: dict) -> ActiveModel | None:
 
 
 def _adapted(video, generic: ActiveModel, candide: CandideModel, backend, out: Path | None, adapt_frames: int,
-             max_frames: int | None, teacher: bool | None, log) -> ActiveModel:
+             max_frames: int | None, teacher: bool | None, log, source=None) -> ActiveModel:
     adapt_frames = ADAPT_FRAMES if adapt_frames is None else adapt_frames
     frames = min(adapt_frames, max_frames or adapt_frames)
     if frames < 3:
@@ -253,7 +255,7 @@ def _adapted(video, generic: ActiveModel, candide: CandideModel, backend, out: P
         return cached
     name = backend.name if isinstance(backend, WarpBackend) else backend
     try:
-        person, report = person_model(video, generic, candide, name, settings, log)
+        person, report = person_model(video, generic, candide, name, settings, log, source)
     except TooFewFitsError as exc:
         log(f"warning: cannot adapt the model to this video ({exc}); tracking with the generic model")
         return generic
