@@ -122,3 +122,12 @@ def test_unknown_detector_and_bad_frames():
         FaceFinder("mtcnn")
     with pytest.raises(GlaamError, match="uint8"):
         FaceFinder(METHODS[-1]).find(np.zeros((10, 10), np.float32))
+
+
+@pytest.mark.skipif(finder_module.dlib is None, reason="dlib is not installed (pip install 'glaam[detector]')")
+def test_one_hog_detector_per_process():
+    """The face finder and the landmark teacher share dlib's HOG detector (building one takes 0.3-0.8 s)."""
+    from glaam.detect.finder import hog_detector
+
+    assert hog_detector() is hog_detector()
+    assert FaceFinder("dlib")._detect._hog is hog_detector()

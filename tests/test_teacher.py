@@ -111,6 +111,21 @@ def test_teacher_that_misses_some_frames_drops_them(candide, sequence, generic):
     assert len(report.kept) >= 12 and report.fit_error_median < 0.02
     assert person.texture.n_components == 2 and person.mode == "gray"
     assert person.training["teacher"]["kept"] == report.kept
+    # the labels' action-unit range and expressions, for the tracker: those of the kept frames'
+    # fits (recorded to 4 decimals), which follow the truth's jaw within 0.1 levels
+    _, labels = tm.label_video(sequence.video_path, SequenceTeacher(candide, sequence, blind=blind), settings,
+                               candide)[1:]
+    _, fits, _ = tm.fit_frames(candide, labels, report.selected, settings)
+    aus = np.array([fits[i][6:] for i in report.kept])
+    low, high = (np.array(v) for v in person.training["action_unit_range"])
+    np.testing.assert_allclose(low, aus.min(axis=0), atol=1e-4)
+    np.testing.assert_allclose(high, aus.max(axis=0), atol=1e-4)
+    jaw = candide.action_unit_keys.index("jaw_drop")
+    truth = sequence.params[report.kept][:, 6 + jaw]
+    assert abs(high[jaw] - truth.max()) < 0.1 and abs(low[jaw] - truth.min()) < 0.1
+    examples = np.array(person.training["action_unit_examples"])
+    assert examples.shape == (tm.EXAMPLES, aus.shape[1])
+    assert (examples >= low - 1e-9).all() and (examples <= high + 1e-9).all()
     # the person model tracks the sequence: the face centre within 3% of the face's scale
     start = sequence.params[0].copy()
     fits, _ = track_fits(sequence.video_path, person, candide, warp, detector=lambda f: [start])
@@ -119,6 +134,35 @@ def test_teacher_that_misses_some_frames_drops_them(candide, sequence, generic):
     err = [np.abs(f.params[3:5] - sequence.params[f.index][3:5]).max() / sequence.params[f.index][5] for f in found]
     assert np.median(err) < 0.03
     warp.close()
+
+
+def test_label_video_reads_an_open_source_from_its_start(candide, sequence):
+    """An open :class:`VideoSource` (its first frame read by the check that opened it) is
+    labelled from frame 0 as a path is, and is left open for the track's pass."""
+    from glaam.io.video import open_video
+
+    settings = tm.TeacherSettings(candidates=10)
+    by_path = tm.label_video(sequence.video_path, SequenceTeacher(candide, sequence, stride=4), settings, candide)
+    teacher = SequenceTeacher(candide, sequence, stride=4)
+    with open_video(sequence.video_path) as source:
+        by_source = tm.label_video(source, teacher, settings, candide)
+        assert teacher.frames == list(range(0, 40, 4))
+        assert by_source[:2] == by_path[:2] == (40, 10)
+        assert sorted(by_source[2]) == sorted(by_path[2])
+        for i in by_path[2]:
+            np.testing.assert_allclose(by_source[2][i][1], by_path[2][i][1], atol=1e-9)
+        assert sum(1 for _ in source) == 40  # a second pass reads the whole video again
+
+
+def test_label_record_spreads_its_examples():
+    """:func:`label_record`: the range of every unit, and examples that take the extremes."""
+    rng = np.random.default_rng(3)
+    params = np.c_[np.zeros((50, 6)), rng.normal(0.0, 0.1, (50, 2))]
+    params[17, 6] = 2.0  # one wide-open mouth
+    record = tm.label_record(params)
+    np.testing.assert_allclose(record["action_unit_range"][1][0], 2.0)
+    examples = np.array(record["action_unit_examples"])
+    assert len(examples) == tm.EXAMPLES and np.isclose(examples[:, 0], 2.0).any()
 
 
 def test_fit_frames_holds_one_shape_for_every_frame(candide, sequence):

@@ -223,6 +223,95 @@ def test_restarts_search_again_from_moved_action_units(candide, trained, sequenc
     assert abs(p2[jaw] - truth[jaw]) < max(0.5 * abs(p1[jaw] - truth[jaw]), 0.05)
 
 
+def test_a_person_models_label_range_bounds_its_action_units(candide, trained, sequences):
+    """A person model that records its labels' action-unit range: a fit outside the widened
+    range is implausible, the re-initialisation searches within it, and starts from the last
+    good pose with each recorded expression.  A model without the record, or a generic one,
+    has no such bounds."""
+    import copy
+
+    from glaam.synth.sequence import load_sequence
+    from glaam.texture.structure import Structure
+    from glaam.tracking.search import SearchResult
+    from glaam.tracking.tracker import Plausibility, action_unit_bounds
+
+    active, _ = trained
+    assert active.is_person_model and action_unit_bounds(active, Plausibility()) is None  # no record
+    person = copy.copy(active)
+    k = len(active.action_units)
+    examples = [[0.1] * k, [0.2] * k]
+    person.training = dict(active.training) | {"action_unit_range": [[-0.1] * k, [0.3] * k],
+                                               "action_unit_examples": examples}
+    low, high = action_unit_bounds(person, Plausibility())
+    # widened by a quarter of the 0.4 range plus 0.1 units on each side
+    np.testing.assert_allclose(low, -0.1 - 0.25 * 0.4 - 0.1)
+    np.testing.assert_allclose(high, 0.3 + 0.25 * 0.4 + 0.1)
+    wide = copy.copy(person)
+    wide.training = dict(person.training) | {"action_unit_range": [[-5.0] * k, [5.0] * k]}
+    np.testing.assert_allclose(action_unit_bounds(wide, Plausibility())[1], Plausibility().au_range[1])
+    generic = copy.copy(person)
+    generic.training = dict(person.training) | {"person": False}
+    assert action_unit_bounds(generic, Plausibility()) is None
+    broken = copy.copy(person)
+    broken.training = dict(person.training) | {"action_unit_range": [[0.0], [1.0]]}
+    assert action_unit_bounds(broken, Plausibility()) is None
+
+    seq = load_sequence(sequences[0])
+    p = seq.params[0].copy()
+    p[6:] = 0.2
+    det = p.copy()
+    det[3] += 5.0
+    tracker = Tracker(candide, person, CpuWarp(NormalisedLayout(candide)), detector=lambda f: [det], finder=None)
+    shape = (480, 640, 3)
+    assert tracker.plausible(p, 0.0, shape)
+    out = p.copy()
+    out[6] = high[0] + 0.05
+    assert not tracker.plausible(out, 0.0, shape)
+
+    starts, bounds_seen = [], []
+
+    def fake_fit(frame, p0, stats):
+        starts.append(p0.copy())
+        bounds_seen.append(tracker.search.bounds)
+        face_like = Structure(contrast=0.2, sharpness=1.0)  # the frame is a stand-in
+        return p0.copy(), SearchResult(p0.copy(), 0.5 * tracker.max_error, 1, True, structure=face_like)
+
+    tracker._fit = fake_fit
+    recall = p.copy()
+    recall[6:] = 0.25
+    tracker._last_good = (9, recall)  # lost at frame 10: the last good fit is recalled
+    result = tracker.process(np.zeros(shape, np.uint8), 10, 0.4)
+    assert result.reinit and result.success
+    np.testing.assert_array_equal(starts[0], recall)
+    for start, aus in zip(starts[1:3], examples):
+        np.testing.assert_array_equal(start, np.r_[recall[:6], aus])
+    assert len(starts) == 3 + len(tracker.settings.init_scales)  # then the detector's start at each scale
+    assert all(b is not None and np.array_equal(b[1], high) for b in bounds_seen)
+    assert tracker.search.bounds is None  # tracked frames search unbounded, and are checked instead
+
+
+def test_bounded_search_keeps_action_units_in_range(candide, trained, sequences):
+    """With :attr:`FixedUpdateSearch.bounds` a search from outside the range ends inside it."""
+    from glaam.synth.sequence import load_sequence
+
+    active, _ = trained
+    warp = CpuWarp(NormalisedLayout(candide))
+    seq = load_sequence(sequences[0])
+    frame = next(f for i, f in enumerate(seq.read_frames(rgb=False)) if i == 40)
+    truth = seq.params[40]
+    search = FixedUpdateSearch(candide, active, warp)
+    k = len(active.action_units)
+    low, high = truth[6:] - 0.05, truth[6:] + 0.05
+    search.bounds = (low, high)
+    start = truth.copy()
+    start[6:] += 0.8  # every unit far above its range
+    win = working_window(frame, start, mode="gray")
+    warp.set_frame(win.image)
+    r = search.run(win.to_window(start), active.shape_levels)
+    assert r.params.shape == (6 + k,)
+    assert (r.params[6:] >= low - 1e-12).all() and (r.params[6:] <= high + 1e-12).all()
+
+
 def test_residual_choice_is_measured(candide, trained, gl):
     from glaam.tracking.residual_choice import choose_residual
     from glaam.warp.gl import GlWarp

@@ -169,6 +169,21 @@ def test_cpu_samples_are_bilinear_at_positions_rounded_to_a_32nd_pixel(layout):
     w.close()
 
 
+def test_cpu_batch_positions_are_the_barycentric_combinations(layout):
+    """A batch's sample positions (each pixel's three vertices gathered) are ``B @ V`` for
+    every copy, to float32 rounding (1e-4 px at positions of a few hundred pixels)."""
+    w = make_backend("cpu", layout)
+    rng = np.random.default_rng(11)
+    B = np.asarray(layout.barycentric_matrix, np.float64)
+    verts = rng.uniform(0.0, 400.0, (7, B.shape[1], 2)).astype(np.float32)
+    xy = w.sample_positions(verts)
+    assert xy.shape == (7, 2, layout.n_pixels) and xy.dtype == np.float32
+    np.testing.assert_allclose(xy, np.einsum("pn,knc->kcp", B, verts.astype(np.float64)), atol=1e-3)
+    single = w.sample_positions(verts[:1])
+    np.testing.assert_allclose(single[0], (verts[0].T.astype(np.float64) @ B.T), atol=1e-3)
+    w.close()
+
+
 @pytest.mark.parametrize("backend", ["gl-compute", "gl-raster"])
 def test_gl_samples_are_bilinear_to_a_fraction_of_a_gray_level(layout, backend, request):
     """The float frame texture: GL's filter is bilinear in float, not in 8 bits.

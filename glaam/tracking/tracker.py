@@ -161,12 +161,12 @@ def action_unit_bounds(active: ActiveModel, plausibility: Plausibility):
     The range its training labels recorded (``training["action_unit_range"]``,
     a person model's), widened by :attr:`Plausibility.person_margin` and
     :attr:`Plausibility.person_pad`, within :attr:`Plausibility.au_range`;
-    ``None`` for a model without the record (generic models: their labels
-    are other people's).
+    ``None`` for a model without the record, and for a generic model (its
+    labels are other people's).
     """
     record = active.training.get("action_unit_range")
     k = len(active.action_units)
-    if record is None or np.shape(record) != (2, k):
+    if record is None or not active.is_person_model or np.shape(record) != (2, k):
         return None
     low, high = np.asarray(record, float)
     widen = plausibility.person_margin * (high - low) + plausibility.person_pad
