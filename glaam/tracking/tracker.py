@@ -4,8 +4,9 @@ Per frame: crop the working window around the predicted parameters (the
 last fit plus the last motion), upload it once, run
 :class:`~glaam.tracking.search.FixedUpdateSearch` from there; when that ends
 well above the last frame's error, search again from the last fit itself.  The fit is kept
-when it is *plausible* (finite, within the parameter ranges below, the face
-on the frame) and its error is under the model's failure threshold, or has
+when it is *plausible* (finite, within the parameter ranges below and a
+person model's recorded action-unit range, :func:`action_unit_bounds`, the
+face on the frame) and its error is under the model's failure threshold, or has
 been above it for fewer than ``error_patience`` frames (the paper
 re-initialises when the error *stays* high); a fit above the threshold is
 first retried at the other start scales.  Otherwise, and on the first frame
@@ -13,7 +14,8 @@ or after a shot cut, the face detector (:mod:`glaam.detect.finder`) finds
 the faces, and each is tried in order of prominence (the largest, then the
 nearest the frame's centre; the one the track was on first when it was lost
 recently, without a cut) from its box at a few scales (and from the last
-good fit, when that lies on it); the first face with a plausible fit under
+good fit, when that lies on it, and that pose with each expression a person
+model recorded; every search here stays within the action-unit range); the first face with a plausible fit under
 the threshold whose box agrees with the detection's is taken.  A frame
 without one reports ``success = False`` and the next frame re-initialises
 again.
