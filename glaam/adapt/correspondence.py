@@ -43,6 +43,8 @@ Convention:
 
 from __future__ import annotations
 
+import functools
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -148,10 +150,13 @@ def weights(table=TABLE) -> np.ndarray:
     return np.array([e.weight for e in table], dtype=np.float64)
 
 
+@functools.lru_cache(maxsize=8)
 def selection_matrix(n_vertices: int, table=TABLE) -> np.ndarray:
     """``float64`` ``(m, n_vertices)``: row ``k`` averages entry ``k``'s vertices,
-    so ``A @ shape`` gives the model points matching the landmarks."""
+    so ``A @ shape`` gives the model points matching the landmarks.  Made once per
+    ``(n_vertices, table)`` (every landmark fit uses it) and read-only."""
     A = np.zeros((len(table), n_vertices))
     for k, e in enumerate(table):
         A[k, list(e.vertices)] = 1.0 / len(e.vertices)
+    A.flags.writeable = False
     return A
