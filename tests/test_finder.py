@@ -131,3 +131,32 @@ def test_one_hog_detector_per_process():
 
     assert hog_detector() is hog_detector()
     assert FaceFinder("dlib")._detect._hog is hog_detector()
+
+
+@pytest.mark.skipif(finder_module.dlib is None, reason="dlib is not installed (pip install 'glaam[detector]')")
+def test_the_hog_detector_is_saved_once_and_loads_with_the_same_detections(tmp_path, monkeypatch):
+    """The first process saves the built detector in the user cache folder; the next loads
+    it, and it finds the same boxes (to the pixel) and scores (float32 arithmetic of the same
+    filters: 1e-6) on a real photo; a damaged file is made again."""
+    from glaam.detect.finder import hog_detector
+
+    monkeypatch.setenv("GLAAM_HOME", str(tmp_path))
+    gray = cv2.cvtColor(skimage.data.astronaut(), cv2.COLOR_RGB2GRAY)
+    hog_detector.cache_clear()
+    try:
+        built = hog_detector()
+        saved = list((tmp_path / "cache").glob("dlib-*-frontal_face_detector.svm"))
+        assert len(saved) == 1
+        hog_detector.cache_clear()
+        loaded = hog_detector()
+        assert loaded is not built and loaded.num_detectors == built.num_detectors
+        (b_rects, b_scores, b_ids), (l_rects, l_scores, l_ids) = built.run(gray, 1, 0.0), loaded.run(gray, 1, 0.0)
+        assert len(b_rects) >= 1 and list(b_ids) == list(l_ids)
+        assert [(r.left(), r.top(), r.right(), r.bottom()) for r in b_rects] == \
+            [(r.left(), r.top(), r.right(), r.bottom()) for r in l_rects]
+        np.testing.assert_allclose(l_scores, b_scores, atol=1e-6)
+        saved[0].write_bytes(b"not a detector")
+        hog_detector.cache_clear()
+        assert hog_detector().num_detectors == built.num_detectors
+    finally:
+        hog_detector.cache_clear()

@@ -40,7 +40,9 @@ import cv2
 import numpy as np
 
 from glaam.detect.face import skin_candidates
-from glaam.errors import GlaamError
+from glaam.errors import GlaamError, OutputError
+from glaam.io.atomic import atomic_path
+from glaam.io.paths import user_dir
 
 try:  # the optional `detector` extra
     import dlib
@@ -119,11 +121,31 @@ def _gray(frame: np.ndarray) -> np.ndarray:
 
 @functools.lru_cache(maxsize=None)
 def hog_detector():
-    """dlib's HOG frontal face detector, built once per process and shared (the face
-    finder's and the landmark teacher's): building one takes 0.3-0.8 s."""
+    """dlib's HOG frontal face detector, made once per process and shared (the face
+    finder's and the landmark teacher's).
+
+    dlib builds it from a compressed description in 0.3-0.9 s; saved once in
+    the user data folder's ``cache/`` (:func:`glaam.io.paths.user_dir`, one
+    file per dlib version, 155 kB), it loads in 2 ms with the same
+    detections.  A cache that cannot be written or read is skipped.
+    """
     if dlib is None:
         raise GlaamError("the dlib face detector needs dlib: pip install 'glaam[detector]'")
-    return dlib.get_frontal_face_detector()
+    path = user_dir() / "cache" / f"dlib-{dlib.__version__}-frontal_face_detector.svm"
+    if path.is_file():
+        try:
+            detector = dlib.fhog_object_detector(str(path))
+            if detector.num_detectors > 0:
+                return detector
+        except (RuntimeError, UnicodeError):  # a damaged file, or a name dlib cannot take: made again
+            pass
+    detector = dlib.get_frontal_face_detector()
+    try:
+        with atomic_path(path) as tmp:
+            detector.save(str(tmp))
+    except (OutputError, RuntimeError, UnicodeError):
+        pass
+    return detector
 
 
 class _Dlib:
