@@ -224,10 +224,10 @@ def test_restarts_search_again_from_moved_action_units(candide, trained, sequenc
 
 
 def test_a_person_models_label_range_bounds_its_action_units(candide, trained, sequences):
-    """A person model that records its labels' action-unit range: a fit outside the widened
-    range is implausible, the re-initialisation searches within it, and starts from the last
-    good pose with each recorded expression.  A model without the record, or a generic one,
-    has no such bounds."""
+    """A person model that records its labels' action-unit range: a tracked fit outside the
+    widened range is re-initialised with the searches held within it, from the last good pose
+    with each recorded expression too, and kept when nothing fits there.  A model without the
+    record, or a generic one, has no such bounds."""
     import copy
 
     from glaam.synth.sequence import load_sequence
@@ -263,31 +263,49 @@ def test_a_person_models_label_range_bounds_its_action_units(candide, trained, s
     det[3] += 5.0
     tracker = Tracker(candide, person, CpuWarp(NormalisedLayout(candide)), detector=lambda f: [det], finder=None)
     shape = (480, 640, 3)
-    assert tracker.plausible(p, 0.0, shape)
     out = p.copy()
     out[6] = high[0] + 0.05
-    assert not tracker.plausible(out, 0.0, shape)
+    assert tracker.plausible(out, 0.0, shape)  # plausible as a face ...
+    assert tracker._within_person_range(p) and not tracker._within_person_range(out)  # ... not as this person
 
     starts, bounds_seen = [], []
+    reinit_error = [0.5 * tracker.max_error]
 
-    def fake_fit(frame, p0, stats):
+    def fake_fit(frame, p0, stats):  # the tracked search leaves the range; the re-initialisation's do not
         starts.append(p0.copy())
         bounds_seen.append(tracker.search.bounds)
         face_like = Structure(contrast=0.2, sharpness=1.0)  # the frame is a stand-in
-        return p0.copy(), SearchResult(p0.copy(), 0.5 * tracker.max_error, 1, True, structure=face_like)
+        q = out.copy() if len(starts) == 1 else p0.copy()
+        error = 0.3 * tracker.max_error if len(starts) == 1 else reinit_error[0]
+        return q, SearchResult(q, error, 1, True, structure=face_like)
 
     tracker._fit = fake_fit
+    frame = np.zeros(shape, np.uint8)
     recall = p.copy()
     recall[6:] = 0.25
-    tracker._last_good = (9, recall)  # lost at frame 10: the last good fit is recalled
-    result = tracker.process(np.zeros(shape, np.uint8), 10, 0.4)
-    assert result.reinit and result.success
-    np.testing.assert_array_equal(starts[0], recall)
-    for start, aus in zip(starts[1:3], examples):
-        np.testing.assert_array_equal(start, np.r_[recall[:6], aus])
-    assert len(starts) == 3 + len(tracker.settings.init_scales)  # then the detector's start at each scale
-    assert all(b is not None and np.array_equal(b[1], high) for b in bounds_seen)
-    assert tracker.search.bounds is None  # tracked frames search unbounded, and are checked instead
+    for reinit_fails in (False, True):
+        starts.clear()
+        bounds_seen.clear()
+        reinit_error[0] = 2.0 * tracker.max_error if reinit_fails else 0.5 * tracker.max_error
+        tracker.reset()
+        tracker._shot_cut(frame)  # a reference thumbnail: the next frame is no cut
+        tracker.params, tracker._last_error = recall.copy(), 0.3 * tracker.max_error
+        tracker._last_good = (9, recall)
+        result = tracker.process(frame, 10, 0.4)
+        assert result.success
+        np.testing.assert_array_equal(starts[0], recall)  # the tracked search, unbounded
+        assert bounds_seen[0] is None
+        np.testing.assert_array_equal(starts[1], recall)  # the re-initialisation: the last good fit,
+        for start, aus in zip(starts[2:4], examples):  # its pose with each recorded expression,
+            np.testing.assert_array_equal(start, np.r_[recall[:6], aus])
+        assert len(starts) == 4 + len(tracker.settings.init_scales)  # then the detector's start at each scale
+        assert all(b is not None and np.array_equal(b[1], high) for b in bounds_seen[1:])
+        assert tracker.search.bounds is None
+        if reinit_fails:  # nothing fits within the range: the track goes on with its fit
+            assert not result.reinit
+            np.testing.assert_array_equal(result.params, out)
+        else:
+            assert result.reinit and tracker._within_person_range(result.params)
 
 
 def test_bounded_search_keeps_action_units_in_range(candide, trained, sequences):

@@ -4,8 +4,7 @@ Per frame: crop the working window around the predicted parameters (the
 last fit plus the last motion), upload it once, run
 :class:`~glaam.tracking.search.FixedUpdateSearch` from there; when that ends
 well above the last frame's error, search again from the last fit itself.  The fit is kept
-when it is *plausible* (finite, within the parameter ranges below and a
-person model's recorded action-unit range, :func:`action_unit_bounds`, the
+when it is *plausible* (finite, within the parameter ranges below, the
 face on the frame) and its error is under the model's failure threshold, or has
 been above it for fewer than ``error_patience`` frames (the paper
 re-initialises when the error *stays* high); a fit above the threshold is
@@ -14,11 +13,13 @@ or after a shot cut, the face detector (:mod:`glaam.detect.finder`) finds
 the faces, and each is tried in order of prominence (the largest, then the
 nearest the frame's centre; the one the track was on first when it was lost
 recently, without a cut) from its box at a few scales (and from the last
-good fit, when that lies on it, and that pose with each expression a person
-model recorded; every search here stays within the action-unit range); the first face with a plausible fit under
+good fit, when that lies on it); the first face with a plausible fit under
 the threshold whose box agrees with the detection's is taken.  A frame
 without one reports ``success = False`` and the next frame re-initialises
-again.
+again.  A fit that leaves a person model's recorded action-unit range
+(:func:`action_unit_bounds`) is re-initialised with every search held within
+that range, from the last good pose with each recorded expression too, and
+kept when that finds nothing.
 
 What the error cannot tell, two checks do.  Every fit's warped texture,
 before normalisation, must have a face's structure
@@ -69,8 +70,9 @@ class Plausibility:
     #: unit within it, widened on each side by this fraction of its width plus
     #: ``person_pad`` units: the labels span the video's expressions, and a fit
     #: far outside them is a wrong minimum (a wide-open mouth fitted closed by
-    #: the upper-lip raiser), not a new expression.  A tracked fit outside is
-    #: dropped; the re-initialisation searches within it
+    #: the upper-lip raiser), not a new expression.  A tracked fit outside it
+    #: is re-initialised within it, and kept where no face fits within it (a
+    #: cut to another person, whose expressions the labels may not span)
     person_margin: float = 0.25
     person_pad: float = 0.1
     min_face_px: float = 24.0  # face width (the standard shape's, ~1.22 model units) in pixels
@@ -256,7 +258,7 @@ class Tracker:
         cut = self._shot_cut(frame_bgr)
         stats = {"ms_warp": 0.0, "ms_delta_p": 0.0, "ms_window": 0.0, "iterations": 0, "ms_detect": 0.0,
                  "ms_verify": 0.0}
-        best = None
+        best = outside = None
         reinit = self.params is None or cut
         if not reinit:
             best = self._fit(frame_bgr, self.predicted(), stats)
@@ -274,6 +276,8 @@ class Tracker:
                         best = cand
             if not self._keep(best, frame_bgr.shape) or not self._face_like(best[1]):
                 best, reinit = None, True
+            elif not self._within_person_range(best[0]):
+                outside, best, reinit = best, None, True  # kept should no fit within the range be found
             elif self.finder is not None and self._verification_due(index, best[1].error):
                 t0 = time.perf_counter()
                 confirmed = self.finder.confirm(frame_bgr, params_box(best[0], self.finder.method))
@@ -283,10 +287,13 @@ class Tracker:
                 else:
                     self._verified_at, self._level = index, best[1].error
         if reinit:
-            best = self._reinitialise(frame_bgr, index, cut, stats)
-            self._high_error = 0
-            if best is not None:
-                self._verified_at, self._level = index, best[1].error
+            best = self._reinitialise(frame_bgr, index, cut, stats, within_range=outside is not None)
+            if best is None and outside is not None:
+                best, reinit = outside, False  # the track goes on as it was
+            else:
+                self._high_error = 0
+                if best is not None:
+                    self._verified_at, self._level = index, best[1].error
         ms_total = (time.perf_counter() - t_start) * 1e3
         success = best is not None
         self._previous = None if reinit or not success else self.params
@@ -313,8 +320,12 @@ class Tracker:
         return (index - self._verified_at >= self.settings.verify_interval
                 or error > self.settings.verify_error_jump * self._level)
 
-    def _reinitialise(self, frame_bgr: np.ndarray, index: int, cut: bool, stats: dict):
+    def _reinitialise(self, frame_bgr: np.ndarray, index: int, cut: bool, stats: dict, within_range: bool = False):
         """The fit of the first face (in order of prominence) that converges and passes the face checks, or None.
+
+        ``within_range``: the track's fit left the person model's action-unit
+        range (:func:`action_unit_bounds`): every search stays within it, and the
+        last good fit's pose is also tried with each recorded expression.
 
         Convention: ``frame_bgr`` BGR ``uint8``; returns ``(p in frame pixels, SearchResult)``.
         """
@@ -331,16 +342,16 @@ class Tracker:
             recall = self._last_good[1]
         as_is = []  # starts searched as they are, not at the other scales
         if recall is not None:
-            # the face the track was on first, with the last good fit as one more start, and that
-            # pose with each of the person's recorded expressions: the fit that was lost had left them
-            as_is = [recall] + [np.r_[recall[:6], aus] for aus in self._au_examples]
+            # the face the track was on first, with the last good fit as one more start (and that
+            # pose with each of the person's recorded expressions: the fit had left them)
+            as_is = [recall] + ([np.r_[recall[:6], aus] for aus in self._au_examples] if within_range else [])
             near = [i for i, b in enumerate(boxes) if b is None
                     or b.matches(params_box(recall, b.method))]
             if near:
                 i = near[0]
                 faces.insert(0, as_is + faces.pop(i))
                 boxes.insert(0, boxes.pop(i))
-        self.search.bounds = self._au_bounds  # every start's search stays within the plausible range
+        self.search.bounds = self._au_bounds if within_range else None
         try:
             for starts, box in zip(faces, boxes):
                 best = None
@@ -441,8 +452,7 @@ class Tracker:
         return bool(np.isfinite(error)) and error <= self.max_error and self.plausible_geometry(p, frame_shape)
 
     def plausible_geometry(self, p: np.ndarray, frame_shape) -> bool:
-        """Finite parameters within :class:`Plausibility`'s ranges (and the model's
-        :func:`action_unit_bounds`), the face on the frame.
+        """Finite parameters within :class:`Plausibility`'s ranges, the face on the frame.
 
         Convention: ``p`` in frame pixels; ``frame_shape`` ``(H, W[, C])``.
         """
@@ -453,9 +463,12 @@ class Tracker:
         return (abs(rx) <= r.max_pitch and abs(ry) <= r.max_yaw and abs(rz) <= r.max_roll
                 and r.min_face_px <= self._face_width * scale <= 3.0 * max(h, w)
                 and 0 <= tx < w and 0 <= ty < h
-                and all(lo <= a <= hi for a in aus)
-                and (self._au_bounds is None or bool((self._au_bounds[0] <= p[6:]).all()
-                                                     and (p[6:] <= self._au_bounds[1]).all())))
+                and all(lo <= a <= hi for a in aus))
+
+    def _within_person_range(self, p: np.ndarray) -> bool:
+        """Whether ``p``'s action units lie within :func:`action_unit_bounds` (any, without them)."""
+        b = self._au_bounds
+        return b is None or bool((b[0] <= p[6:]).all() and (p[6:] <= b[1]).all())
 
     def _shot_cut(self, frame_bgr: np.ndarray) -> bool:
         h, w = frame_bgr.shape[:2]
