@@ -4,8 +4,8 @@ Per frame: crop the working window around the predicted parameters (the
 last fit plus the last motion), upload it once, run
 :class:`~glaam.tracking.search.FixedUpdateSearch` from there; when that ends
 well above the last frame's error, search again from the last fit itself.  The fit is kept
-when it is *plausible* (finite, within the parameter ranges below, the
-face on the frame) and its error is under the model's failure threshold, or has
+when it is *plausible* (finite, within the parameter ranges below, the face
+on the frame) and its error is under the model's failure threshold, or has
 been above it for fewer than ``error_patience`` frames (the paper
 re-initialises when the error *stays* high); a fit above the threshold is
 first retried at the other start scales.  Otherwise, and on the first frame
