@@ -31,6 +31,7 @@ Convention:
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from dataclasses import dataclass
@@ -39,7 +40,9 @@ import cv2
 import numpy as np
 
 from glaam.detect.face import skin_candidates
-from glaam.errors import GlaamError
+from glaam.errors import GlaamError, OutputError
+from glaam.io.atomic import atomic_path
+from glaam.io.paths import user_dir
 
 try:  # the optional `detector` extra
     import dlib
@@ -116,6 +119,35 @@ def _gray(frame: np.ndarray) -> np.ndarray:
     return img if img.ndim == 2 else cv2.cvtColor(img[..., :3], cv2.COLOR_BGR2GRAY)
 
 
+@functools.lru_cache(maxsize=None)
+def hog_detector():
+    """dlib's HOG frontal face detector, made once per process and shared (the face
+    finder's and the landmark teacher's).
+
+    dlib builds it from a compressed description in 0.3-0.9 s; saved once in
+    the user data folder's ``cache/`` (:func:`glaam.io.paths.user_dir`, one
+    file per dlib version, 155 kB), it loads in 2 ms with the same
+    detections.  A cache that cannot be written or read is skipped.
+    """
+    if dlib is None:
+        raise GlaamError("the dlib face detector needs dlib: pip install 'glaam[detector]'")
+    path = user_dir() / "cache" / f"dlib-{dlib.__version__}-frontal_face_detector.svm"
+    if path.is_file():
+        try:
+            detector = dlib.fhog_object_detector(str(path))
+            if detector.num_detectors > 0:
+                return detector
+        except (RuntimeError, UnicodeError):  # a damaged file, or a name dlib cannot take: made again
+            pass
+    detector = dlib.get_frontal_face_detector()
+    try:
+        with atomic_path(path) as tmp:
+            detector.save(str(tmp))
+    except (OutputError, RuntimeError, UnicodeError):
+        pass
+    return detector
+
+
 class _Dlib:
     window = 80
     confirm_windows = 1.1
@@ -125,7 +157,7 @@ class _Dlib:
     name = "dlib"
 
     def __init__(self):
-        self._hog = dlib.get_frontal_face_detector()
+        self._hog = hog_detector()
 
     def __call__(self, gray: np.ndarray) -> np.ndarray:
         """Convention: ``gray`` ``uint8`` ``(H, W)``; boxes ``(n, 4)`` ``(x, y, w, h)`` in its pixels."""

@@ -16,7 +16,10 @@ recently, without a cut) from its box at a few scales (and from the last
 good fit, when that lies on it); the first face with a plausible fit under
 the threshold whose box agrees with the detection's is taken.  A frame
 without one reports ``success = False`` and the next frame re-initialises
-again.
+again.  A fit that leaves a person model's recorded action-unit range
+(:func:`action_unit_bounds`) is re-initialised with every search held within
+that range, from the last good pose with each recorded expression too, and
+kept when that finds nothing.
 
 What the error cannot tell, two checks do.  Every fit's warped texture,
 before normalisation, must have a face's structure
@@ -62,6 +65,16 @@ class Plausibility:
     #: beyond 2 units an action unit has left CANDIDE's sense; pursed lips fit
     #: the lip stretcher down to about -2
     au_range: tuple[float, float] = (-2.0, 2.5)
+    #: a person model whose training labels recorded their range
+    #: (``training["action_unit_range"]``, the landmark teacher's) keeps each
+    #: unit within it, widened on each side by this fraction of its width plus
+    #: ``person_pad`` units: the labels span the video's expressions, and a fit
+    #: far outside them is a wrong minimum (a wide-open mouth fitted closed by
+    #: the upper-lip raiser), not a new expression.  A tracked fit outside it
+    #: is re-initialised within it, and kept where no face fits within it (a
+    #: cut to another person, whose expressions the labels may not span)
+    person_margin: float = 0.25
+    person_pad: float = 0.1
     min_face_px: float = 24.0  # face width (the standard shape's, ~1.22 model units) in pixels
 
 
@@ -146,6 +159,25 @@ class TrackerSettings:
     min_sharpness_factor: float = 0.25
 
 
+def action_unit_bounds(active: ActiveModel, plausibility: Plausibility):
+    """Each action unit's plausible range for ``active``: ``(low, high)`` ``(k,)`` arrays, or ``None``.
+
+    The range its training labels recorded (``training["action_unit_range"]``,
+    a person model's), widened by :attr:`Plausibility.person_margin` and
+    :attr:`Plausibility.person_pad`, within :attr:`Plausibility.au_range`;
+    ``None`` for a model without the record, and for a generic model (its
+    labels are other people's).
+    """
+    record = active.training.get("action_unit_range")
+    k = len(active.action_units)
+    if record is None or not active.is_person_model or np.shape(record) != (2, k):
+        return None
+    low, high = np.asarray(record, float)
+    widen = plausibility.person_margin * (high - low) + plausibility.person_pad
+    lo, hi = plausibility.au_range
+    return np.clip(low - widen, lo, hi), np.clip(high + widen, lo, hi)
+
+
 def restart_offsets(model: CandideModel, restarts) -> list[np.ndarray]:
     """:attr:`TrackerSettings.restarts` as parameter offsets ``(6 + k,)``, skipping units ``model`` lacks.
 
@@ -198,6 +230,10 @@ class Tracker:
         self.max_error = max(self.settings.max_error_factor * p90, self.settings.min_max_error)
         self._face_width = float(np.ptp(model.standard_shape[:, 0]))  # model units (~1.22)
         self._restarts = restart_offsets(model, self.settings.restarts)
+        self._au_bounds = action_unit_bounds(active, self.settings.plausibility)
+        examples = np.asarray(active.training.get("action_unit_examples", []), float)
+        self._au_examples = examples if examples.ndim == 2 and examples.shape[1] == len(active.action_units) \
+            else np.zeros((0, len(active.action_units)))
         self.reset()
 
     def reset(self) -> None:
@@ -222,7 +258,7 @@ class Tracker:
         cut = self._shot_cut(frame_bgr)
         stats = {"ms_warp": 0.0, "ms_delta_p": 0.0, "ms_window": 0.0, "iterations": 0, "ms_detect": 0.0,
                  "ms_verify": 0.0}
-        best = None
+        best = outside = None
         reinit = self.params is None or cut
         if not reinit:
             best = self._fit(frame_bgr, self.predicted(), stats)
@@ -240,6 +276,8 @@ class Tracker:
                         best = cand
             if not self._keep(best, frame_bgr.shape) or not self._face_like(best[1]):
                 best, reinit = None, True
+            elif not self._within_person_range(best[0]):
+                outside, best, reinit = best, None, True  # kept should no fit within the range be found
             elif self.finder is not None and self._verification_due(index, best[1].error):
                 t0 = time.perf_counter()
                 confirmed = self.finder.confirm(frame_bgr, params_box(best[0], self.finder.method))
@@ -249,10 +287,13 @@ class Tracker:
                 else:
                     self._verified_at, self._level = index, best[1].error
         if reinit:
-            best = self._reinitialise(frame_bgr, index, cut, stats)
-            self._high_error = 0
-            if best is not None:
-                self._verified_at, self._level = index, best[1].error
+            best = self._reinitialise(frame_bgr, index, cut, stats, within_range=outside is not None)
+            if best is None and outside is not None:
+                best, reinit = outside, False  # the track goes on as it was
+            else:
+                self._high_error = 0
+                if best is not None:
+                    self._verified_at, self._level = index, best[1].error
         ms_total = (time.perf_counter() - t_start) * 1e3
         success = best is not None
         self._previous = None if reinit or not success else self.params
@@ -279,8 +320,12 @@ class Tracker:
         return (index - self._verified_at >= self.settings.verify_interval
                 or error > self.settings.verify_error_jump * self._level)
 
-    def _reinitialise(self, frame_bgr: np.ndarray, index: int, cut: bool, stats: dict):
+    def _reinitialise(self, frame_bgr: np.ndarray, index: int, cut: bool, stats: dict, within_range: bool = False):
         """The fit of the first face (in order of prominence) that converges and passes the face checks, or None.
+
+        ``within_range``: the track's fit left the person model's action-unit
+        range (:func:`action_unit_bounds`): every search stays within it, and the
+        last good fit's pose is also tried with each recorded expression.
 
         Convention: ``frame_bgr`` BGR ``uint8``; returns ``(p in frame pixels, SearchResult)``.
         """
@@ -295,25 +340,32 @@ class Tracker:
         recall = None
         if self._last_good is not None and not cut and index - self._last_good[0] <= self.settings.recall_frames:
             recall = self._last_good[1]
+        as_is = []  # starts searched as they are, not at the other scales
         if recall is not None:
-            # the face the track was on first, with the last good fit as one more start
+            # the face the track was on first, with the last good fit as one more start (and that
+            # pose with each of the person's recorded expressions: the fit had left them)
+            as_is = [recall] + ([np.r_[recall[:6], aus] for aus in self._au_examples] if within_range else [])
             near = [i for i, b in enumerate(boxes) if b is None
                     or b.matches(params_box(recall, b.method))]
             if near:
                 i = near[0]
-                faces.insert(0, [recall] + faces.pop(i))
+                faces.insert(0, as_is + faces.pop(i))
                 boxes.insert(0, boxes.pop(i))
-        for starts, box in zip(faces, boxes):
-            best = None
-            for p0 in [q for s in starts for q in ([s] if s is recall else
-                                                   [self._scaled(s, f) for f in self.settings.init_scales])]:
-                cand = self._fit(frame_bgr, p0, stats)
-                if self.plausible(cand[0], cand[1].error, frame_bgr.shape) and self._face_like(cand[1]) and \
-                        (best is None or cand[1].error < best[1].error):
-                    best = cand
-            if best is not None and self._detected(frame_bgr, best[0], box, stats):
-                return best
-        return None
+        self.search.bounds = self._au_bounds if within_range else None
+        try:
+            for starts, box in zip(faces, boxes):
+                best = None
+                for p0 in [q for s in starts for q in ([s] if any(s is a for a in as_is) else
+                                                       [self._scaled(s, f) for f in self.settings.init_scales])]:
+                    cand = self._fit(frame_bgr, p0, stats)
+                    if self.plausible(cand[0], cand[1].error, frame_bgr.shape) and self._face_like(cand[1]) and \
+                            (best is None or cand[1].error < best[1].error):
+                        best = cand
+                if best is not None and self._detected(frame_bgr, best[0], box, stats):
+                    return best
+            return None
+        finally:
+            self.search.bounds = None
 
     def _detected(self, frame_bgr: np.ndarray, p: np.ndarray, box: FaceBox | None, stats: dict) -> bool:
         """Whether the fit ``p`` lies on the face the detector found (``box``), or on one it confirms.
@@ -412,6 +464,11 @@ class Tracker:
                 and r.min_face_px <= self._face_width * scale <= 3.0 * max(h, w)
                 and 0 <= tx < w and 0 <= ty < h
                 and all(lo <= a <= hi for a in aus))
+
+    def _within_person_range(self, p: np.ndarray) -> bool:
+        """Whether ``p``'s action units lie within :func:`action_unit_bounds` (any, without them)."""
+        b = self._au_bounds
+        return b is None or bool((b[0] <= p[6:]).all() and (p[6:] <= b[1]).all())
 
     def _shot_cut(self, frame_bgr: np.ndarray) -> bool:
         h, w = frame_bgr.shape[:2]
