@@ -60,3 +60,30 @@ def test_rgb_is_measured_on_its_gray(layout):
     a = texture_structure(*_texture(layout, gray), layout)
     b = texture_structure(*_texture(layout, rgb), layout)
     assert b.contrast == pytest.approx(a.contrast, rel=1e-6) and b.sharpness == pytest.approx(a.sharpness, rel=1e-6)
+
+
+def test_all_valid_path_matches_the_pair_definition(layout):
+    """A fully valid texture takes the tile-difference path; it must give the pairs' statistics.
+
+    The reference is the definition itself over :func:`_neighbour_pairs`; the two
+    sum the same float64 terms in another order, so they agree to ~1e-15 relative
+    (1e-9 leaves room for any BLAS's summation order).
+    """
+    from glaam.texture.structure import _neighbour_pairs
+
+    h, w = layout.mask.shape
+    rng = np.random.default_rng(14)
+    a, b = _neighbour_pairs(layout)
+    for image in (rng.random((h, w)), cv2.GaussianBlur(rng.random((h, w)), (0, 0), 1.5),
+                  rng.random((h, w, 3))):
+        tex, valid = _texture(layout, image)
+        gray = tex.astype(np.float64).mean(axis=1) if tex.ndim == 2 else tex.astype(np.float64)
+        var = gray.var()
+        s = texture_structure(tex, valid, layout)
+        assert s.contrast == pytest.approx(np.sqrt(var), rel=1e-9)
+        assert s.sharpness == pytest.approx(np.mean((gray[a] - gray[b]) ** 2) / (2 * var), rel=1e-9)
+        # one invalid sample sends it down the general path: nearly the same figures
+        partial = valid.copy()
+        partial[len(partial) // 2] = False
+        p = texture_structure(tex, partial, layout)
+        assert p.contrast == pytest.approx(s.contrast, rel=0.01) and p.sharpness == pytest.approx(s.sharpness, rel=0.01)

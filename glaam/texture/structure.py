@@ -55,6 +55,25 @@ def _neighbour_pairs(layout: NormalisedLayout) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(a), np.concatenate(b)
 
 
+@lru_cache(maxsize=8)
+def _neighbour_weights(layout: NormalisedLayout) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """The same pairs as differences of the flattened tile: ``(pixels, horizontal, vertical, count)``.
+
+    ``pixels``: the masked pixels' flat indices in the ``H x W`` tile;
+    ``horizontal[i]`` is 1 where tile pixels ``i`` and ``i + 1`` are both
+    masked and on one row, ``vertical[i]`` where ``i`` and ``i + W`` are
+    (float64, so each sum of squared differences is one dot product);
+    ``count`` the number of pairs, that of :func:`_neighbour_pairs`.
+    """
+    mask = layout.mask
+    h, w = mask.shape
+    flat = mask.reshape(-1)
+    horizontal = (flat[:-1] & flat[1:]).astype(np.float64)
+    horizontal[w - 1 :: w] = 0.0  # the last pixel of a row and the first of the next
+    vertical = (flat[:-w] & flat[w:]).astype(np.float64)
+    return np.flatnonzero(flat), horizontal, vertical, float(horizontal.sum() + vertical.sum())
+
+
 def texture_structure(texture: np.ndarray, valid: np.ndarray, layout: NormalisedLayout) -> Structure:
     """The :class:`Structure` of a sampled texture (see the module docstring).
 
@@ -76,13 +95,31 @@ def texture_structure(texture: np.ndarray, valid: np.ndarray, layout: Normalised
         Zero contrast and sharpness when fewer than a tenth of the samples are valid.
     """
     t = np.asarray(texture, np.float64)
-    gray = t.mean(axis=1) if t.ndim == 2 else t
+    gray = t @ _THIRDS if t.ndim == 2 else t
     ok = np.asarray(valid, bool)
-    if ok.sum() < 0.1 * len(gray):
+    n_valid = int(np.count_nonzero(ok))
+    if n_valid < 0.1 * len(gray):
         return Structure(0.0, 0.0)
+    if n_valid == len(gray):
+        # the tracker's case, once per search: the pairs as shifted differences of the
+        # tile (a dozen small calls where gathering the pairs costs several times more)
+        centred = gray - gray.sum() / len(gray)
+        var = float(centred @ centred) / len(gray)
+        pixels, horizontal, vertical, count = _neighbour_weights(layout)
+        tile = np.zeros(layout.mask.size)
+        tile[pixels] = gray
+        w = layout.mask.shape[1]
+        dx = tile[1:] - tile[:-1]
+        dy = tile[w:] - tile[:-w]
+        squares = float((dx * dx) @ horizontal + (dy * dy) @ vertical)
+        sharp = squares / count / (2.0 * var) if var > 0 and count else 0.0
+        return Structure(float(np.sqrt(var)), sharp)
     var = float(gray[ok].var())
     a, b = _neighbour_pairs(layout)
     both = ok[a] & ok[b]
     d = gray[a[both]] - gray[b[both]]
     sharp = float(np.mean(d * d) / (2.0 * var)) if var > 0 and len(d) else 0.0
     return Structure(float(np.sqrt(var)), sharp)
+
+
+_THIRDS = np.full(3, 1.0 / 3.0)  # an RGB texture's gray: the mean of its channels
