@@ -8,7 +8,7 @@ Times, on a random ``uint8`` crop (gray and BGR) whose sides are whole
 multiples of ``n``, the ways of taking ``n x n`` block means: a box filter
 anchored at the block's corner followed by every ``n``-th pixel
 (:func:`glaam.warp.window.box_means`: what ``shrink`` returns, bit for bit),
-``cv2.resize`` with ``INTER_AREA`` on a float copy rounded as the box filter
+``cv2.resize`` with ``INTER_AREA`` on a ``uint16`` copy rounded as the box filter
 rounds (:func:`~glaam.warp.window.area_means`; ``shrink``'s path for even
 ``n``), and plain ``cv2.resize`` on the ``uint8`` crop (fast, but rounded
 differently: the last column).  Medians in µs.  The default crop is a face
@@ -51,7 +51,7 @@ def main(argv=None) -> int:
     rng = np.random.default_rng(0)
     print(f"block means of a {args.height}x{args.width} crop, median of {args.repeat} calls, "
           f"{cv2.getNumThreads()} OpenCV threads")
-    print("| n | channels | box filter (µs) | float resize, box rounding (µs) | same bits | uint8 resize (µs) | its means rounded differently |")
+    print("| n | channels | box filter (µs) | uint16 area resize, box rounding (µs) | same bits | uint8 resize (µs) | its means rounded differently |")
     print("|---:|---:|---:|---:|---|---:|---:|")
     for n in range(2, 7):
         h, w = args.height // n * n, args.width // n * n
@@ -60,11 +60,11 @@ def main(argv=None) -> int:
             image = rng.integers(0, 256, shape, dtype=np.uint8)
             box = box_means(image, n)
             t_box = median_us(lambda: box_means(image, n), args.repeat)
-            t_float = median_us(lambda: area_means(image, n), args.repeat)
+            t_area = median_us(lambda: area_means(image, n), args.repeat)
             same = "yes" if np.array_equal(area_means(image, n), box) else "no"
             t_resize = median_us(lambda: resize_area(image, n), args.repeat)
             differ = float(np.mean(resize_area(image, n) != box))
-            print(f"| {n} | {channels} | {t_box:.1f} | {t_float:.1f} | {same} | {t_resize:.1f} | {differ:.1%} |")
+            print(f"| {n} | {channels} | {t_box:.1f} | {t_area:.1f} | {same} | {t_resize:.1f} | {differ:.1%} |")
     return 0
 
 

@@ -31,6 +31,18 @@ def test_shrink_has_the_box_filters_bits(n, channels):
     np.testing.assert_array_equal(out, box[::n, ::n])
 
 
+@pytest.mark.parametrize("n", [2, 16])
+def test_shrink_of_white_and_black_blocks(n):
+    """The extreme block sums: 255 n^2 must not overflow the uint16 sums of the even path."""
+    img = np.zeros((2 * n, 2 * n, 3), np.uint8)
+    img[:n, :n] = 255
+    img[n:, n:] = 254
+    img[:n, n:, 0] = 1
+    out = shrink(img, n)
+    np.testing.assert_array_equal(out[..., 1], [[255, 0], [0, 254]])
+    np.testing.assert_array_equal(out[..., 0], [[255, 1], [0, 254]])
+
+
 @pytest.mark.parametrize("scale", [40.0, 150.0, 260.0])
 def test_window_maps_frame_points_onto_window_pixels(scale):
     """A smooth blob lands where to_window() says its centre goes."""

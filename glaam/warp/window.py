@@ -42,9 +42,9 @@ def shrink(image: np.ndarray, n: int) -> np.ndarray:
     ``n``-th pixel.  Incomplete blocks at the right and bottom edges are
     dropped.  For odd ``n`` that is how it is computed.  For even ``n`` the
     box filter is the slower path (a 320x230 crop at ``n = 2``: about 3x
-    slower in gray, 1.5x in BGR; ``benchmarks/shrink.py``), so the means
-    come from ``cv2.resize`` with ``INTER_AREA`` on a float copy, rounded
-    alike: the same bits, so tracks and trained models do not change.  Plain
+    slower in gray, 4x in BGR; ``benchmarks/shrink.py``), so the means
+    come from ``cv2.resize`` with ``INTER_AREA`` on a ``uint16`` copy
+    (:func:`area_means`), rounded alike: the same bits, so tracks and trained models do not change.  Plain
     ``cv2.resize`` on the ``uint8`` crop is faster still but rounds to
     nearest, and the bootstrap is sensitive to that (its frame choice
     changes, and with it the person model: ``benchmarks/real_clips.py
@@ -57,7 +57,7 @@ def shrink(image: np.ndarray, n: int) -> np.ndarray:
     if n == 1:
         return image
     h, w = (image.shape[0] // n) * n, (image.shape[1] // n) * n
-    if n % 2 == 0 and box_rounding(n) is not None:
+    if n % 2 == 0 and n <= 16 and box_rounding(n) is not None:
         return area_means(image[:h, :w], n)
     return box_means(image[:h, :w], n)
 
@@ -69,10 +69,19 @@ def box_means(image: np.ndarray, n: int) -> np.ndarray:
 
 
 def area_means(image: np.ndarray, n: int) -> np.ndarray:
-    """The same bits from an area resize of a float copy; sides as :func:`box_means`, ``box_rounding(n)`` not None."""
+    """The same bits from an area resize of the pixels times ``n^2``; sides as :func:`box_means`, ``box_rounding(n)`` not None.
+
+    Scaled by ``n^2`` into ``uint16`` (``255 n^2`` fits for ``n <= 16``), each
+    block's area mean is its exact integer sum ``s``; the rounding of
+    :func:`box_rounding` then runs on the shrunk image.  Half the bytes of a
+    float copy, and OpenCV has a vectorised 2x2 path for ``uint16`` (a
+    320x230 BGR crop at ``n = 2``: 68 against 165 us; ``benchmarks/shrink.py``).
+    """
     h, w = image.shape[:2]
-    mean = cv2.resize(image.astype(np.float32), (w // n, h // n), interpolation=cv2.INTER_AREA)
-    return cv2.convertScaleAbs(mean, alpha=1.0, beta=box_rounding(n))
+    N = n * n
+    sums = cv2.resize(np.multiply(image, np.uint16(N), dtype=np.uint16), (w // n, h // n),
+                      interpolation=cv2.INTER_AREA)
+    return cv2.convertScaleAbs(sums, alpha=1.0 / N, beta=box_rounding(n))
 
 
 @lru_cache(maxsize=None)
