@@ -208,6 +208,32 @@ def test_off_frame_samples_are_invalid(layout, backend, request):
     w.close()
 
 
+@pytest.mark.parametrize("backend", ["gl-compute", "gl-raster"])
+def test_every_kernel_follows_the_frame_size(layout, backend, request):
+    """Frames of changing size and mode in turn: each kernel sees the size of the frame it samples.
+
+    The GL backend sets a kernel's ``frame_size`` only when that kernel next runs;
+    the validity edge (x <= W - 0.5) and the clamped border value show the size it used.
+    """
+    w = _backend(backend, layout, request)
+    try:
+        v = layout.vertices + [60.0, 0.0]
+        xy = np.ascontiguousarray(layout.source_coords(v).T, np.float32)
+        for width, channels in ((80, 1), (90, 1), (80, 3), (70, 1), (90, 3), (90, 1)):
+            frame = np.full((60, width) + ((3,) if channels == 3 else ()), 100 + width, np.uint8)
+            w.set_frame(frame)
+            on = xy[0] <= width - 0.5
+            runs = [w.warp(v), w.warp_many(v[None])]
+            runs = [runs[0], (runs[1][0][0], runs[1][1][0])]
+            if w.samples_positions:
+                runs.append(w.sample_at(xy))
+            for tex, valid in runs:
+                np.testing.assert_array_equal(valid, on)
+                np.testing.assert_allclose(tex, (100 + width) / 255, atol=1e-6)
+    finally:
+        w.close()
+
+
 def test_dispatch_only_sampler_samples_nothing_and_keeps_validity(layout, gl):
     """The kernel ``benchmarks/iteration_floor.py`` times against ``sample_at``: same work but the samples."""
     from glaam.warp.gl import GlWarp

@@ -75,6 +75,8 @@ class GlWarp(WarpBackend):
             for c, prog in self._programs.items()
         }
         self._frame_tex: moderngl.Texture | None = None
+        self._frame_size: tuple[int, int] | None = None  # (W, H) of the frame texture
+        self._program_sizes: dict[int, tuple[int, int]] = {}  # id(program) -> the frame_size it holds
         self._src_tex: moderngl.Texture | None = None
         self._targets: dict[tuple[int, int], tuple] = {}  # (K, channels) -> (fbo, out, cols, bufs)
         self._bound: tuple[int, int] | None = None  # (K, channels) the compute uniforms are set for
@@ -134,9 +136,16 @@ class GlWarp(WarpBackend):
             tex.repeat_x = tex.repeat_y = False  # clamp to edge, as the CPU border mode
             self._frame_tex = tex
         tex.write(unit_floats(data))  # as the CPU backend's frame
-        for prog in (*self._programs.values(), *getattr(self, "_kernels", {}).values(),
-                     *getattr(self, "_samplers", {}).values()):
-            prog["frame_size"].value = (w, h)
+        self._frame_size = (w, h)
+        sampler = getattr(self, "_samplers", {}).get(1 if comps == 1 else 3)
+        if sampler is not None:  # the per-iteration kernel; the others are sized when they run
+            self._sized(sampler)
+
+    def _sized(self, prog) -> None:
+        """Set ``prog``'s ``frame_size`` to the frame's, when it differs (a uniform costs ~2 us on Mesa)."""
+        if self._program_sizes.get(id(prog)) != self._frame_size:
+            prog["frame_size"].value = self._frame_size
+            self._program_sizes[id(prog)] = self._frame_size
 
     # -- per warp ------------------------------------------------------------------
     def _target(self, k: int, channels: int):
@@ -185,6 +194,7 @@ class GlWarp(WarpBackend):
         fbo, _, cols, _ = self._target(k, channels)
         self._upload_vertices(frame_vertices)
         prog = self._programs[channels]
+        self._sized(prog)
         if self._bound_raster != (k, channels):  # uniforms cost ~2 us each on Mesa: set on change only
             prog["tile_size"].value = (self.layout.width, self.layout.height)
             prog["tiles_per_row"].value = cols
@@ -215,6 +225,7 @@ class GlWarp(WarpBackend):
         comps = 2 if channels == 1 else 4
         self._sample_buffer = self._buffer_at_least(self._sample_buffer, k * self.layout.n_pixels * comps * 4)
         kernel = self._kernels[channels]
+        self._sized(kernel)
         if self._bound != (k, channels):
             kernel["n_pixels"].value = self.layout.n_pixels
             kernel["n_vertices"].value = n
@@ -281,6 +292,7 @@ class GlWarp(WarpBackend):
             plan = self._plans[channels] = np.empty((self.layout.n_pixels, comps), np.float32)
         else:
             self._src_buffer.write(np.asarray(frame_vertices, np.float32))
+            self._sized(self._kernels[channels])
             self._pixel_vertices.bind_to_storage_buffer(0)
             self._pixel_weights.bind_to_storage_buffer(1)
             self._src_buffer.bind_to_storage_buffer(2)
