@@ -87,3 +87,8 @@ def test_all_valid_path_matches_the_pair_definition(layout):
         partial[len(partial) // 2] = False
         p = texture_structure(tex, partial, layout)
         assert p.contrast == pytest.approx(s.contrast, rel=0.01) and p.sharpness == pytest.approx(s.sharpness, rel=0.01)
+    # a gray texture as an (N, 1) column (the tracker passes the mean texture so)
+    tex, valid = _texture(layout, rng.random((h, w)))
+    column, flat = texture_structure(tex[:, None], valid, layout), texture_structure(tex, valid, layout)
+    assert column.contrast == pytest.approx(flat.contrast, rel=1e-12)
+    assert column.sharpness == pytest.approx(flat.sharpness, rel=1e-12)

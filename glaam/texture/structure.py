@@ -95,7 +95,7 @@ def texture_structure(texture: np.ndarray, valid: np.ndarray, layout: Normalised
         Zero contrast and sharpness when fewer than a tenth of the samples are valid.
     """
     t = np.asarray(texture, np.float64)
-    gray = t @ _THIRDS if t.ndim == 2 else t
+    gray = t if t.ndim == 1 else t @ _THIRDS if t.shape[1] == 3 else t.mean(axis=1)
     ok = np.asarray(valid, bool)
     n_valid = int(np.count_nonzero(ok))
     if n_valid < 0.1 * len(gray):
