@@ -84,3 +84,24 @@ def test_max_frames_and_depth():
         assert [i for i, *_ in frames] == [0, 1, 2, 3, 4]
     with pytest.raises(ValueError):
         ReadAhead(_Source(1), depth=0)
+
+
+def test_prepare_runs_in_the_reader_and_its_errors_arrive_in_order():
+    """``prepare`` replaces each frame by its result, made in the reader thread; its time counts as decoding."""
+    threads = []
+
+    def prepare(frame):
+        threads.append(threading.current_thread().name)
+        if frame[0, 0, 0] == 5:
+            raise GlaamError("frame 5: cannot prepare")
+        return ("prepared", int(frame[0, 0, 0]))
+
+    got = []
+    with ReadAhead(_Source(10), prepare=prepare) as frames:
+        with pytest.raises(GlaamError, match="frame 5"):
+            for index, _, item, ms in frames:
+                got.append((index, item))
+                assert ms >= float(index)  # the source's decode time, plus prepare's
+    assert got == [(i, ("prepared", i)) for i in range(5)]
+    assert set(threads) == {"glaam-reader"}
+    assert not _readers()

@@ -10,7 +10,7 @@ from glaam.candide.pose import compose
 from glaam.cli import main
 from glaam.eval.synthetic import evaluate_synthetic
 from glaam.tracking.search import FixedUpdateSearch
-from glaam.tracking.tracker import Tracker
+from glaam.tracking.tracker import Tracker, shot_cut_thumbnail
 from glaam.training.faces import collect_faces
 from glaam.training.trainer import train_active_model
 from glaam.warp import CpuWarp, NormalisedLayout
@@ -104,6 +104,35 @@ def test_window_holds_the_face_and_its_margin(candide, sequences, trained):
     assert window.image.ndim == 2 and window.factor < 1  # gray, and this face is shrunk
 
 
+def test_prepared_frames_give_the_same_windows_and_thumbnail(candide, sequences, trained):
+    """Tracker.prepare: the gray frame converted whole (the reader thread's) or each crop converted.
+
+    The gray conversion is an integer formula per pixel, so the two windows are the same
+    pixels; the thumbnail is the frame's green channel on a grid in both.
+    """
+    from glaam.synth.sequence import load_sequence
+
+    active, _ = trained
+    seq = load_sequence(sequences[0])
+    frame = next(iter(seq.read_frames(rgb=False)))
+    tracker = Tracker(candide, active, CpuWarp(NormalisedLayout(candide)), detector=lambda f: [])
+    whole, crops = tracker.prepare(frame), tracker.prepare(frame, convert=False)
+    assert whole.bgr is frame and crops.image is frame and whole.image.shape == frame.shape[:2]
+    np.testing.assert_array_equal(whole.thumb, crops.thumb)
+    np.testing.assert_array_equal(whole.thumb, frame[frame.shape[0] // 48 :: frame.shape[0] // 24,
+                                                     frame.shape[1] // 64 :: frame.shape[1] // 32, 1])
+    for scale in (0.7, 1.0, 2.5):  # shrink factors 1 to 3 and more
+        p0 = np.r_[seq.params[0][:5], seq.params[0][5] * scale, seq.params[0][6:]]
+        a, b = tracker.window(whole.image, p0), tracker.window(crops.image, p0)
+        assert (a.x0, a.y0, a.factor) == (b.x0, b.y0, b.factor)
+        np.testing.assert_array_equal(a.image, b.image)
+    # process takes either; a cut is told by the thumbnails
+    tracker.detector = lambda f: [seq.params[0]]
+    first = tracker.process(whole, 0, 0.0)
+    second = tracker.process(frame, 1, 0.04)
+    assert first.success and second.success and not second.reinit
+
+
 @pytest.mark.slow
 def test_tracking_a_synthetic_sequence(candide, sequences, trained, tmp_path):
     """The issue's criteria: median vertex error <= 1 px, AU RMSE <= 0.05, no frame lost."""
@@ -187,7 +216,7 @@ def test_prediction_and_the_retry_from_the_last_fit(candide, trained, sequences)
 
     tracker._fit = fake_fit
     frame = np.zeros((480, 640, 3), np.uint8)
-    tracker._shot_cut(frame)  # a reference thumbnail: the next frame is no cut
+    tracker._shot_cut(shot_cut_thumbnail(frame))  # a reference thumbnail: the next frame is no cut
     tracker.params, tracker._previous, tracker._last_error = now, before, 0.01
     result = tracker.process(frame, 2, 0.08)
     np.testing.assert_allclose(starts[0], predicted)
@@ -376,8 +405,10 @@ def test_reading_ahead_tracks_as_reading_in_turn(candide, trained, sequences):
                         max_frames=40, read_ahead=ahead) for ahead in (False, True)]
     in_turn, ahead = runs
     assert ahead.n_frames == in_turn.n_frames == 40 and ahead.found == in_turn.found
-    # the same frames through the same search: the same floats, whatever thread decoded them
-    np.testing.assert_array_equal(ahead.params, in_turn.params)
+    # the reader thread converts whole frames to gray, reading in turn converts each crop:
+    # the same windows (a per-pixel integer formula, test_prepared_frames_give_the_same_windows_and_thumbnail)
+    # through the same search, so the same parameters far below a pixel's millionth
+    np.testing.assert_allclose(ahead.params, in_turn.params, rtol=0, atol=1e-9)
     assert (ahead.ms_frame > 0).all() and all(r.ms_decode >= 0 for r in ahead.frames)
 
 

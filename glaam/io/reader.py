@@ -7,7 +7,9 @@ ahead (``depth``) and no further, so memory stays flat.
 
 Convention: iterating a :class:`ReadAhead` yields ``(index, timestamp,
 frame, decode_ms)``: the source's items (:mod:`glaam.io.video`) with the time
-that frame took to read and decode, in milliseconds.  An error in the reader
+that frame took to read and decode, in milliseconds.  With ``prepare``,
+``frame`` is ``prepare(frame)``, run in the reader thread too (the consumer's
+per-frame work that needs the frame only), and ``decode_ms`` includes it.  An error in the reader
 is raised in the consumer where the frame it failed on would have come, after
 the frames before it.
 """
@@ -16,6 +18,8 @@ from __future__ import annotations
 
 import queue
 import threading
+import time
+from collections.abc import Callable
 
 from glaam.io.video import first_frames
 
@@ -24,6 +28,9 @@ _END = object()
 
 class ReadAhead:
     """The first ``max_frames`` frames of ``source`` (``None``: all), decoded ``depth`` ahead in a thread.
+
+    ``prepare(frame)``, when given, also runs in the thread, and its result is
+    yielded in the frame's place; an error in it arrives as a decoding error does.
 
     Use as a context manager (or call :meth:`close`): leaving it early stops
     and joins the thread; the source itself stays open (its owner closes it).
@@ -35,11 +42,13 @@ class ReadAhead:
                 ...
     """
 
-    def __init__(self, source, max_frames: int | None = None, depth: int = 4):
+    def __init__(self, source, max_frames: int | None = None, depth: int = 4,
+                 prepare: Callable | None = None):
         if depth < 1:
             raise ValueError(f"depth must be >= 1, got {depth}")
         self._source = source
         self._max_frames = max_frames
+        self._prepare = prepare
         self._queue: queue.Queue = queue.Queue(maxsize=depth)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._read, name="glaam-reader", daemon=True)
@@ -58,7 +67,12 @@ class ReadAhead:
     def _read(self) -> None:
         try:
             for index, timestamp, frame in first_frames(self._source, self._max_frames):
-                if not self._put((index, timestamp, frame, self._source.last_decode_ms)):
+                ms = self._source.last_decode_ms
+                if self._prepare is not None:
+                    t0 = time.perf_counter()
+                    frame = self._prepare(frame)
+                    ms += (time.perf_counter() - t0) * 1e3
+                if not self._put((index, timestamp, frame, ms)):
                     return
         except BaseException as exc:  # handed to the consumer, raised there
             self._put(exc)

@@ -44,6 +44,7 @@ from glaam.activemodel import ActiveModel
 from glaam.candide.model import CandideModel
 from glaam.detect.detectors import Detector, box_start, params_box
 from glaam.detect.finder import FaceBox, FaceFinder, default_finder
+from glaam.io.images import to_mode
 from glaam.texture.structure import texture_structure
 from glaam.tracking.residual_choice import choose_residual
 from glaam.tracking.result import FrameResult
@@ -146,6 +147,40 @@ class TrackerSettings:
     min_sharpness_factor: float = 0.25
 
 
+@dataclass(frozen=True)
+class PreparedFrame:
+    """A video frame with the per-frame work that does not depend on the track done.
+
+    :meth:`Tracker.prepare` makes it; :func:`~glaam.tracking.video.track_video`
+    has the reader thread do so beside the tracker.  ``image`` is what the
+    working windows are cropped from: the whole frame converted to gray for
+    a gray model when the reader converts it (``convert``), else the frame
+    itself (each window then converts its crop only).  ``thumb`` is the
+    shot-cut thumbnail (:func:`shot_cut_thumbnail`).
+
+    Convention: ``bgr`` the OpenCV BGR (or gray) ``uint8`` frame; ``image``
+    ``(H, W)`` gray or ``bgr`` itself, in the same pixels; ``thumb`` ``uint8``
+    about ``24 x 32``.
+    """
+
+    bgr: np.ndarray
+    image: np.ndarray
+    thumb: np.ndarray
+
+
+def shot_cut_thumbnail(frame_bgr: np.ndarray) -> np.ndarray:
+    """Point samples of the green channel (most of the luminance) on a 32x24 grid.
+
+    A cut changes most of them, and they cost 30x less than a resize.
+
+    Convention: ``frame_bgr`` BGR ``(H, W, 3)`` or gray ``(H, W)`` ``uint8``;
+    the result ``uint8`` ``(~24, ~32)``, contiguous.
+    """
+    h, w = frame_bgr.shape[:2]
+    grid = frame_bgr[h // 48 :: max(1, h // 24), w // 64 :: max(1, w // 32)]
+    return np.ascontiguousarray(grid[..., 1] if grid.ndim == 3 else grid)
+
+
 def restart_offsets(model: CandideModel, restarts) -> list[np.ndarray]:
     """:attr:`TrackerSettings.restarts` as parameter offsets ``(6 + k,)``, skipping units ``model`` lacks.
 
@@ -217,25 +252,44 @@ class Tracker:
         return self.params + (self.params - self._previous)
 
     # -- one frame -------------------------------------------------------------
-    def process(self, frame_bgr: np.ndarray, index: int, timestamp: float) -> FrameResult:
+    def prepare(self, frame_bgr: np.ndarray, convert: bool = True) -> PreparedFrame:
+        """``frame_bgr`` with the per-frame work that does not depend on the track done (:class:`PreparedFrame`).
+
+        ``convert``: convert the whole frame for a gray model (what a reader
+        thread beside the tracker does: the tracker then only crops); else
+        the windows convert their crops, a quarter of the frame's pixels or
+        fewer (what one thread doing both should do).  Either way the
+        windows hold the same pixels: the gray conversion is per pixel.
+
+        Convention: ``frame_bgr`` an OpenCV BGR (or gray) ``uint8`` frame.
+        """
+        image = frame_bgr
+        if convert and self.active.mode == "gray" and frame_bgr.ndim == 3:
+            image = to_mode(frame_bgr, "gray")
+        return PreparedFrame(frame_bgr, image, shot_cut_thumbnail(frame_bgr))
+
+    def process(self, frame: np.ndarray | PreparedFrame, index: int, timestamp: float) -> FrameResult:
+        """Track one frame: an OpenCV BGR frame, or one :meth:`prepare` made of it."""
         t_start = time.perf_counter()
-        cut = self._shot_cut(frame_bgr)
+        prepared = frame if isinstance(frame, PreparedFrame) else self.prepare(frame, convert=False)
+        frame_bgr, image = prepared.bgr, prepared.image
+        cut = self._shot_cut(prepared.thumb)
         stats = {"ms_warp": 0.0, "ms_delta_p": 0.0, "ms_window": 0.0, "iterations": 0, "ms_detect": 0.0,
                  "ms_verify": 0.0}
         best = None
         reinit = self.params is None or cut
         if not reinit:
-            best = self._fit(frame_bgr, self.predicted(), stats)
+            best = self._fit(image, self.predicted(), stats)
             e = best[1].error
             if self._previous is not None and e > self.settings.retry_factor * self._last_error \
                     and e > self.settings.retry_floor * self.max_error:
-                cand = self._fit(frame_bgr, self.params, stats)
+                cand = self._fit(image, self.params, stats)
                 if cand[1].error < best[1].error:
                     best = cand
             if best[1].error > self.max_error:
                 # drifting: restarts at the other scales can pull it back
                 for f in self.settings.init_scales[1:]:
-                    cand = self._fit(frame_bgr, self._scaled(self.params, f), stats)
+                    cand = self._fit(image, self._scaled(self.params, f), stats)
                     if cand[1].error < best[1].error:
                         best = cand
             if not self._keep(best, frame_bgr.shape) or not self._face_like(best[1]):
@@ -249,7 +303,7 @@ class Tracker:
                 else:
                     self._verified_at, self._level = index, best[1].error
         if reinit:
-            best = self._reinitialise(frame_bgr, index, cut, stats)
+            best = self._reinitialise(frame_bgr, image, index, cut, stats)
             self._high_error = 0
             if best is not None:
                 self._verified_at, self._level = index, best[1].error
@@ -279,10 +333,11 @@ class Tracker:
         return (index - self._verified_at >= self.settings.verify_interval
                 or error > self.settings.verify_error_jump * self._level)
 
-    def _reinitialise(self, frame_bgr: np.ndarray, index: int, cut: bool, stats: dict):
+    def _reinitialise(self, frame_bgr: np.ndarray, image: np.ndarray, index: int, cut: bool, stats: dict):
         """The fit of the first face (in order of prominence) that converges and passes the face checks, or None.
 
-        Convention: ``frame_bgr`` BGR ``uint8``; returns ``(p in frame pixels, SearchResult)``.
+        Convention: ``frame_bgr`` BGR ``uint8``, ``image`` the windows' source
+        (:class:`PreparedFrame`); returns ``(p in frame pixels, SearchResult)``.
         """
         t0 = time.perf_counter()
         boxes: list[FaceBox | None]
@@ -307,7 +362,7 @@ class Tracker:
             best = None
             for p0 in [q for s in starts for q in ([s] if s is recall else
                                                    [self._scaled(s, f) for f in self.settings.init_scales])]:
-                cand = self._fit(frame_bgr, p0, stats)
+                cand = self._fit(image, p0, stats)
                 if self.plausible(cand[0], cand[1].error, frame_bgr.shape) and self._face_like(cand[1]) and \
                         (best is None or cand[1].error < best[1].error):
                     best = cand
@@ -357,10 +412,10 @@ class Tracker:
         self._high_error += 1
         return self._high_error <= self.settings.error_patience
 
-    def window(self, frame_bgr: np.ndarray, p0: np.ndarray) -> Window:
+    def window(self, image: np.ndarray, p0: np.ndarray) -> Window:
         """The working window of a search from ``p0``: the face's extent there plus ``window_margin``.
 
-        Convention: ``frame_bgr`` an OpenCV BGR (or gray) ``uint8`` frame, ``p0``
+        Convention: ``image`` an OpenCV BGR (or gray) ``uint8`` frame, ``p0``
         in its pixels; the window holds the crop in the model's mode.
         """
         xs, ys = self.search.geometry(self.shape_levels).vertices.rows(p0)
@@ -368,21 +423,24 @@ class Tracker:
         (x_min, x_max, _, _), (y_min, y_max, _, _) = cv2.minMaxLoc(xs), cv2.minMaxLoc(ys)
         margin = self.settings.window_margin * float(p0[5])
         bounds = (x_min - margin, y_min - margin, x_max + margin, y_max + margin)
-        return working_window(frame_bgr, p0, mode=self.active.mode, bounds=bounds)
+        return working_window(image, p0, mode=self.active.mode, bounds=bounds)
 
-    def _fit(self, frame_bgr: np.ndarray, p0: np.ndarray, stats: dict):
-        """Search from ``p0``, then from each restart of the best so far; returns (p in frame pixels, result)."""
-        best = self._search_from(frame_bgr, p0, stats)
+    def _fit(self, image: np.ndarray, p0: np.ndarray, stats: dict):
+        """Search from ``p0``, then from each restart of the best so far; returns (p in frame pixels, result).
+
+        Convention: ``image`` the windows' source (:class:`PreparedFrame`), ``p0`` in its pixels.
+        """
+        best = self._search_from(image, p0, stats)
         for offset in self._restarts:
-            cand = self._search_from(frame_bgr, best[0] + offset, stats)
+            cand = self._search_from(image, best[0] + offset, stats)
             if cand[1].error < best[1].error:
                 best = cand
         return best
 
-    def _search_from(self, frame_bgr: np.ndarray, p0: np.ndarray, stats: dict):
+    def _search_from(self, image: np.ndarray, p0: np.ndarray, stats: dict):
         """Search from ``p0`` inside its working window; returns (p in frame pixels, result)."""
         t0 = time.perf_counter()
-        window = self.window(frame_bgr, p0)
+        window = self.window(image, p0)
         self.backend.set_frame(window.image)
         stats["ms_window"] += (time.perf_counter() - t0) * 1e3
         result = self.search.run(window.to_window(p0), self.shape_levels)
@@ -413,12 +471,8 @@ class Tracker:
                 and 0 <= tx < w and 0 <= ty < h
                 and all(lo <= a <= hi for a in aus))
 
-    def _shot_cut(self, frame_bgr: np.ndarray) -> bool:
-        h, w = frame_bgr.shape[:2]
-        # point samples of the green channel (most of the luminance) on a 32x24
-        # grid: a cut changes most of them; 30x cheaper than resizing
-        grid = frame_bgr[h // 48 :: max(1, h // 24), w // 64 :: max(1, w // 32)]
-        thumb = np.ascontiguousarray(grid[..., 1] if grid.ndim == 3 else grid)
+    def _shot_cut(self, thumb: np.ndarray) -> bool:
+        """Whether this frame's :func:`shot_cut_thumbnail` differs from the last one's by a cut."""
         prev, self._thumb = self._thumb, thumb
         if prev is None or prev.shape != thumb.shape:
             return False

@@ -125,12 +125,12 @@ class TrackResult:
 class _in_turn:
     """The source's first frames read in this thread, as :class:`~glaam.io.reader.ReadAhead` yields them."""
 
-    def __init__(self, source, max_frames):
-        self._source, self._max_frames = source, max_frames
+    def __init__(self, source, max_frames, prepare):
+        self._source, self._max_frames, self._prepare = source, max_frames, prepare
 
     def __iter__(self):
         for index, timestamp, frame in first_frames(self._source, self._max_frames):
-            yield index, timestamp, frame, self._source.last_decode_ms
+            yield index, timestamp, self._prepare(frame), self._source.last_decode_ms
 
     def __enter__(self):
         return self
@@ -182,8 +182,12 @@ def track_video(tracker: Tracker, video: str | os.PathLike | VideoSource, *, max
         Keep every :class:`FrameResult` in the result (``False``: totals only,
         constant memory for any length of video).
     read_ahead
-        Decode in a thread beside the tracker (:class:`~glaam.io.reader.ReadAhead`);
-        ``False`` decodes each frame in turn.  The results are the same.
+        Decode in a thread beside the tracker (:class:`~glaam.io.reader.ReadAhead`),
+        which also does the tracker's per-frame work that needs the frame
+        only (:meth:`~glaam.tracking.tracker.Tracker.prepare`: the gray
+        conversion, the shot-cut thumbnail; its time counts as decoding);
+        ``False`` decodes each frame in turn and leaves the conversion to
+        the windows' crops.  The results are the same.
     progress, desc
         A progress bar on stderr, labelled ``desc``.
 
@@ -204,7 +208,8 @@ def track_video(tracker: Tracker, video: str | os.PathLike | VideoSource, *, max
     result = TrackResult(track_info(tracker, source))
     total = source.n_frames if max_frames is None else min(max_frames, source.n_frames or max_frames)
     t0 = time.perf_counter()
-    frames = ReadAhead(source, max_frames) if read_ahead else _in_turn(source, max_frames)
+    frames = (ReadAhead(source, max_frames, prepare=tracker.prepare) if read_ahead
+              else _in_turn(source, max_frames, lambda f: tracker.prepare(f, convert=False)))
     try:
         with signals.deferred(drop_late=True) as stop, frames, \
                 tqdm(total=total, unit="frame", desc=desc or Path(str(source.path)).name, file=sys.stderr,
@@ -216,7 +221,7 @@ def track_video(tracker: Tracker, video: str | os.PathLike | VideoSource, *, max
                     r.ms_frame = (time.perf_counter() - t_frame) * 1e3
                     r.ms_decode = decode_ms
                     if on_frame is not None:
-                        on_frame(frame, r)
+                        on_frame(frame.bgr, r)
                     if keep_frames:
                         result.frames.append(r)
                     result.n_frames += 1
