@@ -12,8 +12,11 @@ true parameters, every call a tracked frame makes is timed alone, warm (each
   the backend's ``sample_at`` (sampling and, on gl, the readback), the CPU
   residual with its error and ``dp``, and a step's bookkeeping (``compose``
   and the lip contact);
-- per frame: the working window (the face's extent, crop, gray conversion,
-  shrink: ``Tracker.window``) and its upload (``set_frame``).
+- per frame: the working window (the face's extent, crop, shrink, and for
+  RGB the channel swap: ``Tracker.window``) and its upload (``set_frame``).
+  The window is cut from the frame as ``glaam track``'s reader thread hands
+  it over (``Tracker.prepare``: a gray model's frame already gray), so the
+  gray conversion, done beside the tracker, is in neither sum.
 
 Their sum per iteration, the per-frame calls spread over Table 1's
 iterations per frame, is what an iteration would cost if the search loop
@@ -25,9 +28,9 @@ decoder leaves cold (``benchmarks/decode_cache.py``).
 A second table times the library calls inside those (NumPy, OpenCV,
 moderngl, through glaam's few-line wrappers where it has them: ``to_mode``,
 ``shrink``, the gl ``sample_at``) on the same data: the positions
-product, the sampling (``cv2.remap`` on cpu), the residual's matrix product, the crop's gray
-conversion (rgb: the channel swap of the shrunk window), the block mean, and
-the frame's conversion to float.  Their sum per iteration is what a search
+product, the sampling (``cv2.remap`` on cpu), the residual's matrix product, the
+channel swap of the shrunk window (rgb; gray: none), the block mean, and the
+frame's conversion to float.  Their sum per iteration is what a search
 loop compiled around the same libraries could reach.  For the gl columns a
 third table times ``sample_at`` against the same call with the sampling
 left out of its kernel (``DISPATCH_ONLY`` in ``glaam/shaders/sample.comp``): what
@@ -76,7 +79,8 @@ def time_column(model, active, backend_name: str, frame: np.ndarray, p: np.ndarr
     try:
         residual = CpuResidual(active.texture, active.update)
         tracker = Tracker(model, active, backend, detector=lambda f: [], residual=residual)
-        window = tracker.window(frame, p)
+        image = tracker.prepare(frame).image  # what the reader thread hands the tracker
+        window = tracker.window(image, p)
         backend.set_frame(window.image)
         q = window.to_window(p)
         geometry = tracker.search.geometry(tracker.shape_levels)
@@ -88,7 +92,7 @@ def time_column(model, active, backend_name: str, frame: np.ndarray, p: np.ndarr
             "sample_at": median_us(lambda: backend.sample_at(xy), repeat),
             "residual": median_us(lambda: residual(*sampled), repeat),
             "step": median_us(lambda: geometry.lips.project(compose(q, 0.5 * dp)), repeat),
-            "window": median_us(lambda: tracker.window(frame, p), repeat),
+            "window": median_us(lambda: tracker.window(image, p), repeat),
             "upload": median_us(lambda: backend.set_frame(window.image), repeat),
         }
 
@@ -97,9 +101,8 @@ def time_column(model, active, backend_name: str, frame: np.ndarray, p: np.ndarr
         n = round(1.0 / window.factor)
         small = window.image
         h, w = small.shape[:2]
-        crop = frame[window.y0 : window.y0 + n * h, window.x0 : window.x0 + n * w]
+        crop = image[window.y0 : window.y0 + n * h, window.x0 : window.x0 + n * w]
         gray = active.mode == "gray"
-        shrunk_input = to_mode(crop, "gray") if gray else crop  # rgb: the swap follows the shrink
         floats = small.astype(np.float32)
         rng = np.random.default_rng(0)
         coefficients = rng.normal(size=(2, 4 * (1 + model.n_action_units))).astype(np.float32)
@@ -115,9 +118,8 @@ def time_column(model, active, backend_name: str, frame: np.ndarray, p: np.ndarr
             "positions": median_us(lambda: coefficients @ points, repeat),
             "sampling": median_us(sample, repeat),
             "matrix product": median_us(lambda: residual.matrix @ j, repeat),
-            "conversion": median_us((lambda: to_mode(crop, "gray")) if gray else (lambda: to_mode(small, "rgb")),
-                                    repeat),
-            "block mean": median_us(lambda: shrink(shrunk_input, n), repeat),
+            "conversion": 0.0 if gray else median_us(lambda: to_mode(small, "rgb"), repeat),
+            "block mean": median_us(lambda: shrink(crop, n), repeat),
             "to float": median_us(lambda: unit_floats(small), repeat),
         }
         return calls, library, (dispatch_only_us(model, backend, window.image, xy, repeat)
