@@ -209,19 +209,26 @@ def test_off_frame_samples_are_invalid(layout, backend, request):
 
 
 @pytest.mark.parametrize("backend", ["gl-compute", "gl-raster"])
-def test_every_kernel_follows_the_frame_size(layout, backend, request):
+def test_every_kernel_follows_the_frame(layout, backend, request):
     """Frames of changing size and mode in turn: each kernel sees the size of the frame it samples.
 
-    The GL backend sets a kernel's ``frame_size`` only when that kernel next runs;
-    the validity edge (x <= W - 0.5) and the clamped border value show the size it used.
+    The GL backend sets a kernel's ``frame_size`` only when that kernel next runs, and
+    keeps a texture per recent size: the validity edge (x <= W - 0.5) shows the size a
+    kernel used, the clamped border value (another each frame) which texture it read.
+    Then sizes that overflow the kept textures' budget, and back.
     """
+    from glaam.warp.gl import FRAME_TEXTURE_BYTES
+
     w = _backend(backend, layout, request)
     try:
         v = layout.vertices + [60.0, 0.0]
         xy = np.ascontiguousarray(layout.source_coords(v).T, np.float32)
-        for width, channels in ((80, 1), (90, 1), (80, 3), (70, 1), (90, 3), (90, 1)):
-            frame = np.full((60, width) + ((3,) if channels == 3 else ()), 100 + width, np.uint8)
-            w.set_frame(frame)
+        big = int(np.sqrt(FRAME_TEXTURE_BYTES / 4 / 2)) + 1  # two gray textures of this size overflow it
+        sizes = [(60, 80, 1), (60, 90, 1), (60, 80, 3), (60, 70, 1), (60, 90, 3), (60, 90, 1), (60, 80, 1),
+                 (big, big, 1), (big, big + 1, 1), (60, 80, 1), (big, big, 1)]
+        for step, (height, width, channels) in enumerate(sizes):
+            value = 40 + 17 * step
+            w.set_frame(np.full((height, width) + ((3,) if channels == 3 else ()), value, np.uint8))
             on = xy[0] <= width - 0.5
             runs = [w.warp(v), w.warp_many(v[None])]
             runs = [runs[0], (runs[1][0][0], runs[1][1][0])]
@@ -229,7 +236,7 @@ def test_every_kernel_follows_the_frame_size(layout, backend, request):
                 runs.append(w.sample_at(xy))
             for tex, valid in runs:
                 np.testing.assert_array_equal(valid, on)
-                np.testing.assert_allclose(tex, (100 + width) / 255, atol=1e-6)
+                np.testing.assert_allclose(tex, value / 255, atol=1e-6)
     finally:
         w.close()
 

@@ -10,7 +10,8 @@ setup and runs about twice as fast.  ``compute`` is the default where the
 context has compute shaders (GL 4.3); both are tested against the CPU.
 
 Per frame the image is uploaded once, as floats (R32F for gray, RGBA32F for
-colour: RGB uploads are 5-10x slower on Mesa).  Float texels make the
+colour: RGB uploads are 5-10x slower on Mesa), into a texture kept for its
+size (:data:`FRAME_TEXTURE_BYTES`).  Float texels make the
 bilinear filter exact on Mesa llvmpipe, where an 8-bit texture is filtered
 with 8-bit weights into an 8-bit result (up to 1 gray level off exact
 bilinear, 0.3 on average, against 0 for R32F), and samples R32F no slower
@@ -27,6 +28,7 @@ standard shape's own depth, so where triangles overlap in the frontal view
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 
 import cv2
 import moderngl
@@ -42,6 +44,8 @@ TILES_PER_ROW = 16
 METHODS = ("compute", "raster")
 _COMPUTE_GROUP = 256  # local_size_x in warp.comp (256 measured ~10% faster than 64 on llvmpipe)
 _SAMPLE_GROUP = 128  # local_size_x in sample.comp (each invocation samples four positions)
+#: float texels kept in frame textures of recent sizes (a working window's texture: 40-250 KiB)
+FRAME_TEXTURE_BYTES = 8 << 20
 
 
 class GlWarp(WarpBackend):
@@ -75,6 +79,10 @@ class GlWarp(WarpBackend):
             for c, prog in self._programs.items()
         }
         self._frame_tex: moderngl.Texture | None = None
+        #: frame textures by (W, H, components), the most recent last: a working window's size
+        #: wanders by a pixel or two between frames, and allocating a texture costs as much as
+        #: filling it, so each size's texture is kept for when that size comes back
+        self._frame_textures: OrderedDict[tuple[int, int, int], moderngl.Texture] = OrderedDict()
         self._frame_size: tuple[int, int] | None = None  # (W, H) of the frame texture
         self._program_sizes: dict[int, tuple[int, int]] = {}  # id(program) -> the frame_size it holds
         self._src_tex: moderngl.Texture | None = None
@@ -127,14 +135,21 @@ class GlWarp(WarpBackend):
         h, w = frame.shape[:2]
         comps = 1 if frame.ndim == 2 else 4
         data = frame if comps == 1 else cv2.cvtColor(frame, cv2.COLOR_RGB2RGBA)
-        tex = self._frame_tex
-        if tex is None or tex.size != (w, h) or tex.components != comps:
-            if tex is not None:
-                tex.release()
+        key = (w, h, comps)
+        tex = self._frame_textures.get(key)
+        if tex is None:
+            kept = sum(t.width * t.height * t.components * 4 for t in self._frame_textures.values())
+            while self._frame_textures and kept + w * h * comps * 4 > FRAME_TEXTURE_BYTES:
+                old = self._frame_textures.popitem(last=False)[1]
+                kept -= old.width * old.height * old.components * 4
+                old.release()
             tex = self.ctx.texture((w, h), comps, dtype="f4")
             tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
             tex.repeat_x = tex.repeat_y = False  # clamp to edge, as the CPU border mode
-            self._frame_tex = tex
+            self._frame_textures[key] = tex
+        else:
+            self._frame_textures.move_to_end(key)
+        self._frame_tex = tex
         tex.write(unit_floats(data))  # as the CPU backend's frame
         self._frame_size = (w, h)
         sampler = getattr(self, "_samplers", {}).get(1 if comps == 1 else 3)
@@ -345,11 +360,12 @@ class GlWarp(WarpBackend):
                 obj.release()
         self._samplers, self._positions, self._sampled = {}, None, {}
         for obj in (*self._vaos.values(), *getattr(self, "_kernels", {}).values(), self._vbo, self._ibo,
-                    self._frame_tex, self._src_tex, getattr(self, "_src_buffer", None),
+                    *self._frame_textures.values(), self._src_tex, getattr(self, "_src_buffer", None),
                     getattr(self, "_sample_buffer", None),
                     getattr(self, "_pixel_vertices", None), getattr(self, "_pixel_weights", None)):
             if obj is not None:
                 obj.release()
         self._vaos, self._vbo, self._ibo, self._frame_tex, self._src_tex = {}, None, None, None, None
+        self._frame_textures.clear()
         self._kernels, self._src_buffer, self._pixel_vertices, self._pixel_weights = {}, None, None, None
         self._sample_buffer = None
