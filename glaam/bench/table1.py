@@ -19,9 +19,10 @@ What is timed (all with :func:`time.perf_counter`, milliseconds):
 * *time for computing dp*: the tracker's ``ms_delta_p`` (residual, error
   and ``dp = U r``, on the CPU in every column) per iteration.  The split of
   an iteration is warp (``ms_warp``), residual + dp (``ms_delta_p``), the
-  working windows (``ms_window``: crop, gray conversion, shrink and upload,
-  once per start of the search) and the rest (shot-cut check, steps,
-  plausibility, landmarks, bookkeeping).
+  working windows (``ms_window``: crop, shrink, RGB's channel swap and
+  upload, once per start of the search; a gray model's frames arrive gray
+  from the reader thread, whose conversion counts as decoding) and the rest
+  (shot-cut check, steps, plausibility, landmarks, bookkeeping).
 
 Means and medians are over frames ``warmup..N-1``: the first
 :data:`WARMUP` frames (shader compilation, first detection, caches) are
@@ -410,7 +411,7 @@ def format_table1(report: dict) -> str:
         *_table(["Part", *(c["label"] for c in cols)], [
             ["Warp j(p) (sample positions from p, remap / shader, readback)", *(_f(c["mean"]["ms_warp"], 3) for c in cols)],
             ["Residual + Δp = U r (CPU)", *(_f(c["mean"]["ms_delta_p"], 3) for c in cols)],
-            ["Working window (per start: the face's extent, crop, convert, shrink, upload)", *(_f(c["mean"]["ms_window"], 3) for c in cols)],
+            ["Working window (per start: the face's extent, crop, shrink, RGB's swap, upload)", *(_f(c["mean"]["ms_window"], 3) for c in cols)],
             ["Other (shot-cut check, steps, plausibility, landmarks, bookkeeping)", *(_f(c["mean"]["ms_other"], 3) for c in cols)],
             ["Time per iteration", *(_f(c["mean"]["ms_iteration"], 3) for c in cols)],
         ]),
@@ -418,7 +419,7 @@ def format_table1(report: dict) -> str:
         "## Around the search",
         "",
         *_table(["", *(c["label"] for c in cols)], [
-            ["Decode per frame (ms, mean; not in time per frame)", *(_f(c["ms_decode_mean"], 2) for c in cols)],
+            ["Decode per frame, gray conversion included (ms, mean; not in time per frame)", *(_f(c["ms_decode_mean"], 2) for c in cols)],
             ["Detection per frame (ms, mean; in time per frame)", *(_f(c["ms_detect_mean"], 3) for c in cols)],
             ["Frames per second (1000 / mean time per frame)", *(_f(c["fps"], 0) for c in cols)],
             ["Frames tracked (success)", *(f"{100 * c['success_rate']:.1f}%" for c in cols)],
