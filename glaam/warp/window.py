@@ -69,13 +69,16 @@ def box_means(image: np.ndarray, n: int) -> np.ndarray:
 
 
 def area_means(image: np.ndarray, n: int) -> np.ndarray:
-    """The same bits from an area resize of the pixels times ``n^2``; sides as :func:`box_means`, ``box_rounding(n)`` not None.
+    """:func:`box_means`'s bits from an area resize of the pixels times ``n^2`` (``box_rounding(n)`` not None).
 
     Scaled by ``n^2`` into ``uint16`` (``255 n^2`` fits for ``n <= 16``), each
     block's area mean is its exact integer sum ``s``; the rounding of
     :func:`box_rounding` then runs on the shrunk image.  Half the bytes of a
     float copy, and OpenCV has a vectorised 2x2 path for ``uint16`` (a
     320x230 BGR crop at ``n = 2``: 68 against 165 us; ``benchmarks/shrink.py``).
+
+    Convention: ``image`` ``uint8`` ``(H, W[, C])`` with sides whole multiples
+    of ``n``, ``2 <= n <= 16``; the result ``(H // n, W // n[, C])`` ``uint8``.
     """
     h, w = image.shape[:2]
     N = n * n
