@@ -10,7 +10,7 @@ from glaam.candide.pose import compose
 from glaam.cli import main
 from glaam.eval.synthetic import evaluate_synthetic
 from glaam.tracking.search import FixedUpdateSearch
-from glaam.tracking.tracker import Tracker, shot_cut_thumbnail
+from glaam.tracking.tracker import Tracker
 from glaam.training.faces import collect_faces
 from glaam.training.trainer import train_active_model
 from glaam.warp import CpuWarp, NormalisedLayout
@@ -133,6 +133,35 @@ def test_prepared_frames_give_the_same_windows_and_thumbnail(candide, sequences,
     assert first.success and second.success and not second.reinit
 
 
+def test_the_preparers_change_decides_a_cut_only_for_the_frame_it_followed(candide, sequences, trained):
+    """Tracker.preparer measures each thumbnail's change from the frame before, as the reader thread does.
+
+    The tracker takes it when it processed that frame before too; fed other frames,
+    it compares the thumbnails itself (here: a preparer that saw a black frame between
+    two alike, against a tracker that did not see it).
+    """
+    from glaam.synth.sequence import load_sequence
+    from glaam.tracking.tracker import thumbnail_change
+
+    active, _ = trained
+    seq = load_sequence(sequences[0])
+    frame = next(iter(seq.read_frames(rgb=False)))
+    make = lambda: Tracker(candide, active, CpuWarp(NormalisedLayout(candide)),  # noqa: E731
+                           detector=lambda f: [seq.params[0]], finder=None)
+    tracker = make()
+    preparer = tracker.preparer()
+    prepared = [preparer(f) for f in (frame, np.zeros_like(frame), frame)]
+    assert prepared[0].change is None and prepared[1].previous is prepared[0].thumb
+    for a, b in zip(prepared, prepared[1:]):
+        assert b.change == pytest.approx(thumbnail_change(b.thumb, a.thumb), rel=1e-12)
+        assert b.change > tracker.settings.shot_cut  # the black frame, and back
+    in_order = [tracker.process(p, i, i / 25) for i, p in enumerate(prepared)]
+    assert [r.reinit for r in in_order] == [True, True, True]  # the first frame, then two cuts
+    skipping = make()
+    first, third = skipping.process(prepared[0], 0, 0.0), skipping.process(prepared[2], 2, 0.08)
+    assert first.success and third.success and not third.reinit  # the same frame again: no cut
+
+
 @pytest.mark.slow
 def test_tracking_a_synthetic_sequence(candide, sequences, trained, tmp_path):
     """The issue's criteria: median vertex error <= 1 px, AU RMSE <= 0.05, no frame lost."""
@@ -216,7 +245,7 @@ def test_prediction_and_the_retry_from_the_last_fit(candide, trained, sequences)
 
     tracker._fit = fake_fit
     frame = np.zeros((480, 640, 3), np.uint8)
-    tracker._shot_cut(shot_cut_thumbnail(frame))  # a reference thumbnail: the next frame is no cut
+    tracker._shot_cut(tracker.prepare(frame))  # a reference thumbnail: the next frame is no cut
     tracker.params, tracker._previous, tracker._last_error = now, before, 0.01
     result = tracker.process(frame, 2, 0.08)
     np.testing.assert_allclose(starts[0], predicted)

@@ -156,16 +156,47 @@ class PreparedFrame:
     working windows are cropped from: the whole frame converted to gray for
     a gray model when the reader converts it (``convert``), else the frame
     itself (each window then converts its crop only).  ``thumb`` is the
-    shot-cut thumbnail (:func:`shot_cut_thumbnail`).
+    shot-cut thumbnail (:func:`shot_cut_thumbnail`); ``change`` its
+    difference (:func:`thumbnail_change`) from ``previous``, the thumbnail of
+    the frame before, when the preparer saw that frame (:meth:`Tracker.preparer`).
 
     Convention: ``bgr`` the OpenCV BGR (or gray) ``uint8`` frame; ``image``
-    ``(H, W)`` gray or ``bgr`` itself, in the same pixels; ``thumb`` ``uint8``
-    about ``24 x 32``.
+    ``(H, W)`` gray or ``bgr`` itself, in the same pixels; ``thumb`` and
+    ``previous`` ``uint8`` about ``24 x 32``; ``change`` in [0, 1] or None.
     """
 
     bgr: np.ndarray
     image: np.ndarray
     thumb: np.ndarray
+    previous: np.ndarray | None = None
+    change: float | None = None
+
+
+def thumbnail_change(thumb: np.ndarray, previous: np.ndarray | None) -> float | None:
+    """The mean absolute difference of two :func:`shot_cut_thumbnail` results, in [0, 1]; None without a previous one of the same shape."""
+    if previous is None or previous.shape != thumb.shape:
+        return None
+    return cv2.norm(thumb, previous, cv2.NORM_L1) / (255.0 * thumb.size)
+
+
+class FramePreparer:
+    """:meth:`Tracker.prepare` over one video's frames in order, each with its change from the one before.
+
+    Track-independent, so a reader thread runs it beside the tracker
+    (:func:`~glaam.tracking.video.track_video`); the tracker uses ``change``
+    when it processed that frame before too, and otherwise compares the
+    thumbnails itself.
+    """
+
+    def __init__(self, tracker: Tracker):
+        self._prepare, self._thumb = tracker.prepare, None
+
+    def __call__(self, frame_bgr: np.ndarray) -> PreparedFrame:
+        """Convention: ``frame_bgr`` an OpenCV BGR (or gray) ``uint8`` frame, the video's next."""
+        prepared = self._prepare(frame_bgr)
+        previous, self._thumb = self._thumb, prepared.thumb
+        return PreparedFrame(prepared.bgr, prepared.image, prepared.thumb, previous,
+                             thumbnail_change(prepared.thumb, previous))
 
 
 def shot_cut_thumbnail(frame_bgr: np.ndarray) -> np.ndarray:
@@ -268,12 +299,16 @@ class Tracker:
             image = to_mode(frame_bgr, "gray")
         return PreparedFrame(frame_bgr, image, shot_cut_thumbnail(frame_bgr))
 
+    def preparer(self) -> FramePreparer:
+        """A :class:`FramePreparer` for the frames of one video, in order (a reader thread's)."""
+        return FramePreparer(self)
+
     def process(self, frame: np.ndarray | PreparedFrame, index: int, timestamp: float) -> FrameResult:
         """Track one frame: an OpenCV BGR frame, or one :meth:`prepare` made of it."""
         t_start = time.perf_counter()
         prepared = frame if isinstance(frame, PreparedFrame) else self.prepare(frame, convert=False)
         frame_bgr, image = prepared.bgr, prepared.image
-        cut = self._shot_cut(prepared.thumb)
+        cut = self._shot_cut(prepared)
         stats = {"ms_warp": 0.0, "ms_delta_p": 0.0, "ms_window": 0.0, "iterations": 0, "ms_detect": 0.0,
                  "ms_verify": 0.0}
         best = None
@@ -471,9 +506,15 @@ class Tracker:
                 and 0 <= tx < w and 0 <= ty < h
                 and all(lo <= a <= hi for a in aus))
 
-    def _shot_cut(self, thumb: np.ndarray) -> bool:
-        """Whether this frame's :func:`shot_cut_thumbnail` differs from the last one's by a cut."""
-        prev, self._thumb = self._thumb, thumb
-        if prev is None or prev.shape != thumb.shape:
-            return False
-        return cv2.norm(thumb, prev, cv2.NORM_L1) / (255.0 * thumb.size) > self.settings.shot_cut
+    def _shot_cut(self, frame: PreparedFrame) -> bool:
+        """Whether this frame's thumbnail differs from the last processed frame's by a cut.
+
+        The preparer's ``change`` holds when this tracker's last frame is the
+        one the preparer compared with (the same thumbnail array); else the
+        thumbnails are compared here.
+        """
+        prev, self._thumb = self._thumb, frame.thumb
+        change = frame.change
+        if change is None or prev is None or frame.previous is not prev:
+            change = thumbnail_change(frame.thumb, prev)
+        return change is not None and change > self.settings.shot_cut

@@ -184,8 +184,9 @@ def track_video(tracker: Tracker, video: str | os.PathLike | VideoSource, *, max
     read_ahead
         Decode in a thread beside the tracker (:class:`~glaam.io.reader.ReadAhead`),
         which also does the tracker's per-frame work that needs the frame
-        only (:meth:`~glaam.tracking.tracker.Tracker.prepare`: the gray
-        conversion, the shot-cut thumbnail; its time counts as decoding);
+        only (:meth:`~glaam.tracking.tracker.Tracker.preparer`: the gray
+        conversion, the shot-cut thumbnail and its change from the frame
+        before; its time counts as decoding);
         ``False`` decodes each frame in turn and leaves the conversion to
         the windows' crops.  The results are the same.
     progress, desc
@@ -208,7 +209,7 @@ def track_video(tracker: Tracker, video: str | os.PathLike | VideoSource, *, max
     result = TrackResult(track_info(tracker, source))
     total = source.n_frames if max_frames is None else min(max_frames, source.n_frames or max_frames)
     t0 = time.perf_counter()
-    frames = (ReadAhead(source, max_frames, prepare=tracker.prepare) if read_ahead
+    frames = (ReadAhead(source, max_frames, prepare=tracker.preparer()) if read_ahead
               else _in_turn(source, max_frames, lambda f: tracker.prepare(f, convert=False)))
     try:
         with signals.deferred(drop_late=True) as stop, frames, \
