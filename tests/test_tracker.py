@@ -104,6 +104,64 @@ def test_window_holds_the_face_and_its_margin(candide, sequences, trained):
     assert window.image.ndim == 2 and window.factor < 1  # gray, and this face is shrunk
 
 
+def test_prepared_frames_give_the_same_windows_and_thumbnail(candide, sequences, trained):
+    """Tracker.prepare: the gray frame converted whole (the reader thread's) or each crop converted.
+
+    The gray conversion is an integer formula per pixel, so the two windows are the same
+    pixels; the thumbnail is the frame's green channel on a grid in both.
+    """
+    from glaam.synth.sequence import load_sequence
+
+    active, _ = trained
+    seq = load_sequence(sequences[0])
+    frame = next(iter(seq.read_frames(rgb=False)))
+    tracker = Tracker(candide, active, CpuWarp(NormalisedLayout(candide)), detector=lambda f: [])
+    whole, crops = tracker.prepare(frame), tracker.prepare(frame, convert=False)
+    assert whole.bgr is frame and crops.image is frame and whole.image.shape == frame.shape[:2]
+    np.testing.assert_array_equal(whole.thumb, crops.thumb)
+    np.testing.assert_array_equal(whole.thumb, frame[frame.shape[0] // 48 :: frame.shape[0] // 24,
+                                                     frame.shape[1] // 64 :: frame.shape[1] // 32, 1])
+    for scale in (0.7, 1.0, 2.5):  # shrink factors 1 to 3 and more
+        p0 = np.r_[seq.params[0][:5], seq.params[0][5] * scale, seq.params[0][6:]]
+        a, b = tracker.window(whole.image, p0), tracker.window(crops.image, p0)
+        assert (a.x0, a.y0, a.factor) == (b.x0, b.y0, b.factor)
+        np.testing.assert_array_equal(a.image, b.image)
+    # process takes either; a cut is told by the thumbnails
+    tracker.detector = lambda f: [seq.params[0]]
+    first = tracker.process(whole, 0, 0.0)
+    second = tracker.process(frame, 1, 0.04)
+    assert first.success and second.success and not second.reinit
+
+
+def test_the_preparers_change_decides_a_cut_only_for_the_frame_it_followed(candide, sequences, trained):
+    """Tracker.preparer measures each thumbnail's change from the frame before, as the reader thread does.
+
+    The tracker takes it when it processed that frame before too; fed other frames,
+    it compares the thumbnails itself (here: a preparer that saw a black frame between
+    two alike, against a tracker that did not see it).
+    """
+    from glaam.synth.sequence import load_sequence
+    from glaam.tracking.tracker import thumbnail_change
+
+    active, _ = trained
+    seq = load_sequence(sequences[0])
+    frame = next(iter(seq.read_frames(rgb=False)))
+    make = lambda: Tracker(candide, active, CpuWarp(NormalisedLayout(candide)),  # noqa: E731
+                           detector=lambda f: [seq.params[0]], finder=None)
+    tracker = make()
+    preparer = tracker.preparer()
+    prepared = [preparer(f) for f in (frame, np.zeros_like(frame), frame)]
+    assert prepared[0].change is None and prepared[1].previous is prepared[0].thumb
+    for a, b in zip(prepared, prepared[1:]):
+        assert b.change == pytest.approx(thumbnail_change(b.thumb, a.thumb), rel=1e-12)
+        assert b.change > tracker.settings.shot_cut  # the black frame, and back
+    in_order = [tracker.process(p, i, i / 25) for i, p in enumerate(prepared)]
+    assert [r.reinit for r in in_order] == [True, True, True]  # the first frame, then two cuts
+    skipping = make()
+    first, third = skipping.process(prepared[0], 0, 0.0), skipping.process(prepared[2], 2, 0.08)
+    assert first.success and third.success and not third.reinit  # the same frame again: no cut
+
+
 @pytest.mark.slow
 def test_tracking_a_synthetic_sequence(candide, sequences, trained, tmp_path):
     """The issue's criteria: median vertex error <= 1 px, AU RMSE <= 0.05, no frame lost."""
@@ -187,7 +245,7 @@ def test_prediction_and_the_retry_from_the_last_fit(candide, trained, sequences)
 
     tracker._fit = fake_fit
     frame = np.zeros((480, 640, 3), np.uint8)
-    tracker._shot_cut(frame)  # a reference thumbnail: the next frame is no cut
+    tracker._shot_cut(tracker.prepare(frame))  # a reference thumbnail: the next frame is no cut
     tracker.params, tracker._previous, tracker._last_error = now, before, 0.01
     result = tracker.process(frame, 2, 0.08)
     np.testing.assert_allclose(starts[0], predicted)
@@ -288,7 +346,7 @@ def test_a_person_models_label_range_bounds_its_action_units(candide, trained, s
         bounds_seen.clear()
         reinit_error[0] = 2.0 * tracker.max_error if reinit_fails else 0.5 * tracker.max_error
         tracker.reset()
-        tracker._shot_cut(frame)  # a reference thumbnail: the next frame is no cut
+        tracker._shot_cut(tracker.prepare(frame))  # a reference thumbnail: the next frame is no cut
         tracker.params, tracker._last_error = recall.copy(), 0.3 * tracker.max_error
         tracker._last_good = (9, recall)
         result = tracker.process(frame, 10, 0.4)
@@ -483,8 +541,10 @@ def test_reading_ahead_tracks_as_reading_in_turn(candide, trained, sequences):
                         max_frames=40, read_ahead=ahead) for ahead in (False, True)]
     in_turn, ahead = runs
     assert ahead.n_frames == in_turn.n_frames == 40 and ahead.found == in_turn.found
-    # the same frames through the same search: the same floats, whatever thread decoded them
-    np.testing.assert_array_equal(ahead.params, in_turn.params)
+    # the reader thread converts whole frames to gray, reading in turn converts each crop:
+    # the same windows (a per-pixel integer formula, test_prepared_frames_give_the_same_windows_and_thumbnail)
+    # through the same search, so the same parameters far below a pixel's millionth
+    np.testing.assert_allclose(ahead.params, in_turn.params, rtol=0, atol=1e-9)
     assert (ahead.ms_frame > 0).all() and all(r.ms_decode >= 0 for r in ahead.frames)
 
 
