@@ -1,6 +1,7 @@
 """Search and tracker on synthetic sequences with ground truth; failure handling; the CLI."""
 
 import json
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -10,7 +11,7 @@ from glaam.candide.pose import compose
 from glaam.cli import main
 from glaam.eval.synthetic import evaluate_synthetic
 from glaam.tracking.search import FixedUpdateSearch
-from glaam.tracking.tracker import Tracker
+from glaam.tracking.tracker import Tracker, TrackerSettings
 from glaam.training.faces import collect_faces
 from glaam.training.trainer import train_active_model
 from glaam.warp import CpuWarp, NormalisedLayout
@@ -382,19 +383,20 @@ def test_reading_ahead_tracks_as_reading_in_turn(candide, trained, sequences):
 
 
 class _StubFinder:
-    """A face finder that finds nothing and confirms as told, counting its crop checks."""
+    """A face finder that finds nothing and confirms as told, counting its crop checks: the
+    detector's box is the one asked about, moved right by ``shift`` of its width."""
 
     method = "dlib"
 
-    def __init__(self, confirm=True):
-        self.answer, self.checks = confirm, []
+    def __init__(self, confirm=True, shift=0.0):
+        self.answer, self.shift, self.checks = confirm, shift, []
 
     def find(self, frame):
         return []
 
     def confirm(self, frame, box):
         self.checks.append(box)
-        return box if self.answer else None
+        return replace(box, x=box.x + self.shift * box.w) if self.answer else None
 
 
 def _astronaut(sequences, n):
@@ -407,8 +409,6 @@ def _astronaut(sequences, n):
 
 def test_verification_at_the_interval_drops_an_unconfirmed_track(candide, trained, sequences):
     """The finder re-confirms a kept track every verify_interval frames; a track it does not confirm is lost."""
-    from glaam.tracking.tracker import TrackerSettings
-
     active, _ = trained
     seq, frames = _astronaut(sequences, 12)
     finder = _StubFinder(confirm=True)
@@ -423,6 +423,33 @@ def test_verification_at_the_interval_drops_an_unconfirmed_track(candide, traine
     late = [tracker.process(f, 12 + i, (12 + i) / 25) for i, f in enumerate(frames[:5])]
     assert not late[0].success and late[0].confidence == 0.0  # frame 12 is due: not confirmed, lost
     assert all(not r.success and r.landmarks is None for r in late)  # and the re-initialisations need a confirmation
+
+
+def test_verification_drops_a_fit_beside_the_detectors_box(candide, trained, sequences):
+    """A face in the crop is not enough: the fit's box must lie on the detector's (agree_offset of
+    its width); a fit beside it is dropped and the frame re-initialised from the detector's box."""
+    from glaam.detect.detectors import params_box
+
+    active, _ = trained
+    seq, frames = _astronaut(sequences, 9)
+    settings = TrackerSettings(verify_interval=4, verify_error_jump=1e9)
+    finder = _StubFinder(shift=0.5 * settings.agree_offset)  # the detector's jitter: agrees
+    tracker = Tracker(candide, active, CpuWarp(NormalisedLayout(candide)), detector=lambda f: [seq.params[0]],
+                      settings=settings, finder=finder)
+    early = [tracker.process(f, i, i / 25) for i, f in enumerate(frames[:5])]
+    assert all(r.success for r in early) and early[4].ms_verify > 0 and not early[4].reinit
+    # two tolerances off: half an inter-ocular distance, the same face still in the crop (within
+    # FaceBox.matches' default half width, which says whether two boxes are one face)
+    finder.shift = 2 * settings.agree_offset
+    late = [tracker.process(f, i, i / 25) for i, f in zip(range(5, 9), frames[5:])]
+    checked = [r for r in late if r.ms_verify > 0]
+    assert checked and checked[0].reinit  # dropped at its check
+    for r in late[late.index(checked[0]):]:
+        # every fit reported from then on lies on a box the (stub) detector gave
+        if r.success:
+            box = params_box(r.params, "dlib")
+            assert any(b.matches(box, settings.agree_offset, settings.agree_ratio)
+                       for b in (replace(c, x=c.x + finder.shift * c.w) for c in finder.checks)), r.index
 
 
 @pytest.mark.parametrize("kind", ["black", "gray", "blur"])

@@ -23,8 +23,13 @@ before normalisation, must have a face's structure
 (:mod:`glaam.texture.structure`: contrast and sharpness), so a black, flat
 or blurred frame is never a face whatever its error.  And a kept track is
 re-confirmed by the detector on a crop around it every ``verify_interval``
-frames and whenever its error jumps; a track that fails is dropped
-(``success = False``) and the frame re-initialised.  ``confidence`` (0..1)
+frames and whenever its error jumps; the detector's box must agree with
+the fit's in position and size (``agree_offset``, ``agree_ratio``: a
+quarter of the inter-ocular distance, a step of the detector's pyramid).
+A track whose face the detector does not find is dropped
+(``success = False``) and the frame re-initialised; one it finds beside the
+fit is re-initialised from the detector's box.  Re-initialised fits must
+agree with their detector's box the same way.  ``confidence`` (0..1)
 is 0.5 plus half the fit's margin under the error threshold for a face
 reported, 0 otherwise.
 
@@ -132,6 +137,18 @@ class TrackerSettings:
     #: another, raises its error several times over, while expressions and
     #: turns move it by a few tens of percent from frame to frame
     verify_error_jump: float = 2.5
+    #: how closely a fit must agree with the detector's box of its face to be
+    #: confirmed (the fit's box, :func:`~glaam.detect.detectors.params_box`,
+    #: against the detector's): centres within this fraction of the wider box.
+    #: 0.17 box widths is a quarter of the inter-ocular distance (the standard
+    #: shape's outer eye corners lie 0.68 box widths apart): a fit farther off
+    #: has left the face, though the face is still in the crop around it (the
+    #: same face, for :meth:`~glaam.detect.finder.FaceBox.matches`, is half a
+    #: box).  dlib's boxes of well-fitted faces lie within about 0.1 of theirs
+    agree_offset: float = 0.17
+    #: ... and widths within this ratio: one step of dlib's image pyramid
+    #: (6/5), which quantises its boxes' sizes, and a tenth for its jitter
+    agree_ratio: float = 1.3
     #: a face texture's least contrast, in [0, 1] intensity units (the gray
     #: texture's standard deviation): 6 gray levels.  The eyes, brows,
     #: nostrils and lips of a face differ from its skin by tens of levels in
@@ -222,7 +239,7 @@ class Tracker:
         cut = self._shot_cut(frame_bgr)
         stats = {"ms_warp": 0.0, "ms_delta_p": 0.0, "ms_window": 0.0, "iterations": 0, "ms_detect": 0.0,
                  "ms_verify": 0.0}
-        best = None
+        best, boxes = None, None
         reinit = self.params is None or cut
         if not reinit:
             best = self._fit(frame_bgr, self.predicted(), stats)
@@ -242,14 +259,18 @@ class Tracker:
                 best, reinit = None, True
             elif self.finder is not None and self._verification_due(index, best[1].error):
                 t0 = time.perf_counter()
-                confirmed = self.finder.confirm(frame_bgr, params_box(best[0], self.finder.method))
+                fit_box = params_box(best[0], self.finder.method)
+                confirmed = self.finder.confirm(frame_bgr, fit_box)
                 stats["ms_verify"] = (time.perf_counter() - t0) * 1e3
                 if confirmed is None:
                     best, reinit = None, True
+                elif not self._agrees(confirmed, fit_box):
+                    # the face is there but the fit lies off it: start again from the detector's box
+                    best, reinit, boxes = None, True, [confirmed]
                 else:
                     self._verified_at, self._level = index, best[1].error
         if reinit:
-            best = self._reinitialise(frame_bgr, index, cut, stats)
+            best = self._reinitialise(frame_bgr, index, cut, stats, boxes)
             self._high_error = 0
             if best is not None:
                 self._verified_at, self._level = index, best[1].error
@@ -279,19 +300,39 @@ class Tracker:
         return (index - self._verified_at >= self.settings.verify_interval
                 or error > self.settings.verify_error_jump * self._level)
 
-    def _reinitialise(self, frame_bgr: np.ndarray, index: int, cut: bool, stats: dict):
+    def _agrees(self, detected: FaceBox, fit_box: FaceBox) -> bool:
+        """Whether a fit's box lies on the detector's box of its face (``agree_offset``, ``agree_ratio``)."""
+        return detected.matches(fit_box, self.settings.agree_offset, self.settings.agree_ratio)
+
+    def _reinitialise(self, frame_bgr: np.ndarray, index: int, cut: bool, stats: dict,
+                      boxes: list[FaceBox] | None = None):
         """The fit of the first face (in order of prominence) that converges and passes the face checks, or None.
 
-        Convention: ``frame_bgr`` BGR ``uint8``; returns ``(p in frame pixels, SearchResult)``.
+        ``boxes``: the faces to start from (the detector's box of a face a
+        verification found the fit off); when none gives a fit, and by
+        default, the faces the detector finds in the whole frame.
+
+        Convention: ``frame_bgr`` BGR ``uint8``; boxes in its pixels; returns
+        ``(p in frame pixels, SearchResult)``.
         """
+        if boxes is not None:
+            found = self._reinitialise_from(frame_bgr, index, cut, stats, list(boxes))
+            return found if found is not None else self._reinitialise(frame_bgr, index, cut, stats)
         t0 = time.perf_counter()
-        boxes: list[FaceBox | None]
         if self.detector is None:
             boxes = list(self.finder.find(frame_bgr))
-            faces = [[self._rolled(box_start(self.model, b), r) for r in self.settings.init_rolls] for b in boxes]
         else:
-            faces, boxes = [[np.array(p0, float) for p0 in self.detector(frame_bgr)]], [None]
+            boxes = [None]
         stats["ms_detect"] = (time.perf_counter() - t0) * 1e3
+        return self._reinitialise_from(frame_bgr, index, cut, stats, boxes)
+
+    def _reinitialise_from(self, frame_bgr: np.ndarray, index: int, cut: bool, stats: dict,
+                           boxes: list[FaceBox | None]):
+        """:meth:`_reinitialise` over given faces (``None``: the ``detector``'s starts, no box)."""
+        t0 = time.perf_counter()
+        faces = [[self._rolled(box_start(self.model, b), r) for r in self.settings.init_rolls] if b is not None
+                 else [np.array(p0, float) for p0 in self.detector(frame_bgr)] for b in boxes]
+        stats["ms_detect"] += (time.perf_counter() - t0) * 1e3
         recall = None
         if self._last_good is not None and not cut and index - self._last_good[0] <= self.settings.recall_frames:
             recall = self._last_good[1]
@@ -309,6 +350,7 @@ class Tracker:
                                                    [self._scaled(s, f) for f in self.settings.init_scales])]:
                 cand = self._fit(frame_bgr, p0, stats)
                 if self.plausible(cand[0], cand[1].error, frame_bgr.shape) and self._face_like(cand[1]) and \
+                        (box is None or self._agrees(box, params_box(cand[0], box.method))) and \
                         (best is None or cand[1].error < best[1].error):
                     best = cand
             if best is not None and self._detected(frame_bgr, best[0], box, stats):
@@ -323,9 +365,11 @@ class Tracker:
         if self.finder is None:
             return True
         if box is not None:
-            return box.matches(params_box(p, box.method))
+            return self._agrees(box, params_box(p, box.method))
         t0 = time.perf_counter()
-        ok = self.finder.confirm(frame_bgr, params_box(p, self.finder.method)) is not None
+        fit_box = params_box(p, self.finder.method)
+        confirmed = self.finder.confirm(frame_bgr, fit_box)
+        ok = confirmed is not None and self._agrees(confirmed, fit_box)
         stats["ms_detect"] += (time.perf_counter() - t0) * 1e3
         return ok
 
