@@ -452,6 +452,22 @@ def test_verification_drops_a_fit_beside_the_detectors_box(candide, trained, seq
                        for b in (replace(c, x=c.x + finder.shift * c.w) for c in finder.checks)), r.index
 
 
+def test_an_error_jump_calls_for_a_check_only_above_the_noise_floor(candide, trained, sequences):
+    """An error 2.5 times the track's recent level calls for a confirmation only above retry_floor
+    of the failure threshold: a well-fitted face's errors lie far under it, where noise doubles them."""
+    active, _ = trained
+    seq, frames = _astronaut(sequences, 6)
+    tracker = Tracker(candide, active, CpuWarp(NormalisedLayout(candide)), detector=lambda f: [seq.params[0]],
+                      finder=_StubFinder())
+    assert all(tracker.process(f, i, i / 25).success for i, f in enumerate(frames))
+    level, floor = tracker._level, tracker.settings.retry_floor * tracker.max_error
+    jump = tracker.settings.verify_error_jump
+    assert 0 < 2 * jump * level < floor  # the synthetic face's fits: errors far under the floor
+    index = 6  # long before the interval's check
+    assert not tracker._verification_due(index, 2 * jump * level)
+    assert tracker._verification_due(index, 1.01 * floor)
+
+
 @pytest.mark.parametrize("kind", ["black", "gray", "blur"])
 def test_a_texture_without_structure_is_never_a_face(candide, trained, sequences, kind):
     """Black, flat and blurred frames after a good track: no success, whatever the error."""

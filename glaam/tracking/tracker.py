@@ -105,7 +105,8 @@ class TrackerSettings:
     #: ... and above this fraction of the failure threshold.  Lower, the
     #: retry also fires on the error's frame-to-frame noise, and choosing the
     #: lower of two noisy errors there tracks the real clips' lips worse
-    #: (``benchmarks/real_clips.py --bootstrap``)
+    #: (``benchmarks/real_clips.py --bootstrap``).  An error jump under it
+    #: does not call for a confirmation either (``verify_error_jump``)
     retry_floor: float = 0.3
     #: the working window is the face's extent at the starting parameters plus
     #: this margin (model units, ~0.16 of the face's width) all round: room
@@ -135,7 +136,10 @@ class TrackerSettings:
     #: ... and a check when the error exceeds this multiple of the track's
     #: recent level (a running mean): a fit sliding off the face, or onto
     #: another, raises its error several times over, while expressions and
-    #: turns move it by a few tens of percent from frame to frame
+    #: turns move it by a few tens of percent from frame to frame.  Only
+    #: above ``retry_floor`` of the failure threshold: a person model's
+    #: errors on its own face are a hundredth of the threshold, where a
+    #: frame's noise doubles them and a fit off the face is far above
     verify_error_jump: float = 2.5
     #: how closely a fit must agree with the detector's box of its face to be
     #: confirmed (the fit's box, :func:`~glaam.detect.detectors.params_box`,
@@ -297,8 +301,9 @@ class Tracker:
 
     def _verification_due(self, index: int, error: float) -> bool:
         """Whether the detector should re-confirm this frame's fit (see ``verify_interval``)."""
-        return (index - self._verified_at >= self.settings.verify_interval
-                or error > self.settings.verify_error_jump * self._level)
+        s = self.settings
+        return (index - self._verified_at >= s.verify_interval
+                or error > max(s.verify_error_jump * self._level, s.retry_floor * self.max_error))
 
     def _agrees(self, detected: FaceBox, fit_box: FaceBox) -> bool:
         """Whether a fit's box lies on the detector's box of its face (``agree_offset``, ``agree_ratio``)."""
