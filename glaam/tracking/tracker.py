@@ -131,7 +131,8 @@ class TrackerSettings:
     restarts: tuple[tuple[tuple[str, float], ...], ...] = ()
     #: frames between the detector's confirmations of a kept track: 1.6 s at
     #: 25 fps.  A crop check costs ~1.5-2 ms (dlib), the time of 2-3 tracked
-    #: frames, so this keeps it at about 5-8 % of the tracking time
+    #: frames, so this keeps it at a few percent of the tracking time, and
+    #: under a tenth on 3-second clips (``benchmarks/verify_cost.py``)
     verify_interval: int = 40
     #: ... and a check when the error exceeds this multiple of the track's
     #: recent level (a running mean): a fit sliding off the face, or onto
