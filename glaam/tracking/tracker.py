@@ -26,8 +26,13 @@ before normalisation, must have a face's structure
 (:mod:`glaam.texture.structure`: contrast and sharpness), so a black, flat
 or blurred frame is never a face whatever its error.  And a kept track is
 re-confirmed by the detector on a crop around it every ``verify_interval``
-frames and whenever its error jumps; a track that fails is dropped
-(``success = False``) and the frame re-initialised.  ``confidence`` (0..1)
+frames and whenever its error jumps; the detector's box must agree with
+the fit's in position and size (``agree_offset``, ``agree_ratio``: a
+quarter of the inter-ocular distance, a step of the detector's pyramid).
+A track whose face the detector does not find is dropped
+(``success = False``) and the frame re-initialised; one it finds beside the
+fit is re-initialised from the detector's box.  Re-initialised fits must
+agree with their detector's box the same way.  ``confidence`` (0..1)
 is 0.5 plus half the fit's margin under the error threshold for a face
 reported, 0 otherwise.
 
@@ -114,7 +119,8 @@ class TrackerSettings:
     #: ... and above this fraction of the failure threshold.  Lower, the
     #: retry also fires on the error's frame-to-frame noise, and choosing the
     #: lower of two noisy errors there tracks the real clips' lips worse
-    #: (``benchmarks/real_clips.py --bootstrap``)
+    #: (``benchmarks/real_clips.py --bootstrap``).  An error jump under it
+    #: does not call for a confirmation either (``verify_error_jump``)
     retry_floor: float = 0.3
     #: the working window is the face's extent at the starting parameters plus
     #: this margin (model units, ~0.16 of the face's width) all round: room
@@ -139,13 +145,29 @@ class TrackerSettings:
     restarts: tuple[tuple[tuple[str, float], ...], ...] = ()
     #: frames between the detector's confirmations of a kept track: 1.6 s at
     #: 25 fps.  A crop check costs ~1.5-2 ms (dlib), the time of 2-3 tracked
-    #: frames, so this keeps it at about 5-8 % of the tracking time
+    #: frames, so this keeps it at a few percent of the tracking time, and
+    #: under a tenth on 3-second clips (``benchmarks/verify_cost.py``)
     verify_interval: int = 40
     #: ... and a check when the error exceeds this multiple of the track's
     #: recent level (a running mean): a fit sliding off the face, or onto
     #: another, raises its error several times over, while expressions and
-    #: turns move it by a few tens of percent from frame to frame
+    #: turns move it by a few tens of percent from frame to frame.  Only
+    #: above ``retry_floor`` of the failure threshold: a person model's
+    #: errors on its own face are a hundredth of the threshold, where a
+    #: frame's noise doubles them and a fit off the face is far above
     verify_error_jump: float = 2.5
+    #: how closely a fit must agree with the detector's box of its face to be
+    #: confirmed (the fit's box, :func:`~glaam.detect.detectors.params_box`,
+    #: against the detector's): centres within this fraction of the wider box.
+    #: 0.17 box widths is a quarter of the inter-ocular distance (the standard
+    #: shape's outer eye corners lie 0.68 box widths apart): a fit farther off
+    #: has left the face, though the face is still in the crop around it (the
+    #: same face, for :meth:`~glaam.detect.finder.FaceBox.matches`, is half a
+    #: box).  dlib's boxes of well-fitted faces lie within about 0.1 of theirs
+    agree_offset: float = 0.17
+    #: ... and widths within this ratio: one step of dlib's image pyramid
+    #: (6/5), which quantises its boxes' sizes, and a tenth for its jitter
+    agree_ratio: float = 1.3
     #: a face texture's least contrast, in [0, 1] intensity units (the gray
     #: texture's standard deviation): 6 gray levels.  The eyes, brows,
     #: nostrils and lips of a face differ from its skin by tens of levels in
@@ -347,7 +369,7 @@ class Tracker:
         cut = self._shot_cut(prepared)
         stats = {"ms_warp": 0.0, "ms_delta_p": 0.0, "ms_window": 0.0, "iterations": 0, "ms_detect": 0.0,
                  "ms_verify": 0.0}
-        best = outside = None
+        best = boxes = outside = None
         reinit = self.params is None or cut
         if not reinit:
             best = self._fit(image, self.predicted(), stats)
@@ -369,14 +391,19 @@ class Tracker:
                 outside, best, reinit = best, None, True  # kept should no fit within the range be found
             elif self.finder is not None and self._verification_due(index, best[1].error):
                 t0 = time.perf_counter()
-                confirmed = self.finder.confirm(frame_bgr, params_box(best[0], self.finder.method))
+                fit_box = params_box(best[0], self.finder.method)
+                confirmed = self.finder.confirm(frame_bgr, fit_box)
                 stats["ms_verify"] = (time.perf_counter() - t0) * 1e3
                 if confirmed is None:
                     best, reinit = None, True
+                elif not self._agrees(confirmed, fit_box):
+                    # the face is there but the fit lies off it: start again from the detector's box
+                    best, reinit, boxes = None, True, [confirmed]
                 else:
                     self._verified_at, self._level = index, best[1].error
         if reinit:
-            best = self._reinitialise(frame_bgr, image, index, cut, stats, within_range=outside is not None)
+            best = self._reinitialise(frame_bgr, image, index, cut, stats, boxes,
+                                     within_range=outside is not None)
             if best is None and outside is not None:
                 best, reinit = outside, False  # the track goes on as it was
             else:
@@ -406,28 +433,48 @@ class Tracker:
 
     def _verification_due(self, index: int, error: float) -> bool:
         """Whether the detector should re-confirm this frame's fit (see ``verify_interval``)."""
-        return (index - self._verified_at >= self.settings.verify_interval
-                or error > self.settings.verify_error_jump * self._level)
+        s = self.settings
+        return (index - self._verified_at >= s.verify_interval
+                or error > max(s.verify_error_jump * self._level, s.retry_floor * self.max_error))
+
+    def _agrees(self, detected: FaceBox, fit_box: FaceBox) -> bool:
+        """Whether a fit's box lies on the detector's box of its face (``agree_offset``, ``agree_ratio``)."""
+        return detected.matches(fit_box, self.settings.agree_offset, self.settings.agree_ratio)
 
     def _reinitialise(self, frame_bgr: np.ndarray, image: np.ndarray, index: int, cut: bool, stats: dict,
-                      within_range: bool = False):
+                      boxes: list[FaceBox] | None = None, within_range: bool = False):
         """The fit of the first face (in order of prominence) that converges and passes the face checks, or None.
 
+        ``boxes``: the faces to start from (the detector's box of a face a
+        verification found the fit off); when none gives a fit, and by
+        default, the faces the detector finds in the whole frame.
         ``within_range``: the track's fit left the person model's action-unit
         range (:func:`action_unit_bounds`): every search stays within it, and the
         last good fit's pose is also tried with each recorded expression.
 
         Convention: ``frame_bgr`` BGR ``uint8``, ``image`` the windows' source
-        (:class:`PreparedFrame`); returns ``(p in frame pixels, SearchResult)``.
+        (:class:`PreparedFrame`), in the same pixels; boxes in those pixels;
+        returns ``(p in frame pixels, SearchResult)``.
         """
+        if boxes is not None:
+            found = self._reinitialise_from(frame_bgr, image, index, cut, stats, list(boxes), within_range)
+            return found if found is not None else self._reinitialise(frame_bgr, image, index, cut, stats,
+                                                                      within_range=within_range)
         t0 = time.perf_counter()
-        boxes: list[FaceBox | None]
         if self.detector is None:
             boxes = list(self.finder.find(frame_bgr))
-            faces = [[self._rolled(box_start(self.model, b), r) for r in self.settings.init_rolls] for b in boxes]
         else:
-            faces, boxes = [[np.array(p0, float) for p0 in self.detector(frame_bgr)]], [None]
-        stats["ms_detect"] = (time.perf_counter() - t0) * 1e3
+            boxes = [None]
+        stats["ms_detect"] += (time.perf_counter() - t0) * 1e3
+        return self._reinitialise_from(frame_bgr, image, index, cut, stats, boxes, within_range)
+
+    def _reinitialise_from(self, frame_bgr: np.ndarray, image: np.ndarray, index: int, cut: bool, stats: dict,
+                           boxes: list[FaceBox | None], within_range: bool = False):
+        """:meth:`_reinitialise` over given faces (``None``: the ``detector``'s starts, no box)."""
+        t0 = time.perf_counter()
+        faces = [[self._rolled(box_start(self.model, b), r) for r in self.settings.init_rolls] if b is not None
+                 else [np.array(p0, float) for p0 in self.detector(frame_bgr)] for b in boxes]
+        stats["ms_detect"] += (time.perf_counter() - t0) * 1e3
         recall = None
         if self._last_good is not None and not cut and index - self._last_good[0] <= self.settings.recall_frames:
             recall = self._last_good[1]
@@ -450,6 +497,7 @@ class Tracker:
                                                        [self._scaled(s, f) for f in self.settings.init_scales])]:
                     cand = self._fit(image, p0, stats)
                     if self.plausible(cand[0], cand[1].error, frame_bgr.shape) and self._face_like(cand[1]) and \
+                            (box is None or self._agrees(box, params_box(cand[0], box.method))) and \
                             (best is None or cand[1].error < best[1].error):
                         best = cand
                 if best is not None and self._detected(frame_bgr, best[0], box, stats):
@@ -466,9 +514,11 @@ class Tracker:
         if self.finder is None:
             return True
         if box is not None:
-            return box.matches(params_box(p, box.method))
+            return self._agrees(box, params_box(p, box.method))
         t0 = time.perf_counter()
-        ok = self.finder.confirm(frame_bgr, params_box(p, self.finder.method)) is not None
+        fit_box = params_box(p, self.finder.method)
+        confirmed = self.finder.confirm(frame_bgr, fit_box)
+        ok = confirmed is not None and self._agrees(confirmed, fit_box)
         stats["ms_detect"] += (time.perf_counter() - t0) * 1e3
         return ok
 
