@@ -83,6 +83,19 @@ class LipContact:
         # changes, and how much it opens every pair (row j . step k)
         self._steps = [[(N_POSE + int(c), float(st[c])) for c in np.flatnonzero(st)] for st in steps]
         self._coupling = (steps @ self._rows.T).tolist()
+        self._arrays = (self._rest.copy(), self._rows.copy(), np.ascontiguousarray(steps),
+                        np.array(self._coupling), moves.copy())
+
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        """``(rest, rows, steps, coupling, movable)``: :meth:`project`'s constants as arrays.
+
+        ``rest`` ``(pairs,)`` and ``rows`` ``(pairs, k)`` give the openings
+        ``rest + rows @ p[6:]``; ``steps`` ``(pairs, k)`` the level change per
+        unit of pair ``i``'s overlap; ``coupling`` ``(pairs, pairs)`` how much
+        that step opens every pair; ``movable`` ``(pairs,)`` bool.  For a
+        compiled implementation of :meth:`project`.
+        """
+        return self._arrays
 
     def opening(self, p: np.ndarray) -> np.ndarray:
         """``(pairs,)`` openings ``o_k`` at ``p``, model units."""

@@ -62,6 +62,11 @@ class Projector:
         self._w = np.ones(1 + k, dtype)  # [1, a_1..a_k], refilled per call
         self.n_points, self.dtype = m, np.dtype(dtype)
 
+    @property
+    def coefficients(self) -> np.ndarray:
+        """``C``, ``(4 (1 + k), m)`` in ``dtype``, read-only: ``rows(p) = outer(M, w).reshape(2, -1) @ C``."""
+        return self._C
+
     def rows(self, p: np.ndarray) -> np.ndarray:
         """``(2, m)``: frame x of every point, then frame y."""
         rx, ry, rz, tx, ty, s = p[:6].tolist()
@@ -81,13 +86,14 @@ class PersonGeometry:
     ``vertices(p)`` ``(n, 2)`` float64 (landmarks, the GL raster path);
     ``samples.rows(p)`` ``(2, N)`` float32, the positions
     :meth:`glaam.warp.base.WarpBackend.sample_at` reads (the search's path);
-    ``lips`` the person's :class:`~glaam.candide.lips.LipContact`.
+    ``lips`` the person's :class:`~glaam.candide.lips.LipContact`; ``layout`` the layout given.
     ``layout`` is a :class:`glaam.warp.layout.NormalisedLayout` (duck-typed:
     only its ``barycentric_matrix`` is read).
     """
 
     def __init__(self, model: CandideModel, layout, shape_levels=None):
         self.shape_levels = shape_levels  # the caller's array: compared by identity first
+        self.layout = layout
         self.vertices = Projector(model, shape_levels)
         self.samples = Projector(model, shape_levels, weights=layout.barycentric_matrix, dtype=np.float32)
         self.lips = LipContact(model, shape_levels)

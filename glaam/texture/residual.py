@@ -24,10 +24,30 @@ samples ``d`` is formed explicitly (:meth:`CpuResidual.difference`).
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
 from glaam.texture.model import VARIANCE_EPS, TextureModel, expand_valid, normalise_textures
+
+
+class ResidualConstants(NamedTuple):
+    """What every evaluation of :class:`CpuResidual` reads, for a compiled implementation of its formulas.
+
+    Convention: ``A`` and ``stacked`` (``A Z``) ``(P + K, D)`` float32;
+    ``sums`` ``(C + 1, D)`` float64 (the channel selectors ``e_c``, then
+    ``Z x``); ``A_x`` ``(P + K,)`` float64; ``x`` the mean texture ``(D,)``
+    float32; ``x_x = |x|^2``; ``n_params = P``; ``channels = C``.
+    """
+
+    A: np.ndarray
+    stacked: np.ndarray
+    sums: np.ndarray
+    A_x: np.ndarray
+    x: np.ndarray
+    x_x: float
+    n_params: int
+    channels: int
 
 
 class CpuResidual:
@@ -70,6 +90,13 @@ class CpuResidual:
         self._sums.flags.writeable = False
         self._A_x = A @ x
         self._x_x = float(x @ x)
+        self._channels = channels
+
+    def constants(self) -> ResidualConstants:
+        """The read-only arrays of the formulas above (see :class:`ResidualConstants`)."""
+        x = np.ascontiguousarray(self._x, np.float32)
+        return ResidualConstants(self._A, self._stacked, self._sums, self._A_x, x, self._x_x, self.n_params,
+                                 self._channels)
 
     def __call__(self, j: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray | None, float]:
         if valid.all():

@@ -11,6 +11,10 @@ converged.  Every point tried, and the start, is first put back where the
 lips touch when it would pass them through each other
 (:mod:`glaam.candide.lips`).
 
+On the cpu backend the whole search runs in one compiled call when numba is
+installed (:mod:`glaam.tracking.kernel`, ``SearchSettings.kernel``); the
+Python loop below is the reference, and what every other backend runs.
+
 Convention: ``p`` ``(6 + k,)`` in the pixels of the image the backend holds
 (a working window, :mod:`glaam.warp.window`); ``shape_levels``
 ``(n_shape_units,)``; errors ``|r|^2 / D`` in normalised units.
@@ -28,7 +32,9 @@ from glaam.activemodel import ActiveModel
 from glaam.candide.model import CandideModel
 from glaam.candide.pose import compose
 from glaam.candide.projector import PersonGeometry
+from glaam.errors import BackendUnavailableError
 from glaam.texture.residual import CpuResidual
+from glaam.tracking import kernel
 from glaam.warp.base import WarpBackend
 
 
@@ -59,6 +65,10 @@ class SearchSettings:
     min_improvement: float = 0.03
     #: keep the inner lips from crossing (:mod:`glaam.candide.lips`)
     lip_contact: bool = True
+    #: ``"compiled"``: the search in one numba call (:mod:`glaam.tracking.kernel`) where the
+    #: backend samples a CPU frame and the residual is the CPU one; ``"numpy"``: the Python loop;
+    #: ``"auto"``: compiled when numba is installed, unless ``GLAAM_KERNEL=numpy``
+    kernel: str = "auto"
 
 
 class FixedUpdateSearch:
@@ -75,13 +85,39 @@ class FixedUpdateSearch:
         self._ms_dp = 0.0
         self._geometry: PersonGeometry | None = None
         self._sampled = None  # the last evaluation's sample
+        self.kernel = self._kernel_name()
+        self._compiled: kernel.CompiledSearch | None = None  # for self._geometry
+
+    def _kernel_name(self) -> str:
+        """Which search runs: ``"compiled"`` or ``"numpy"`` (see :attr:`SearchSettings.kernel`)."""
+        wanted = self.settings.kernel
+        if wanted not in ("auto",) + kernel.KERNELS:
+            raise ValueError(f"SearchSettings.kernel must be auto, compiled or numpy, got {wanted!r}")
+        fits = self.backend.name == "cpu" and type(self.residual) is CpuResidual
+        if wanted == "compiled":
+            if not kernel.available():
+                raise BackendUnavailableError("SearchSettings(kernel='compiled') needs numba: "
+                                              "pip install 'glaam[fast]'")
+            if not fits:
+                raise ValueError("the compiled search needs the cpu backend and the CPU residual")
+        elif wanted == "auto":
+            wanted = kernel.default_kernel() if fits else "numpy"
+        return wanted
 
     def geometry(self, shape_levels: np.ndarray) -> PersonGeometry:
         """The person's projectors (built once per person, then cached)."""
         g = self._geometry
         if g is None or not g.is_for(shape_levels):
             g = self._geometry = PersonGeometry(self.model, self.backend.layout, shape_levels)
+            self._compiled = None
         return g
+
+    def compiled(self, shape_levels: np.ndarray) -> kernel.CompiledSearch:
+        """The person's compiled search (built, and compiled or loaded, on first use)."""
+        geometry = self.geometry(shape_levels)
+        if self._compiled is None:
+            self._compiled = kernel.CompiledSearch(self.residual, geometry)
+        return self._compiled
 
     def vertices(self, p: np.ndarray, shape_levels: np.ndarray) -> np.ndarray:
         """Projected vertices ``(n, 2)`` at ``p``."""
@@ -101,6 +137,10 @@ class FixedUpdateSearch:
     def run(self, p0: np.ndarray, shape_levels: np.ndarray) -> SearchResult:
         """Search from ``p0``; the backend must hold the frame (``set_frame``)."""
         s = self.settings
+        if self.kernel == "compiled":
+            p, e, it, converged, errors, ms_warp, ms_dp, sampled = self.compiled(shape_levels).run(
+                self.backend.floats, p0, s.steps, s.max_iterations, s.min_improvement, s.lip_contact)
+            return SearchResult(p, e, it, converged, errors, ms_warp, ms_dp, sampled)
         self._ms_warp = self._ms_dp = 0.0
         geometry = self.geometry(shape_levels)
         feasible = geometry.lips.project if s.lip_contact else (lambda q: q)

@@ -97,7 +97,9 @@ class TrackerSettings:
     #: makes the action units' accuracy insensitive to tiny changes of the
     #: sample positions
     retry_factor: float = 1.5
-    #: ... and above this fraction of the failure threshold.  Lower, the
+    #: ... and above this fraction of the failure threshold, or whatever the error when the
+    #: search accepted no step, so that an unconfirmed prediction cannot carry its velocity
+    #: on from frame to frame.  Lower, the
     #: retry also fires on the error's frame-to-frame noise, and choosing the
     #: lower of two noisy errors there tracks the real clips' lips worse
     #: (``benchmarks/real_clips.py --bootstrap``)
@@ -227,8 +229,9 @@ class Tracker:
         if not reinit:
             best = self._fit(frame_bgr, self.predicted(), stats)
             e = best[1].error
+            stayed = len(best[1].errors) == 1  # no step accepted: the start is the prediction alone
             if self._previous is not None and e > self.settings.retry_factor * self._last_error \
-                    and e > self.settings.retry_floor * self.max_error:
+                    and (e > self.settings.retry_floor * self.max_error or stayed):
                 cand = self._fit(frame_bgr, self.params, stats)
                 if cand[1].error < best[1].error:
                     best = cand

@@ -42,6 +42,13 @@ class CpuWarp(WarpBackend):
         self._frame = unit_floats(frame)
         self._limits = (frame.shape[1] - 0.5, frame.shape[0] - 0.5)
 
+    @property
+    def floats(self) -> np.ndarray:
+        """The frame :meth:`sample_at` reads: ``(H, W)`` or ``(H, W, 3)`` float32 in [0, 1]."""
+        if self._frame is None:
+            raise RuntimeError("set_frame() first")
+        return self._frame
+
     def sample_positions(self, frame_vertices: np.ndarray) -> np.ndarray:
         """``(K, 2, N)`` float32 frame x and y sampled for ``(K, n, 2)`` vertices."""
         v = np.asarray(frame_vertices, np.float32)

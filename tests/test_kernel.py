@@ -1,0 +1,251 @@
+"""The compiled search (glaam.tracking.kernel) against the NumPy one, and the fallback without numba.
+
+The two paths sample differently on purpose: ``cv2.remap`` rounds every
+sample position to the nearest 1/32 pixel, the kernel samples at the exact
+position.  So a sample may move by up to 1/64 pixel along each axis, and a
+bilinear interpolant changes by at most its largest difference between
+neighbouring pixels per pixel of motion: ``|j_kernel - j_remap| <= (G_x +
+G_y) / 64`` with ``G`` the largest neighbour differences around the sample.
+On positions already on the 1/32 grid nothing is rounded and the two agree
+to float32 rounding.  The residual, its error and ``dp`` are the same
+formulas on the kernel's own samples (float32 products, float64 sums).
+"""
+
+import cv2
+import numpy as np
+import pytest
+
+from glaam.candide.pose import compose, pose_points
+from glaam.cli import main
+from glaam.errors import BackendUnavailableError, GlaamError
+from glaam.io.images import to_mode
+from glaam.texture import CpuResidual, TextureModel, normalise_textures
+from glaam.tracking import kernel
+from glaam.tracking.search import FixedUpdateSearch, SearchSettings
+from glaam.training.faces import collect_faces
+from glaam.training.trainer import train_active_model
+from glaam.warp import CpuWarp, NormalisedLayout
+from glaam.warp.window import working_window
+
+PHOTO = "afw/1051618982_1"  # one face, fully inside the photo (as tests/test_residual.py)
+N_PARAMS, N_COMPONENTS = 12, 20
+needs_numba = pytest.mark.skipif(not kernel.available(), reason="numba not installed (glaam[fast])")
+
+
+@pytest.fixture(scope="module")
+def layout(candide):
+    return NormalisedLayout(candide)
+
+
+@pytest.fixture(scope="module")
+def photo(shared_dir):
+    base = shared_dir / "data" / "faces-300w" / PHOTO
+    if not base.with_suffix(".jpg").is_file():
+        pytest.skip(f"{base}.jpg missing")
+    return cv2.imread(str(base.with_suffix(".jpg"))), np.loadtxt(base.with_suffix(".pts"))
+
+
+def _poses(candide, pts, rng, n, off_image=False):
+    """``n`` random parameter vectors about the annotated face (``off_image``: centred on x = 0)."""
+    centre = pts.mean(axis=0)
+    size = np.ptp(pts[:, 0]) / np.ptp(candide.standard_shape[:, 0])
+    out = []
+    for _ in range(n):
+        p = np.zeros(6 + candide.n_action_units)
+        p[:3] = rng.uniform(-0.15, 0.15, 3)
+        p[3:5] = centre + rng.uniform(-0.05, 0.05, 2) * size
+        if off_image:
+            p[3] = rng.uniform(-0.1, 0.1) * size
+        p[5] = size * rng.uniform(0.9, 1.1)
+        p[6:] = rng.uniform(-0.3, 0.6, candide.n_action_units)
+        out.append(p)
+    return out
+
+
+def _rounding_bound(frame: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """``(N, C)``: (G_x + G_y) / 64 per sample, G the largest neighbour differences within a pixel of it."""
+    f = frame.reshape(frame.shape[0], frame.shape[1], -1).astype(np.float64)
+    gx = np.pad(np.abs(np.diff(f, axis=1)), ((0, 0), (0, 1), (0, 0)))
+    gy = np.pad(np.abs(np.diff(f, axis=0)), ((0, 1), (0, 0), (0, 0)))
+    h, w = f.shape[:2]
+    x0 = np.clip(np.floor(xy[0]).astype(int), 0, w - 1)
+    y0 = np.clip(np.floor(xy[1]).astype(int), 0, h - 1)
+    big_x = np.zeros((xy.shape[1], f.shape[2]))
+    big_y = np.zeros_like(big_x)
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            yy, xx = np.clip(y0 + dy, 0, h - 1), np.clip(x0 + dx, 0, w - 1)
+            big_x, big_y = np.maximum(big_x, gx[yy, xx]), np.maximum(big_y, gy[yy, xx])
+    bound = big_x + big_y
+    return bound / 64
+
+
+@pytest.fixture(scope="module", params=["gray", "rgb"])
+def scene(request, candide, layout, photo):
+    """A real photo in the backend, a texture model of its warps, a random U, poses on and off the image."""
+    from glaam.candide.projector import PersonGeometry
+
+    mode = request.param
+    image, pts = photo
+    warp = CpuWarp(layout)
+    warp.set_frame(to_mode(image, mode))
+    rng = np.random.default_rng(7)
+    train = [pose_points(candide.shape(p[6:]), p)[:, :2] for p in _poses(candide, pts, rng, 36)]
+    tex, valid = warp.warp_many(np.array(train))
+    model = TextureModel.fit(normalise_textures(tex, valid), mode, N_COMPONENTS)
+    U = rng.normal(size=(N_PARAMS, model.dim)) / np.sqrt(model.dim)
+    poses = {False: _poses(candide, pts, rng, 4), True: _poses(candide, pts, rng, 4, off_image=True)}
+    return dict(warp=warp, residual=CpuResidual(model, U), geometry=PersonGeometry(candide, layout), poses=poses)
+
+
+@needs_numba
+def test_kernel_sampling_is_remap_without_the_rounding(scene):
+    """Off the 1/32 grid within the rounding bound; on it equal to float32 rounding; validity identical."""
+    warp, geometry = scene["warp"], scene["geometry"]
+    frame = warp.floats
+    for off_image, poses in scene["poses"].items():
+        for p in poses:
+            xy = geometry.samples.rows(p)
+            j_ref, valid_ref = warp.sample_at(xy)
+            j, valid = kernel.sample(frame, xy)
+            assert j.shape == j_ref.shape and j.dtype == np.float32
+            np.testing.assert_array_equal(valid, valid_ref)
+            assert valid.all() != off_image
+            diff = np.abs(j - j_ref).reshape(len(valid), -1)
+            assert np.all(diff <= _rounding_bound(frame, xy) + 1e-6)
+            assert diff.max() > 1e-4  # the rounding is visible: the bound is what it is about
+            on_grid = (np.round(xy * 32) / 32).astype(np.float32)
+            j_grid, _ = kernel.sample(frame, on_grid)
+            np.testing.assert_allclose(j_grid, warp.sample_at(on_grid)[0], rtol=0, atol=2e-6)
+
+
+@needs_numba
+def test_kernel_evaluation_matches_the_numpy_residual(scene):
+    """dp and error of one compiled evaluation: the NumPy residual of the kernel's samples (rel 1e-4),
+    at positions the NumPy projector gives to float32 rounding."""
+    warp, residual, geometry = scene["warp"], scene["residual"], scene["geometry"]
+    compiled = kernel.CompiledSearch(residual, geometry)
+    for poses in scene["poses"].values():
+        for p in poses:
+            dp, error, (j, valid) = compiled.evaluate(warp.floats, p)
+            dp_ref, error_ref = residual(j, valid)
+            assert error == pytest.approx(error_ref, rel=1e-4)
+            np.testing.assert_allclose(dp, dp_ref, rtol=0, atol=1e-4 * np.abs(dp_ref).max())
+            j_np, valid_np = kernel.sample(warp.floats, geometry.samples.rows(p))  # the NumPy positions
+            np.testing.assert_array_equal(valid, valid_np)
+            # float32 positions of a ~300 px face differ by ~1e-5 px: far below the 1/64 px of the rounding
+            np.testing.assert_allclose(j, j_np, rtol=0, atol=1e-4)
+
+
+# -- the whole search on a synthetic clip --------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def clip(candide, tmp_path_factory):
+    """A 60-frame astronaut sequence to search (seed 0) and gray and RGB person models from another (seed 1)."""
+    pytest.importorskip("skimage")
+    from glaam.synth.sequence import load_sequence
+
+    dirs = {}
+    for seed in (0, 1):
+        d = dirs[seed] = tmp_path_factory.mktemp(f"kseq{seed}")
+        assert main(["synth", "--out", str(d), "--frames", "60", "--seed", str(seed)]) == 0
+    layout = NormalisedLayout(candide)
+    sources = collect_faces(candide, [dirs[1]], stride=2).sources
+    models = {m: train_active_model(candide, sources, m, CpuWarp(layout), components=0.95)[0] for m in ("gray", "rgb")}
+    return load_sequence(dirs[0]), models
+
+
+@needs_numba
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", ["gray", "rgb"])
+def test_compiled_search_follows_the_numpy_search(candide, clip, mode):
+    """From the same perturbed starts the two searches take the same number of iterations on most
+    frames and end within a small fraction of a pixel of each other.
+
+    The 1/32 px rounding makes the errors of the two paths differ by ~2% at the same p (a few
+    1e-3 of the samples, as above), so a step whose gain lies near ``min_improvement`` can stop
+    one search a step before the other; then the end points differ by that step (seen: 23% of
+    the starts, 0.46 px at most, median of the medians 0.01 px).
+    """
+    seq, models = clip
+    active = models[mode]
+    warp = CpuWarp(NormalisedLayout(candide))
+    searches = {k: FixedUpdateSearch(candide, active, warp, SearchSettings(kernel=k)) for k in ("numpy", "compiled")}
+    assert searches["compiled"].kernel == "compiled" and searches["numpy"].kernel == "numpy"
+    rng = np.random.default_rng(5)
+    frames = list(seq.read_frames(rgb=False))
+    same, medians, worst, truth_err = 0, [], [], {"numpy": [], "compiled": []}
+    starts = range(0, len(frames), 3)
+    for i in starts:
+        start = compose(seq.params[i], np.r_[rng.uniform(-0.05, 0.05, 6), rng.uniform(-0.1, 0.1, 6)])
+        window = working_window(frames[i], start, mode=mode)
+        warp.set_frame(window.image)
+        results = {k: s.run(window.to_window(start), active.shape_levels) for k, s in searches.items()}
+        a, b = results["numpy"], results["compiled"]
+        same += a.iterations == b.iterations
+        assert all(y <= x for x, y in zip(b.errors, b.errors[1:]))
+        assert b.error == pytest.approx(b.errors[-1]) and b.converged
+        v = {k: searches["numpy"].vertices(window.to_frame(r.params), active.shape_levels) for k, r in results.items()}
+        d = np.linalg.norm(v["numpy"] - v["compiled"], axis=1)
+        medians.append(np.median(d))
+        worst.append(d.max())
+        for k in v:
+            truth_err[k].append(np.median(np.linalg.norm(v[k] - seq.landmarks[i], axis=1)))
+        j, valid = b.sampled
+        assert j.shape == a.sampled[0].shape and valid.all()
+    assert same >= 0.6 * len(starts)
+    assert np.median(medians) < 0.05 and max(worst) < 1.0
+    # neither is the more accurate by more than the clip's noise (each about 0.1 px from the truth)
+    assert abs(np.median(truth_err["compiled"]) - np.median(truth_err["numpy"])) < 0.05
+
+
+# -- selection and fallback ----------------------------------------------------------------------
+
+def test_without_numba_the_numpy_search_runs(candide, layout, monkeypatch, scene):
+    """``auto`` falls back to the Python loop; ``compiled`` says what to install; the search still works."""
+    monkeypatch.setattr(kernel, "numba", None)
+    assert not kernel.available() and kernel.default_kernel() == "numpy"
+    warp, residual = scene["warp"], scene["residual"]
+    search = FixedUpdateSearch(candide, _Active(residual), warp, residual=residual)
+    assert search.kernel == "numpy"
+    p = scene["poses"][False][0]
+    result = search.run(p, None)
+    assert result.iterations >= 1 and np.isfinite(result.error) and result.errors[0] >= result.error
+    with pytest.raises(BackendUnavailableError, match="glaam\\[fast\\]"):
+        FixedUpdateSearch(candide, _Active(residual), warp, SearchSettings(kernel="compiled"), residual)
+    with pytest.raises(BackendUnavailableError):
+        kernel.CompiledSearch(residual, search.geometry(None))
+
+
+class _Active:
+    """The two attributes of an ActiveModel that FixedUpdateSearch reads."""
+
+    def __init__(self, residual):
+        self.texture, self.update = residual.texture, None
+
+
+@needs_numba
+def test_the_kernel_is_chosen_by_setting_and_environment(candide, layout, monkeypatch, scene):
+    warp, residual = scene["warp"], scene["residual"]
+    monkeypatch.delenv("GLAAM_KERNEL", raising=False)
+    assert FixedUpdateSearch(candide, _Active(residual), warp, residual=residual).kernel == "compiled"
+    monkeypatch.setenv("GLAAM_KERNEL", "numpy")
+    assert FixedUpdateSearch(candide, _Active(residual), warp, residual=residual).kernel == "numpy"
+    assert FixedUpdateSearch(candide, _Active(residual), warp, SearchSettings(kernel="compiled"),
+                             residual).kernel == "compiled"
+    monkeypatch.setenv("GLAAM_KERNEL", "fortran")
+    with pytest.raises(GlaamError, match="GLAAM_KERNEL"):
+        FixedUpdateSearch(candide, _Active(residual), warp, residual=residual)
+    with pytest.raises(ValueError):
+        FixedUpdateSearch(candide, _Active(residual), warp, SearchSettings(kernel="fast"), residual)
+
+
+@pytest.mark.slow
+def test_bad_kernel_environment_exits_2(clip, monkeypatch, tmp_path, capsys):
+    seq, models = clip
+    models["gray"].save(tmp_path / "gray.npz")
+    monkeypatch.setenv("GLAAM_KERNEL", "fortran")
+    assert main(["track", str(seq.directory / "video.avi"), "--model", str(tmp_path / "gray.npz"),
+                 "--out", str(tmp_path / "t"), "--backend", "cpu"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "GLAAM_KERNEL" in err[0]
