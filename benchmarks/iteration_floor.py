@@ -11,7 +11,11 @@ true parameters, every call a tracked frame makes is timed alone, warm (each
 - per iteration: the sample positions from ``p`` (``PersonGeometry.samples.rows``),
   the backend's ``sample_at`` (sampling and, on gl, the readback), the CPU
   residual with its error and ``dp``, and a step's bookkeeping (``compose``
-  and the lip contact);
+  and the lip contact); in a column whose search was compiled
+  (``table1.json``'s ``search``, :mod:`glaam.tracking.kernel`) instead one
+  compiled evaluation through :meth:`CompiledSearch.evaluate
+  <glaam.tracking.kernel.CompiledSearch.evaluate>` (the kernel's steps cost
+  well under a microsecond);
 - per frame: the working window (the face's extent, crop, gray conversion,
   shrink: ``Tracker.window``) and its upload (``set_frame``).
 
@@ -27,8 +31,10 @@ moderngl, through glaam's few-line wrappers where it has them: ``to_mode``,
 ``shrink``, the gl ``sample_at``) on the same data: the positions
 product, the sampling (``cv2.remap`` on cpu), the residual's matrix product, the crop's gray
 conversion (rgb: the channel swap of the shrunk window), the block mean, and
-the frame's conversion to float.  Their sum per iteration is what a search
-loop compiled around the same libraries could reach.  For the gl columns a
+the frame's conversion to float; in a compiled column the kernel's own
+evaluation called bare (``kernel._evaluate``: positions, sampling, residual),
+which is the only call the compiled search makes per iteration.  Their sum per
+iteration is what a search loop compiled around the same libraries could reach.  For the gl columns a
 third table times ``sample_at`` against the same call with the sampling
 left out of its kernel (``DISPATCH_ONLY`` in ``glaam/shaders/sample.comp``): what
 is left is llvmpipe's dispatch and the round trip.  Exit status 2 with one
@@ -56,8 +62,10 @@ from glaam.errors import GlaamError  # noqa: E402
 from glaam.io.images import to_mode  # noqa: E402
 from glaam.synth.sequence import load_sequence  # noqa: E402
 from glaam.texture import CpuResidual  # noqa: E402
+from glaam.tracking import kernel  # noqa: E402
+from glaam.tracking.search import SearchSettings  # noqa: E402
 from glaam.tracking.timing import time_calls  # noqa: E402
-from glaam.tracking.tracker import Tracker  # noqa: E402
+from glaam.tracking.tracker import Tracker, TrackerSettings  # noqa: E402
 from glaam.warp import NormalisedLayout, make_backend  # noqa: E402
 from glaam.warp.base import unit_floats  # noqa: E402
 from glaam.warp.window import shrink  # noqa: E402
@@ -70,12 +78,20 @@ def median_us(fn, repeat: int) -> float:
     return float(np.median(time_calls(fn, repeat, warmup=50)) * 1e6)
 
 
-def time_column(model, active, backend_name: str, frame: np.ndarray, p: np.ndarray, repeat: int):
-    """``(calls, library)``: median µs of each of the tracker's calls, and of the library calls inside them."""
+#: the per-iteration entries of time_column's dicts (the others are per frame)
+PER_ITERATION = ("positions", "sample_at", "residual", "step", "evaluation",
+                 "sampling", "matrix product", "kernel evaluation")
+
+
+def time_column(model, active, backend_name: str, frame: np.ndarray, p: np.ndarray, repeat: int,
+                search: str = "numpy"):
+    """``(calls, library, dispatch)``: median µs of each of the tracker's calls, of the library calls
+    inside them, and the gl dispatch timings (None on cpu); ``search`` as ``table1.json`` names it."""
     backend = make_backend(backend_name, NormalisedLayout(model))
     try:
         residual = CpuResidual(active.texture, active.update)
-        tracker = Tracker(model, active, backend, detector=lambda f: [], residual=residual)
+        settings = TrackerSettings(search=SearchSettings(kernel=search))
+        tracker = Tracker(model, active, backend, detector=lambda f: [], residual=residual, settings=settings)
         window = tracker.window(frame, p)
         backend.set_frame(window.image)
         q = window.to_window(p)
@@ -120,6 +136,14 @@ def time_column(model, active, backend_name: str, frame: np.ndarray, p: np.ndarr
             "block mean": median_us(lambda: shrink(shrunk_input, n), repeat),
             "to float": median_us(lambda: unit_floats(small), repeat),
         }
+        if search == "compiled":  # one call per iteration replaces the first four and three
+            compiled = tracker.search.compiled(tracker.shape_levels)
+            floats = backend.floats
+            calls = {"evaluation": median_us(lambda: compiled.evaluate(floats, q), repeat),
+                     "window": calls["window"], "upload": calls["upload"]}
+            bare = compiled.bare_evaluation(floats, q)
+            library = {"kernel evaluation": median_us(bare, repeat),
+                       **{k: library[k] for k in ("conversion", "block mean", "to float")}}
         return calls, library, (dispatch_only_us(model, backend, window.image, xy, repeat)
                                 if backend_name == "gl" else None)
     finally:
@@ -146,18 +170,29 @@ def dispatch_only_us(model, backend, image, xy, repeat: int, blocks: int = 20) -
         bare.close()
 
 
-def table(title: str, rows: list[tuple[str, dict, float]], per_iteration_keys, report_columns) -> None:
-    names = list(rows[0][1])
-    print(title)
-    print("| column | " + " | ".join(names) + " | per iteration (ms) | Table 1 mean (ms) | target (ms) |")
-    print("|---|" + "---:|" * (len(names) + 3))
-    for (label, us, iterations), col in zip(rows, report_columns):
-        per_frame = sum(v for k, v in us.items() if k not in per_iteration_keys)
-        per_iteration = (sum(us[k] for k in per_iteration_keys) + per_frame / iterations) / 1e3
-        cells = " | ".join(f"{us[k]:.1f}" for k in names)
-        print(f"| {label} | {cells} | {per_iteration:.3f} | {col['mean']['ms_iteration']:.3f} | "
-              f"{TARGETS[(col['mode'], col['backend'])]:.2f} |")
-    print()
+def table(title: str, rows: list[tuple[str, dict, float]], report_columns) -> None:
+    """One table per set of parts (the compiled columns time other calls than the NumPy ones).
+
+    Per iteration = the per-iteration parts + the per-frame ones / iterations; per frame = that
+    times the iterations, beside Table 1's mean time per frame and its ratio to this floor.
+    """
+    groups: dict[tuple, list] = {}
+    for row, col in zip(rows, report_columns):
+        groups.setdefault(tuple(row[1]), []).append((row, col))
+    for names, members in groups.items():
+        print(title)
+        print("| column | " + " | ".join(names) + " | per iteration (ms) | Table 1 mean (ms) | target (ms) "
+              "| per frame (ms) | Table 1 per frame (ms) | Table 1 / floor |")
+        print("|---|" + "---:|" * (len(names) + 6))
+        for (label, us, iterations), col in members:
+            per_frame = sum(v for k, v in us.items() if k not in PER_ITERATION)
+            per_iteration = (sum(v for k, v in us.items() if k in PER_ITERATION) + per_frame / iterations) / 1e3
+            cells = " | ".join(f"{us[k]:.1f}" for k in names)
+            measured = col["mean"]["ms_frame"]
+            print(f"| {label} | {cells} | {per_iteration:.3f} | {col['mean']['ms_iteration']:.3f} | "
+                  f"{TARGETS[(col['mode'], col['backend'])]:.2f} | {per_iteration * iterations:.3f} | "
+                  f"{measured:.3f} | {measured / (per_iteration * iterations):.2f} |")
+        print()
 
 
 def main(argv=None) -> int:
@@ -186,15 +221,20 @@ def main(argv=None) -> int:
     calls, library, bare = [], [], []
     for col in columns:
         active, iterations = actives[col["mode"]], col["mean"]["iterations"]
-        mine, theirs, dispatch = time_column(model, active, col["backend"], frame, p, args.repeat)
+        search = col.get("search") or "numpy"
+        if search == "compiled" and not kernel.available():
+            print(f"iteration_floor.py: {col['label']} ran the compiled search; install numba (glaam[fast])",
+                  file=sys.stderr)
+            return 2
+        mine, theirs, dispatch = time_column(model, active, col["backend"], frame, p, args.repeat, search)
         calls.append((col["label"], mine, iterations))
         library.append((col["label"], theirs, iterations))
         if dispatch is not None:
             bare.append((col["label"], *dispatch))
-    table("The tracker's calls (per iteration: positions, sample_at, residual, step; per frame: window, upload)",
-          calls, ("positions", "sample_at", "residual", "step"), columns)
-    table("The library calls inside them (per iteration: positions, sampling, matrix product; per frame: the rest)",
-          library, ("positions", "sampling", "matrix product"), columns)
+    table("The tracker's calls (per iteration: positions, sample_at, residual, step, or the compiled "
+          "evaluation; per frame: window, upload)", calls, columns)
+    table("The library calls inside them (per iteration: positions, sampling, matrix product, or the bare "
+          "kernel evaluation; per frame: the rest)", library, columns)
     if bare:
         print("The gl sampling without its samples (sample.comp with DISPATCH_ONLY: the positions' write, "
               "the same dispatch, the read), both timed in alternating blocks")

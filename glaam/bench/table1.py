@@ -160,6 +160,9 @@ def time_mediapipe(video_path, max_frames: int | None = None, warmup: int = WARM
 
 # ------------------------------------------------------------------ tracking
 
+#: how "How it was measured" names each column's search
+_SEARCH = {"compiled": "compiled (numba, one call per search)", "numpy": "the Python loop"}
+
 @dataclass
 class Column:
     """The per-frame record of one (mode, backend) run."""
@@ -178,6 +181,7 @@ class Column:
     reinit: list = field(default_factory=list)
     error_px: list = field(default_factory=list)
     run_means: list = field(default_factory=list)  # mean ms per frame of every run (see run_table1's runs)
+    search: str = ""  # the search that ran: "compiled" or "numpy" (FixedUpdateSearch.kernel)
 
     @property
     def label(self) -> str:
@@ -195,7 +199,7 @@ def track_column(model: CandideModel, active: ActiveModel, backend_name: str, vi
                              desc=f"track {active.mode}/{backend_name}")
     finally:
         backend.close()
-    col = Column(active.mode, backend_name)
+    col = Column(active.mode, backend_name, search=tracker.search.kernel)
     for r in result.frames:
         col.index.append(r.index)
         col.iterations.append(int(r.iterations))
@@ -245,7 +249,7 @@ def summarise(col: Column, warmup: int = WARMUP) -> dict:
     errors = a["error_px"][np.isfinite(a["error_px"])]
     success = np.asarray(col.success)[keep]
     return {
-        "mode": col.mode, "backend": col.backend, "label": col.label,
+        "mode": col.mode, "backend": col.backend, "label": col.label, "search": col.search,
         "frames": int(keep.sum()),
         "mean": mean, "median": median,
         "ms_frame_p90": float(np.percentile(a["ms_frame"], 90)),
@@ -447,6 +451,8 @@ def format_table1(report: dict) -> str:
         "",
         f"- Start: {report['start']}.",
         f"- Residual: {report['residual']}.",
+        "- Search: " + ", ".join(f"{c['label']} {_SEARCH.get(c.get('search'), '?')}" for c in report["columns"])
+        + " (`glaam.tracking.kernel`; `GLAAM_KERNEL=numpy` runs the Python loop everywhere).",
         "- Time per frame: wall time of `Tracker.process` (time.perf_counter), decode excluded; "
         "time per iteration = time per frame / iterations (the paper's definition; means: total "
         "time / total iterations); Δp = the tracker's `ms_delta_p` (residual, error, U r) per iteration.",

@@ -432,6 +432,12 @@ class CompiledSearch:
         error = _evaluate(np.asarray(p, np.float64), self._frame(frame), self._geometry, self._js[0], self._valids[0], self._consts, self._d, self._z, self._ys[0], self._clock)
         return self._ys[0, : self.n_params].copy(), float(error), self._texture(0)
 
+    def bare_evaluation(self, frame: np.ndarray, p: np.ndarray):
+        """A no-argument callable of the kernel's evaluation at ``p`` with nothing around it (benchmarks)."""
+        args = (np.asarray(p, np.float64), self._frame(frame), self._geometry, self._js[0], self._valids[0],
+                self._consts, self._d, self._z, self._ys[0], self._clock)
+        return lambda: _evaluate(*args)
+
     def run(self, frame: np.ndarray, p0: np.ndarray, steps, max_iterations: int, min_improvement: float,
             lip_contact: bool):
         """``(p, error, iterations, converged, errors, ms_warp, ms_delta_p, (j, valid))`` of one search."""
