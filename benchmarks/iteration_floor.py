@@ -136,14 +136,14 @@ def time_column(model, active, backend_name: str, frame: np.ndarray, p: np.ndarr
             "block mean": median_us(lambda: shrink(shrunk_input, n), repeat),
             "to float": median_us(lambda: unit_floats(small), repeat),
         }
-        if search == "compiled":  # one call per iteration replaces the first four and three
+        if search == "compiled":  # one call per iteration replaces the per-iteration ones
             compiled = tracker.search.compiled(tracker.shape_levels)
-            floats = backend.floats
-            calls = {"evaluation": median_us(lambda: compiled.evaluate(floats, q), repeat),
+            image = backend.image  # the kernel reads the uint8 window: no float copy
+            calls = {"evaluation": median_us(lambda: compiled.evaluate(image, q), repeat),
                      "window": calls["window"], "upload": calls["upload"]}
-            bare = compiled.bare_evaluation(floats, q)
+            bare = compiled.bare_evaluation(image, q)
             library = {"kernel evaluation": median_us(bare, repeat),
-                       **{k: library[k] for k in ("conversion", "block mean", "to float")}}
+                       **{k: library[k] for k in ("conversion", "block mean")}}
         return calls, library, (dispatch_only_us(model, backend, window.image, xy, repeat)
                                 if backend_name == "gl" else None)
     finally:

@@ -7,9 +7,12 @@ bilinear interpolant changes by at most its largest difference between
 neighbouring pixels per pixel of motion: ``|j_kernel - j_remap| <= (G_x +
 G_y) / 64`` with ``G`` the largest neighbour differences around the sample.
 On positions already on the 1/32 grid nothing is rounded and the two agree
-to float32 rounding.  The residual, its error and ``dp`` are the same
+to float32 rounding (the kernel reads the uint8 frame and scales by 1/255
+last; ``cv2.remap`` interpolates the float frame).  The residual, its error and ``dp`` are the same
 formulas on the kernel's own samples (float32 products, float64 sums).
 """
+
+import sys
 
 import cv2
 import numpy as np
@@ -102,7 +105,7 @@ def scene(request, candide, layout, photo):
 def test_kernel_sampling_is_remap_without_the_rounding(scene):
     """Off the 1/32 grid within the rounding bound; on it equal to float32 rounding; validity identical."""
     warp, geometry = scene["warp"], scene["geometry"]
-    frame = warp.floats
+    frame = warp.image
     for off_image, poses in scene["poses"].items():
         for p in poses:
             xy = geometry.samples.rows(p)
@@ -112,7 +115,7 @@ def test_kernel_sampling_is_remap_without_the_rounding(scene):
             np.testing.assert_array_equal(valid, valid_ref)
             assert valid.all() != off_image
             diff = np.abs(j - j_ref).reshape(len(valid), -1)
-            assert np.all(diff <= _rounding_bound(frame, xy) + 1e-6)
+            assert np.all(diff <= _rounding_bound(frame / 255.0, xy) + 1e-6)
             assert diff.max() > 1e-4  # the rounding is visible: the bound is what it is about
             on_grid = (np.round(xy * 32) / 32).astype(np.float32)
             j_grid, _ = kernel.sample(frame, on_grid)
@@ -127,11 +130,11 @@ def test_kernel_evaluation_matches_the_numpy_residual(scene):
     compiled = kernel.CompiledSearch(residual, geometry)
     for poses in scene["poses"].values():
         for p in poses:
-            dp, error, (j, valid) = compiled.evaluate(warp.floats, p)
+            dp, error, (j, valid) = compiled.evaluate(warp.image, p)
             dp_ref, error_ref = residual(j, valid)
             assert error == pytest.approx(error_ref, rel=1e-4)
             np.testing.assert_allclose(dp, dp_ref, rtol=0, atol=1e-4 * np.abs(dp_ref).max())
-            j_np, valid_np = kernel.sample(warp.floats, geometry.samples.rows(p))  # the NumPy positions
+            j_np, valid_np = kernel.sample(warp.image, geometry.samples.rows(p))  # the NumPy positions
             np.testing.assert_array_equal(valid, valid_np)
             # float32 positions of a ~300 px face differ by ~1e-5 px: far below the 1/64 px of the rounding
             np.testing.assert_allclose(j, j_np, rtol=0, atol=1e-4)
@@ -203,7 +206,8 @@ def test_compiled_search_follows_the_numpy_search(candide, clip, mode):
 
 def test_without_numba_the_numpy_search_runs(candide, layout, monkeypatch, scene):
     """``auto`` falls back to the Python loop; ``compiled`` says what to install; the search still works."""
-    monkeypatch.setattr(kernel, "numba", None)
+    monkeypatch.setitem(sys.modules, "numba", None)  # what an import of a missing package finds
+    monkeypatch.delitem(sys.modules, "glaam.tracking._jit", raising=False)
     assert not kernel.available() and kernel.default_kernel() == "numpy"
     warp, residual = scene["warp"], scene["residual"]
     search = FixedUpdateSearch(candide, _Active(residual), warp, residual=residual)

@@ -139,7 +139,7 @@ class FixedUpdateSearch:
         s = self.settings
         if self.kernel == "compiled":
             p, e, it, converged, errors, ms_warp, ms_dp, sampled = self.compiled(shape_levels).run(
-                self.backend.floats, p0, s.steps, s.max_iterations, s.min_improvement, s.lip_contact)
+                self.backend.image, p0, s.steps, s.max_iterations, s.min_improvement, s.lip_contact)
             return SearchResult(p, e, it, converged, errors, ms_warp, ms_dp, sampled)
         self._ms_warp = self._ms_dp = 0.0
         geometry = self.geometry(shape_levels)

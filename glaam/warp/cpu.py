@@ -33,21 +33,34 @@ class CpuWarp(WarpBackend):
         super().__init__(layout)
         # (n, N): V^T @ B^T gives the (2, N) rows remap takes
         self._BT = np.ascontiguousarray(layout.barycentric_matrix.T, np.float32)
-        self._frame: np.ndarray | None = None
+        self._image: np.ndarray | None = None
+        self._floats: np.ndarray | None = None
         self._ones: dict[tuple, np.ndarray] = {}
 
     def set_frame(self, frame: np.ndarray) -> None:
-        frame = self._check_frame(frame)
-        # float source: cv2.remap's interpolated values are then not rounded to 8 bits
-        self._frame = unit_floats(frame)
+        """Hold ``frame`` (a reference: it must not change before the next ``set_frame``).
+
+        The float copy that ``cv2.remap`` samples is made on the first warp, so
+        a search that reads :attr:`image` itself (:mod:`glaam.tracking.kernel`) never pays for it.
+        """
+        self._image = self._check_frame(frame)
+        self._floats = None
         self._limits = (frame.shape[1] - 0.5, frame.shape[0] - 0.5)
 
     @property
-    def floats(self) -> np.ndarray:
-        """The frame :meth:`sample_at` reads: ``(H, W)`` or ``(H, W, 3)`` float32 in [0, 1]."""
-        if self._frame is None:
+    def image(self) -> np.ndarray:
+        """The frame given to :meth:`set_frame`: ``(H, W)`` or ``(H, W, 3)`` ``uint8``."""
+        if self._image is None:
             raise RuntimeError("set_frame() first")
-        return self._frame
+        return self._image
+
+    @property
+    def _frame(self) -> np.ndarray:
+        """The float frame ``cv2.remap`` samples, made once per frame."""
+        if self._floats is None:
+            # float source: cv2.remap's interpolated values are then not rounded to 8 bits
+            self._floats = unit_floats(self.image)
+        return self._floats
 
     def sample_positions(self, frame_vertices: np.ndarray) -> np.ndarray:
         """``(K, 2, N)`` float32 frame x and y sampled for ``(K, n, 2)`` vertices."""
@@ -61,8 +74,6 @@ class CpuWarp(WarpBackend):
 
     def sample_at(self, xy):
         # the per-iteration path: the batch code with K = 1 minus its reshapes
-        if self._frame is None:
-            raise RuntimeError("set_frame() first")
         tex, valid = self._sample(xy[0:1], xy[1:2])
         return tex[0], valid[0]
 
@@ -80,8 +91,6 @@ class CpuWarp(WarpBackend):
 
     def _sample(self, x: np.ndarray, y: np.ndarray):
         """Bilinear samples and validity at ``(K, N)`` positions."""
-        if self._frame is None:
-            raise RuntimeError("set_frame() first")
         tex = cv2.remap(self._frame, x, y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         # cv2.minMaxLoc: 2 us where NumPy's min and max take 5 each on these small arrays
         (lo_x, hi_x, _, _), (lo_y, hi_y, _, _) = cv2.minMaxLoc(x), cv2.minMaxLoc(y)

@@ -1,0 +1,293 @@
+"""The numba functions of :mod:`glaam.tracking.kernel` (imported only when the compiled search runs).
+
+Importing this module imports numba (about a second); :mod:`glaam.tracking.kernel`
+does so on the first :class:`~glaam.tracking.kernel.CompiledSearch`, so the NumPy
+path and the GL backend never pay for it.  Conventions as in that module.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
+
+from glaam.candide.lips import TOUCH
+from glaam.texture.model import VARIANCE_EPS
+
+# error_model="numpy": no zero-division checks in the loops (the divisors are never zero)
+_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+# reassociation lets LLVM vectorise the float32 dot products, as BLAS sums in any order
+_jit_dot = numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"reassoc", "contract"})
+
+
+@intrinsic
+def _ticks(typingctx):
+    """The processor's cycle counter (``llvm.readcyclecounter``)."""
+    def codegen(context, builder, signature, args):
+        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.IntType(64), []),
+                                            "llvm.readcyclecounter")
+        return builder.call(fn, [])
+    return types.int64(), codegen
+
+
+@_jit
+def _read_ticks():
+    return _ticks()
+
+
+@_jit
+def _positions(p, C, coef, V, corners, weights, xy):
+    """``xy (2, N)`` float32: the vertices ``outer(M, w) @ C`` (:meth:`Projector.rows`), then
+    each sample's three barycentric weights (the rows of the layout's ``B``)."""
+    cx, cy, cz = math.cos(p[0]), math.cos(p[1]), math.cos(p[2])
+    sx, sy, sz = math.sin(p[0]), math.sin(p[1]), math.sin(p[2])
+    s = p[5]
+    r0, r1, r2 = cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx
+    r3, r4, r5 = sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx
+    terms = p.shape[0] - 5  # [1, a_1..a_k]
+    m = ((s * r0, s * r1, s * r2, p[3]), (-s * r3, -s * r4, -s * r5, p[4]))
+    for r in range(2):
+        for j in range(4):
+            for t in range(terms):
+                coef[r, j * terms + t] = m[r][j] * (1.0 if t == 0 else p[5 + t])
+    for r in range(2):
+        v = V[r]
+        v[:] = 0.0
+        for c in range(C.shape[0]):
+            a = coef[r, c]
+            crow = C[c]
+            for i in range(v.shape[0]):
+                v[i] += a * crow[i]
+    vx, vy = V[0], V[1]
+    for i in range(corners.shape[0]):
+        a, b, c = corners[i, 0], corners[i, 1], corners[i, 2]
+        wa, wb, wc = weights[i, 0], weights[i, 1], weights[i, 2]
+        xy[0, i] = wa * vx[a] + wb * vx[b] + wc * vx[c]
+        xy[1, i] = wa * vy[a] + wb * vy[b] + wc * vy[c]
+
+
+@_jit
+def _corner(x, y, h, w):
+    """``(x0, x1, row0, row1, fx, fy)``: the clamped cell of ``(x, y)`` and the weights within it."""
+    if not (x == x and y == y):  # NaN: read pixel 0 (such a sample is marked invalid)
+        x, y = np.float32(0.0), np.float32(0.0)
+    x, y = min(max(x, np.float32(-1.0)), np.float32(w)), min(max(y, np.float32(-1.0)), np.float32(h))
+    xf, yf = np.floor(x), np.floor(y)
+    x0, y0 = np.int32(xf), np.int32(yf)
+    return max(x0, 0), min(x0 + 1, w - 1), max(y0, 0) * w, min(y0 + 1, h - 1) * w, x - xf, y - yf
+
+
+@_jit
+def _bilinear_gray(f, h, w, xs, ys, j):
+    unit = np.float32(1.0 / 255.0)
+    for i in range(xs.shape[0]):
+        xa, xb, ra, rb, fx, fy = _corner(xs[i], ys[i], h, w)
+        a, b = np.float32(f[ra + xa]), np.float32(f[ra + xb])
+        c, d = np.float32(f[rb + xa]), np.float32(f[rb + xb])
+        top, bottom = a + (b - a) * fx, c + (d - c) * fx
+        j[i] = (top + (bottom - top) * fy) * unit
+
+
+@_jit
+def _bilinear_rgb(f, h, w, xs, ys, j):
+    unit = np.float32(1.0 / 255.0)
+    for i in range(xs.shape[0]):
+        xa, xb, ra, rb, fx, fy = _corner(xs[i], ys[i], h, w)
+        pa, pb, pc, pd = 3 * (ra + xa), 3 * (ra + xb), 3 * (rb + xa), 3 * (rb + xb)
+        for k in range(3):
+            a, b = np.float32(f[pa + k]), np.float32(f[pb + k])
+            c, d = np.float32(f[pc + k]), np.float32(f[pd + k])
+            top, bottom = a + (b - a) * fx, c + (d - c) * fx
+            j[3 * i + k] = (top + (bottom - top) * fy) * unit
+
+
+@_jit
+def _sample(frame, xy, j, valid):
+    """Bilinear samples ``j`` and validity at ``xy``; returns whether all are valid.
+
+    ``frame`` ``(H, W, C)`` uint8; clamp-to-edge reads, float32 arithmetic, ``j`` in [0, 1]."""
+    h, w, channels = frame.shape
+    f = frame.reshape(-1)
+    xs, ys = xy[0], xy[1]
+    n = xs.shape[0]
+    lo, hi_x, hi_y = np.float32(-0.5), np.float32(w - 0.5), np.float32(h - 0.5)
+    bad = 0
+    for i in range(n):
+        x, y = xs[i], ys[i]
+        ok = (x >= lo) & (x <= hi_x) & (y >= lo) & (y <= hi_y)  # NaN fails
+        valid[i] = ok
+        bad += not ok
+    if channels == 1:
+        _bilinear_gray(f, h, w, xs, ys, j)
+    else:
+        _bilinear_rgb(f, h, w, xs, ys, j)
+    return bad == 0
+
+
+@_jit_dot
+def _matvec(M, v, out):
+    """``out = M @ v`` for float32 ``M`` and ``v``, float32 sums as BLAS's."""
+    for r in range(M.shape[0]):
+        row = M[r]
+        acc = np.float32(0.0)
+        for i in range(v.shape[0]):
+            acc += row[i] * v[i]
+        out[r] = acc
+
+
+@_jit
+def _residual(j, valid, all_valid, consts, d, z, y):
+    """``y = A d`` (float64) and the error ``|r|^2 / D`` of ``j``: :class:`CpuResidual`'s formulas."""
+    A, stacked, sums, A_x, x, x_x, n_params, channels = consts
+    dim = j.shape[0]
+    n = dim // channels
+    if all_valid:
+        _matvec(stacked, j, z)
+        j_j, j_zx, sq = 0.0, 0.0, 0.0
+        zx = sums[channels]
+        for c in range(channels):
+            sc = 0.0
+            for i in range(c, dim, channels):
+                ji = np.float64(j[i])
+                sc += ji
+                j_j += ji * ji
+                j_zx += zx[i] * ji
+            sq += sc * sc
+        t_t = j_j - sq / n
+        inv = 1.0 / math.sqrt(t_t / dim + VARIANCE_EPS)
+        d_d = t_t * inv * inv - 2.0 * j_zx * inv + x_x
+        for r in range(y.shape[0]):
+            y[r] = np.float64(z[r]) * inv - A_x[r]
+    else:  # normalise over the valid samples, zero the others (normalise_textures, difference)
+        count = 0
+        for i in range(n):
+            count += valid[i]
+        count = max(count, 1)
+        var = 0.0
+        for c in range(channels):
+            mean = 0.0
+            for i in range(n):
+                if valid[i]:
+                    mean += j[i * channels + c]
+            mean /= count
+            for i in range(n):
+                t = (j[i * channels + c] - mean) if valid[i] else 0.0
+                d[i * channels + c] = t
+                var += t * t
+        inv = 1.0 / math.sqrt(var / (count * channels) + VARIANCE_EPS)
+        d_d = 0.0
+        for i in range(n):
+            for c in range(channels):
+                k = i * channels + c
+                v = np.float32((d[k] * inv - x[k]) if valid[i] else 0.0)
+                d[k] = v
+                d_d += np.float64(v) * v
+        _matvec(A, d, z)
+        for r in range(y.shape[0]):
+            y[r] = z[r]
+    xi_xi = 0.0
+    for r in range(n_params, y.shape[0]):
+        xi_xi += y[r] * y[r]
+    return max((d_d - xi_xi) / dim, 0.0)
+
+
+@_jit
+def _evaluate(p, frame, geometry, j, valid, consts, d, z, y, clock):
+    """One iteration at ``p``: positions, samples, ``y`` and the error; ``clock`` adds ticks (warp, dp).
+
+    ``geometry``: ``(C, coef, V, corners, weights, xy)``, :func:`_positions`' arguments."""
+    t0 = _ticks()
+    C, coef, V, corners, weights, xy = geometry
+    _positions(p, C, coef, V, corners, weights, xy)
+    all_valid = _sample(frame, xy, j, valid)
+    t1 = _ticks()
+    error = _residual(j, valid, all_valid, consts, d, z, y)
+    clock[0] += t1 - t0
+    clock[1] += _ticks() - t1
+    return error
+
+
+@_jit
+def _feasible(p, lips):
+    """:meth:`LipContact.project`: ``p`` itself when the lips do not cross, else a corrected copy."""
+    rest, rows, steps, coupling, movable = lips
+    pairs, k = rows.shape
+    o = np.empty(pairs)
+    worst = np.inf
+    for a in range(pairs):
+        o[a] = rest[a]
+        for c in range(k):
+            o[a] += rows[a, c] * p[6 + c]
+        worst = min(worst, o[a])
+    if worst >= -TOUCH or not movable.any():
+        return p
+    q = p.copy()
+    for _ in range(2 * pairs):
+        best = -1
+        for a in range(pairs):
+            if movable[a] and (best < 0 or o[a] < o[best]):
+                best = a
+        overlap = o[best]
+        if overlap >= -TOUCH:
+            break
+        for c in range(k):
+            q[6 + c] -= overlap * steps[best, c]
+        o = o - overlap * coupling[best]
+    return q
+
+
+@_jit
+def _compose(p, dp, k):
+    """:func:`glaam.candide.pose.compose` of ``p`` and ``k dp`` (``dp``: the first entries of ``y``)."""
+    out = np.empty_like(p)
+    for i in range(p.shape[0]):
+        out[i] = p[i] + k * dp[i]
+    c, s = math.cos(p[2]), math.sin(p[2])
+    d3, d4, d5 = k * dp[3], k * dp[4], k * dp[5]
+    out[3] = p[3] + p[5] * (c * d3 - s * d4)
+    out[4] = p[4] - p[5] * (s * d3 + c * d4)
+    out[5] = p[5] * (1.0 + d5)
+    return out
+
+
+@_jit
+def _search(p0, frame, geometry, consts, lips, steps, max_iterations, min_improvement, lip_contact,
+            js, valids, d, z, ys, errors, clock):
+    """The loop of ``FixedUpdateSearch.run``; returns ``(p, error, iterations, converged, slot, n_errors)``.
+
+    ``slot`` indexes the buffers ``js``, ``valids``, ``ys`` that hold the sample at ``p``.
+    """
+    p = _feasible(p0, lips) if lip_contact else p0
+    cur = 0
+    e = _evaluate(p, frame, geometry, js[cur], valids[cur], consts, d, z, ys[cur], clock)
+    it, n_errors, converged = 1, 1, False
+    errors[0] = e
+    while it < max_iterations and math.isfinite(e):
+        moved = False
+        for k in steps:
+            pt = _compose(p, ys[cur], k)
+            if lip_contact:
+                pt = _feasible(pt, lips)
+            other = 1 - cur
+            et = _evaluate(pt, frame, geometry, js[other], valids[other], consts, d, z, ys[other], clock)
+            it += 1
+            if et < e:
+                small = e - et < min_improvement * e
+                p, e, cur, moved = pt, et, other, True
+                errors[n_errors] = e
+                n_errors += 1
+                if small:
+                    converged = True
+                break
+            if it >= max_iterations:
+                break
+        if not moved:
+            converged = True
+        if converged or not moved:
+            break
+    return p, e, it, converged, cur, n_errors
