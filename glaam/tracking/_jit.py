@@ -258,10 +258,13 @@ def _compose(p, dp, k):
 @_jit
 def _search(p0, frame, geometry, consts, lips, steps, max_iterations, min_improvement, lip_contact,
             js, valids, d, z, ys, errors, clock):
-    """The loop of ``FixedUpdateSearch.run``; returns ``(p, error, iterations, converged, slot, n_errors)``.
+    """The loop of ``FixedUpdateSearch.run``.
 
-    ``slot`` indexes the buffers ``js``, ``valids``, ``ys`` that hold the sample at ``p``.
+    Returns ``(p, error, iterations, converged, slot, n_errors, warp ticks, dp ticks)``: ``slot``
+    indexes the buffers ``js``, ``valids``, ``ys`` that hold the sample at ``p``, ``errors[:n_errors]``
+    are the errors after each accepted step (the first at the start).
     """
+    clock[0] = clock[1] = 0
     p = _feasible(p0, lips) if lip_contact else p0
     cur = 0
     e = _evaluate(p, frame, geometry, js[cur], valids[cur], consts, d, z, ys[cur], clock)
@@ -290,4 +293,4 @@ def _search(p0, frame, geometry, consts, lips, steps, max_iterations, min_improv
             converged = True
         if converged or not moved:
             break
-    return p, e, it, converged, cur, n_errors
+    return p, e, it, converged, cur, n_errors, clock[0], clock[1]

@@ -145,6 +145,7 @@ class CompiledSearch:
         self._z = np.empty(rows, np.float32)
         self._ys = np.empty((2, rows))
         self._clock = np.zeros(2, np.int64)
+        self._run_key = None
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -186,13 +187,14 @@ class CompiledSearch:
     def run(self, frame: np.ndarray, p0: np.ndarray, steps, max_iterations: int, min_improvement: float,
             lip_contact: bool):
         """``(p, error, iterations, converged, errors, ms_warp, ms_delta_p, (j, valid))`` of one search."""
-        errors = np.empty(max_iterations + 1)
-        self._clock[:] = 0
-        p, e, it, converged, slot, n_errors = self._jit._search(
+        key = (tuple(steps), int(max_iterations))
+        if key != self._run_key:  # once per settings: the arrays the kernel takes
+            self._run_key = key
+            self._steps, self._errors = np.asarray(key[0], np.float64), np.empty(key[1] + 1)
+        p, e, it, converged, slot, n_errors, warp, dp = self._jit._search(
             np.array(p0, np.float64), self._frame(frame), self._geometry, self._consts, self._lips,
-            np.asarray(steps, np.float64), int(max_iterations), float(min_improvement), bool(lip_contact),
-            self._js, self._valids, self._d, self._z, self._ys, errors, self._clock)
-        rate = CompiledSearch._ticks_per_ms or 0.0
-        ms_warp, ms_dp = ((self._clock[0] / rate, self._clock[1] / rate) if rate > 0 else (0.0, 0.0))
-        return (p, float(e), int(it), bool(converged), errors[:n_errors].tolist(), float(ms_warp), float(ms_dp),
-                self._texture(slot))
+            self._steps, key[1], float(min_improvement), bool(lip_contact),
+            self._js, self._valids, self._d, self._z, self._ys, self._errors, self._clock)
+        rate = CompiledSearch._ticks_per_ms
+        return (p, e, it, converged, self._errors[:n_errors].tolist(), warp / rate if rate else 0.0,
+                dp / rate if rate else 0.0, self._texture(slot))
