@@ -140,6 +140,20 @@ def test_kernel_evaluation_matches_the_numpy_residual(scene):
             np.testing.assert_allclose(j, j_np, rtol=0, atol=1e-4)
 
 
+@needs_numba
+def test_compiled_residual_matches_the_numpy_residual(scene):
+    """The residual alone, as the gl backend's search runs it: rel 1e-4 (float32 products in both)."""
+    warp, residual = scene["warp"], scene["residual"]
+    compiled = kernel.CompiledResidual(residual)
+    for poses in scene["poses"].values():
+        for p in poses:
+            j, valid = warp.sample_at(scene["geometry"].samples.rows(p))
+            dp, error = compiled(j, valid)
+            dp_ref, error_ref = residual(j, valid)
+            assert error == pytest.approx(error_ref, rel=1e-4)
+            np.testing.assert_allclose(dp, dp_ref, rtol=0, atol=1e-4 * np.abs(dp_ref).max())
+
+
 # -- the whole search on a synthetic clip --------------------------------------------------------
 
 @pytest.fixture(scope="module")

@@ -161,7 +161,9 @@ def time_mediapipe(video_path, max_frames: int | None = None, warmup: int = WARM
 # ------------------------------------------------------------------ tracking
 
 #: how "How it was measured" names each column's search
-_SEARCH = {"compiled": "compiled (numba, one call per search)", "numpy": "the Python loop"}
+_SEARCH = {("compiled", "cpu"): "compiled (numba, one call per search)",
+           ("compiled", "gl"): "the Python loop, its residual compiled (numba)",
+           ("numpy", "cpu"): "the Python loop", ("numpy", "gl"): "the Python loop"}
 
 @dataclass
 class Column:
@@ -451,7 +453,7 @@ def format_table1(report: dict) -> str:
         "",
         f"- Start: {report['start']}.",
         f"- Residual: {report['residual']}.",
-        "- Search: " + ", ".join(f"{c['label']} {_SEARCH.get(c.get('search'), '?')}" for c in report["columns"])
+        "- Search: " + ", ".join(f"{c['label']} {_SEARCH.get((c.get('search'), c['backend']), '?')}" for c in report["columns"])
         + " (`glaam.tracking.kernel`; `GLAAM_KERNEL=numpy` runs the Python loop everywhere).",
         "- Time per frame: wall time of `Tracker.process` (time.perf_counter), decode excluded; "
         "time per iteration = time per frame / iterations (the paper's definition; means: total "

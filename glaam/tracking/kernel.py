@@ -109,6 +109,33 @@ def sample(frame: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return (j if f.shape[2] == 1 else j.reshape(-1, 3)), valid
 
 
+class CompiledResidual:
+    """:class:`~glaam.texture.residual.CpuResidual`'s ``(dp, error)`` in one compiled call.
+
+    For backends that sample elsewhere (the GL warp's read-back texture): the
+    same formulas as the compiled search's evaluation, on ``(j, valid)`` as
+    :meth:`glaam.warp.base.WarpBackend.sample_at` returns them (float32,
+    ``(N,)`` or ``(N, 3)``).  Building one compiles (or loads) and warms it up.
+    """
+
+    name = "cpu"
+
+    def __init__(self, residual):
+        self._jit = _compiled()
+        c = residual.constants()
+        self.n_params = c.n_params
+        self._consts = (c.A, c.stacked, c.sums, c.A_x, c.x, float(c.x_x), int(c.n_params), int(c.channels))
+        rows, dim = c.A.shape
+        self._d, self._z, self._y = np.empty(dim, np.float32), np.empty(rows, np.float32), np.empty(rows)
+        n = dim // c.channels
+        self(np.full((n, c.channels) if c.channels > 1 else n, 0.5, np.float32), np.ones(n, bool))
+
+    def __call__(self, j: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, float]:
+        flat = np.ascontiguousarray(j, np.float32).reshape(-1)
+        error = self._jit._residual(flat, valid, bool(valid.all()), self._consts, self._d, self._z, self._y)
+        return self._y[: self.n_params].copy(), error
+
+
 class CompiledSearch:
     """The compiled evaluation and search of one person on one residual.
 

@@ -12,8 +12,8 @@ lips touch when it would pass them through each other
 (:mod:`glaam.candide.lips`).
 
 On the cpu backend the whole search runs in one compiled call when numba is
-installed (:mod:`glaam.tracking.kernel`, ``SearchSettings.kernel``); the
-Python loop below is the reference, and what every other backend runs.
+installed (:mod:`glaam.tracking.kernel`, ``SearchSettings.kernel``), and on gl
+the residual does; the Python loop below with the NumPy residual is the reference.
 
 Convention: ``p`` ``(6 + k,)`` in the pixels of the image the backend holds
 (a working window, :mod:`glaam.warp.window`); ``shape_levels``
@@ -65,9 +65,10 @@ class SearchSettings:
     min_improvement: float = 0.03
     #: keep the inner lips from crossing (:mod:`glaam.candide.lips`)
     lip_contact: bool = True
-    #: ``"compiled"``: the search in one numba call (:mod:`glaam.tracking.kernel`) where the
-    #: backend samples a CPU frame and the residual is the CPU one; ``"numpy"``: the Python loop;
-    #: ``"auto"``: compiled when numba is installed, unless ``GLAAM_KERNEL=numpy``
+    #: ``"compiled"`` (with the CPU residual): on the cpu backend the whole search in one numba
+    #: call, on gl the Python loop with the residual compiled (:mod:`glaam.tracking.kernel`);
+    #: ``"numpy"``: the Python loop and the NumPy residual; ``"auto"``: compiled when numba is
+    #: installed, unless ``GLAAM_KERNEL=numpy``
     kernel: str = "auto"
 
 
@@ -87,19 +88,24 @@ class FixedUpdateSearch:
         self._sampled = None  # the last evaluation's sample
         self.kernel = self._kernel_name()
         self._compiled: kernel.CompiledSearch | None = None  # for self._geometry
+        # the residual of each evaluation: compiled too where the backend samples elsewhere (gl)
+        self._solve = self.residual.solve
+        if self.kernel == "compiled" and not self.backend.samples_frame:
+            compiled = kernel.CompiledResidual(self.residual)
+            self._solve = lambda sampled: compiled(*sampled)
 
     def _kernel_name(self) -> str:
         """Which search runs: ``"compiled"`` or ``"numpy"`` (see :attr:`SearchSettings.kernel`)."""
         wanted = self.settings.kernel
         if wanted not in ("auto",) + kernel.KERNELS:
             raise ValueError(f"SearchSettings.kernel must be auto, compiled or numpy, got {wanted!r}")
-        fits = self.backend.name == "cpu" and type(self.residual) is CpuResidual
+        fits = type(self.residual) is CpuResidual
         if wanted == "compiled":
             if not kernel.available():
                 raise BackendUnavailableError("SearchSettings(kernel='compiled') needs numba: "
                                               "pip install 'glaam[fast]'")
             if not fits:
-                raise ValueError("the compiled search needs the cpu backend and the CPU residual")
+                raise ValueError("the compiled search needs the CPU residual")
         elif wanted == "auto":
             wanted = kernel.default_kernel() if fits else "numpy"
         return wanted
@@ -128,7 +134,7 @@ class FixedUpdateSearch:
         t0 = time.perf_counter()
         sampled = self._sampled = self.residual.sample(self.backend, p, geometry)
         t1 = time.perf_counter()
-        dp, error = self.residual.solve(sampled)
+        dp, error = self._solve(sampled)
         t2 = time.perf_counter()
         self._ms_warp += (t1 - t0) * 1e3
         self._ms_dp += (t2 - t1) * 1e3
@@ -137,7 +143,7 @@ class FixedUpdateSearch:
     def run(self, p0: np.ndarray, shape_levels: np.ndarray) -> SearchResult:
         """Search from ``p0``; the backend must hold the frame (``set_frame``)."""
         s = self.settings
-        if self.kernel == "compiled":
+        if self.kernel == "compiled" and self.backend.samples_frame:
             p, e, it, converged, errors, ms_warp, ms_dp, sampled = self.compiled(shape_levels).run(
                 self.backend.image, p0, s.steps, s.max_iterations, s.min_improvement, s.lip_contact)
             return SearchResult(p, e, it, converged, errors, ms_warp, ms_dp, sampled)

@@ -72,6 +72,9 @@ class WarpBackend(ABC):
 
     #: whether :meth:`sample_at` works (else the search warps from vertices)
     samples_positions: bool = False
+    #: whether the frame is a ``uint8`` array in memory (``image``) that a compiled search can
+    #: sample itself (:mod:`glaam.tracking.kernel`)
+    samples_frame: bool = False
 
     def sample_at(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``j`` from its sample positions, the search's per-iteration path.

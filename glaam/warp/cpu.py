@@ -28,6 +28,7 @@ class CpuWarp(WarpBackend):
 
     name = "cpu"
     samples_positions = True
+    samples_frame = True
 
     def __init__(self, layout: NormalisedLayout):
         super().__init__(layout)
