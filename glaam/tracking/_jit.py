@@ -21,8 +21,6 @@ from glaam.texture.model import VARIANCE_EPS
 
 # error_model="numpy": no zero-division checks in the loops (the divisors are never zero)
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
-# reassociation lets LLVM vectorise the float32 dot products, as BLAS sums in any order
-_jit_dot = numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"reassoc", "contract"})
 
 
 @intrinsic
@@ -129,15 +127,10 @@ def _sample(frame, xy, j, valid):
     return bad == 0
 
 
-@_jit_dot
+@_jit
 def _matvec(M, v, out):
-    """``out = M @ v`` for float32 ``M`` and ``v``, float32 sums as BLAS's."""
-    for r in range(M.shape[0]):
-        row = M[r]
-        acc = np.float32(0.0)
-        for i in range(v.shape[0]):
-            acc += row[i] * v[i]
-        out[r] = acc
+    """``out = M @ v`` for float32 ``M`` and ``v``: BLAS's sgemv, as NumPy's ``@`` calls it."""
+    np.dot(M, v, out)
 
 
 @_jit

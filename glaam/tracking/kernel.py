@@ -21,9 +21,9 @@ costs nothing per iteration:
 
 The NumPy path stays the reference (the tests compare the two) and the
 fallback: without numba (``pip install glaam[fast]``) or with
-``GLAAM_KERNEL=numpy`` the search runs in Python.  The matrix products are
-plain loops: at 81 x 1280 a vectorised loop beat ``np.dot``'s BLAS call
-(measured with ``benchmarks/iteration_floor.py``).
+``GLAAM_KERNEL=numpy`` the search runs in Python.  The residual's matrix
+product is BLAS's sgemv (``np.dot`` inside the kernel: at 81 x 1280 it took
+5.2 µs where a vectorised loop took 7.7, the same 25 µs at 83 x 3840).
 
 The numba functions live in :mod:`glaam.tracking._jit`, imported (with numba)
 on the first :class:`CompiledSearch`.  Compilation: ``cache=True`` keeps the machine code next to this file, or, when
