@@ -1,15 +1,15 @@
 """The compiled search (glaam.tracking.kernel) against the NumPy one, and the fallback without numba.
 
-The two paths sample differently on purpose: ``cv2.remap`` rounds every
-sample position to the nearest 1/32 pixel, the kernel samples at the exact
-position.  So a sample may move by up to 1/64 pixel along each axis, and a
-bilinear interpolant changes by at most its largest difference between
-neighbouring pixels per pixel of motion: ``|j_kernel - j_remap| <= (G_x +
-G_y) / 64`` with ``G`` the largest neighbour differences around the sample.
-On positions already on the 1/32 grid nothing is rounded and the two agree
-to float32 rounding (the kernel reads the uint8 frame and scales by 1/255
-last; ``cv2.remap`` interpolates the float frame).  The residual, its error and ``dp`` are the same
-formulas on the kernel's own samples (float32 products, float64 sums).
+The kernel rounds every sample position to the nearest 1/32 pixel, as
+``cv2.remap``'s interpolation table does, so both paths interpolate the
+same pixels with the same weights (multiples of 1/32); what differs is the
+float32 arithmetic: the order of the products, and the kernel reading the
+``uint8`` frame and scaling by 1/255 last where ``cv2.remap`` reads the float
+frame.  Each sample in [0, 1] then differs by a few float32 ulps (1.2e-7),
+hence 2e-6.  Without that rounding the samples would differ by up to the
+frame's local gradient times 1/64 pixel (a few 1e-3 here) and the errors by
+~2%, enough to flip the search's stopping rule on some starts.  The residual,
+its error and ``dp`` are the same formulas (float32 products, float64 sums).
 """
 
 import sys
@@ -65,24 +65,6 @@ def _poses(candide, pts, rng, n, off_image=False):
     return out
 
 
-def _rounding_bound(frame: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """``(N, C)``: (G_x + G_y) / 64 per sample, G the largest neighbour differences within a pixel of it."""
-    f = frame.reshape(frame.shape[0], frame.shape[1], -1).astype(np.float64)
-    gx = np.pad(np.abs(np.diff(f, axis=1)), ((0, 0), (0, 1), (0, 0)))
-    gy = np.pad(np.abs(np.diff(f, axis=0)), ((0, 1), (0, 0), (0, 0)))
-    h, w = f.shape[:2]
-    x0 = np.clip(np.floor(xy[0]).astype(int), 0, w - 1)
-    y0 = np.clip(np.floor(xy[1]).astype(int), 0, h - 1)
-    big_x = np.zeros((xy.shape[1], f.shape[2]))
-    big_y = np.zeros_like(big_x)
-    for dy in (-1, 0, 1):
-        for dx in (-1, 0, 1):
-            yy, xx = np.clip(y0 + dy, 0, h - 1), np.clip(x0 + dx, 0, w - 1)
-            big_x, big_y = np.maximum(big_x, gx[yy, xx]), np.maximum(big_y, gy[yy, xx])
-    bound = big_x + big_y
-    return bound / 64
-
-
 @pytest.fixture(scope="module", params=["gray", "rgb"])
 def scene(request, candide, layout, photo):
     """A real photo in the backend, a texture model of its warps, a random U, poses on and off the image."""
@@ -102,30 +84,24 @@ def scene(request, candide, layout, photo):
 
 
 @needs_numba
-def test_kernel_sampling_is_remap_without_the_rounding(scene):
-    """Off the 1/32 grid within the rounding bound; on it equal to float32 rounding; validity identical."""
+def test_kernel_sampling_is_remap(scene):
+    """The kernel's samples and validity against ``cv2.remap``'s, on and off the image: 2e-6."""
     warp, geometry = scene["warp"], scene["geometry"]
-    frame = warp.image
     for off_image, poses in scene["poses"].items():
         for p in poses:
             xy = geometry.samples.rows(p)
             j_ref, valid_ref = warp.sample_at(xy)
-            j, valid = kernel.sample(frame, xy)
+            j, valid = kernel.sample(warp.image, xy)
             assert j.shape == j_ref.shape and j.dtype == np.float32
             np.testing.assert_array_equal(valid, valid_ref)
             assert valid.all() != off_image
-            diff = np.abs(j - j_ref).reshape(len(valid), -1)
-            assert np.all(diff <= _rounding_bound(frame / 255.0, xy) + 1e-6)
-            assert diff.max() > 1e-4  # the rounding is visible: the bound is what it is about
-            on_grid = (np.round(xy * 32) / 32).astype(np.float32)
-            j_grid, _ = kernel.sample(frame, on_grid)
-            np.testing.assert_allclose(j_grid, warp.sample_at(on_grid)[0], rtol=0, atol=2e-6)
+            np.testing.assert_allclose(j, j_ref, rtol=0, atol=2e-6)
 
 
 @needs_numba
 def test_kernel_evaluation_matches_the_numpy_residual(scene):
     """dp and error of one compiled evaluation: the NumPy residual of the kernel's samples (rel 1e-4),
-    at positions the NumPy projector gives to float32 rounding."""
+    which are the NumPy path's samples but where float32 positions round the other way."""
     warp, residual, geometry = scene["warp"], scene["residual"], scene["geometry"]
     compiled = kernel.CompiledSearch(residual, geometry)
     for poses in scene["poses"].values():
@@ -134,10 +110,12 @@ def test_kernel_evaluation_matches_the_numpy_residual(scene):
             dp_ref, error_ref = residual(j, valid)
             assert error == pytest.approx(error_ref, rel=1e-4)
             np.testing.assert_allclose(dp, dp_ref, rtol=0, atol=1e-4 * np.abs(dp_ref).max())
-            j_np, valid_np = kernel.sample(warp.image, geometry.samples.rows(p))  # the NumPy positions
+            j_np, valid_np = warp.sample_at(geometry.samples.rows(p))  # the NumPy positions and samples
             np.testing.assert_array_equal(valid, valid_np)
-            # float32 positions of a ~300 px face differ by ~1e-5 px: far below the 1/64 px of the rounding
-            np.testing.assert_allclose(j, j_np, rtol=0, atol=1e-4)
+            # the kernel's float64 positions differ from the NumPy projector's float32 ones by ~1e-5 px
+            # at this ~300 px face; where that moves a rounded position by 1/32 px the sample moves by
+            # up to 1/32 of a neighbour difference (<= 1/32 in [0, 1] units)
+            assert np.median(np.abs(j - j_np)) < 1e-6 and np.abs(j - j_np).max() <= 1 / 32
 
 
 @needs_numba
@@ -176,13 +154,13 @@ def clip(candide, tmp_path_factory):
 @pytest.mark.slow
 @pytest.mark.parametrize("mode", ["gray", "rgb"])
 def test_compiled_search_follows_the_numpy_search(candide, clip, mode):
-    """From the same perturbed starts the two searches take the same number of iterations on most
-    frames and end within a small fraction of a pixel of each other.
+    """From the same perturbed starts the two searches take the same iterations on almost every
+    start and end within a thousandth of a pixel of each other.
 
-    The 1/32 px rounding makes the errors of the two paths differ by ~2% at the same p (a few
-    1e-3 of the samples, as above), so a step whose gain lies near ``min_improvement`` can stop
-    one search a step before the other; then the end points differ by that step (seen: 23% of
-    the starts, 0.46 px at most, median of the medians 0.01 px).
+    The evaluations agree to float32 rounding (above), but a step whose gain lies within that of
+    ``min_improvement``, or a sample position on a rounding boundary, can still stop one search
+    a step before the other (seen: gray, every start the same, 6e-6 px median; RGB, one start of
+    20 a step apart, 0.65 px at its worst vertex).
     """
     seq, models = clip
     active = models[mode]
@@ -210,10 +188,10 @@ def test_compiled_search_follows_the_numpy_search(candide, clip, mode):
             truth_err[k].append(np.median(np.linalg.norm(v[k] - seq.landmarks[i], axis=1)))
         j, valid = b.sampled
         assert j.shape == a.sampled[0].shape and valid.all()
-    assert same >= 0.6 * len(starts)
-    assert np.median(medians) < 0.05 and max(worst) < 1.0
-    # neither is the more accurate by more than the clip's noise (each about 0.1 px from the truth)
-    assert abs(np.median(truth_err["compiled"]) - np.median(truth_err["numpy"])) < 0.05
+    assert same >= 0.9 * len(starts)
+    assert np.median(medians) < 1e-3 and max(worst) < 1.0  # one step more or less: under a pixel
+    # and as far from the truth (each about 0.1 px), start by start
+    assert np.median(np.abs(np.subtract(truth_err["compiled"], truth_err["numpy"]))) < 1e-3
 
 
 # -- selection and fallback ----------------------------------------------------------------------

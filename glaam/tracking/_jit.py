@@ -71,10 +71,16 @@ def _positions(p, C, coef, V, corners, weights, xy):
 
 @_jit
 def _corner(x, y, h, w):
-    """``(x0, x1, row0, row1, fx, fy)``: the clamped cell of ``(x, y)`` and the weights within it."""
+    """``(x0, x1, row0, row1, fx, fy)``: the clamped cell of ``(x, y)`` and the weights within it.
+
+    The position is first rounded to the nearest 1/32 pixel (ties to even), as
+    ``cv2.remap``'s interpolation table rounds it: the kernel reproduces the
+    reference's samples rather than changing them.
+    """
     if not (x == x and y == y):  # NaN: read pixel 0 (such a sample is marked invalid)
         x, y = np.float32(0.0), np.float32(0.0)
     x, y = min(max(x, np.float32(-1.0)), np.float32(w)), min(max(y, np.float32(-1.0)), np.float32(h))
+    x, y = np.round(x * np.float32(32.0)) / np.float32(32.0), np.round(y * np.float32(32.0)) / np.float32(32.0)
     xf, yf = np.floor(x), np.floor(y)
     x0, y0 = np.int32(xf), np.int32(yf)
     return max(x0, 0), min(x0 + 1, w - 1), max(y0, 0) * w, min(y0 + 1, h - 1) * w, x - xf, y - yf

@@ -9,9 +9,12 @@ costs nothing per iteration:
 
 - the sample positions from ``p``: :class:`~glaam.candide.projector.Projector`'s
   ``outer(M, w) @ C`` with the person's constant ``C``;
-- bilinear sampling of the float frame with clamp-to-edge reads and the
-  validity of :func:`glaam.warp.base.valid_samples`, at the exact positions
-  (``cv2.remap`` rounds them to 1/32 pixel; see :mod:`glaam.warp.cpu`);
+- bilinear sampling of the frame with clamp-to-edge reads and the validity
+  of :func:`glaam.warp.base.valid_samples`, each position rounded to 1/32
+  pixel as ``cv2.remap`` rounds it, so the samples are the reference's to
+  float32 rounding (exact positions changed the errors by ~2% and, through
+  the stopping rule, the tracks: on the cut-and-clutter montage of
+  ``tests/test_montage.py`` a clip was lost for four more frames);
 - the residual, its error and ``dp`` as :class:`~glaam.texture.residual.CpuResidual`
   computes them, from its constants (``A Z j`` and float64 sums when every
   sample is valid, ``A d`` with the normalisation over the valid samples otherwise);
