@@ -7,8 +7,9 @@ contact; at N = 1280 samples the calls' own overhead is most of their time.
 Here the same work runs in one compiled function per search, so Python
 costs nothing per iteration:
 
-- the sample positions from ``p``: :class:`~glaam.candide.projector.Projector`'s
-  ``outer(M, w) @ C`` with the person's constant ``C``;
+- the sample positions from ``p``: the vertices by
+  :class:`~glaam.candide.projector.Projector`'s ``outer(M, w) @ C``, then each
+  sample's three barycentric weights (the rows of the layout's ``B``);
 - bilinear sampling of the frame with clamp-to-edge reads and the validity
   of :func:`glaam.warp.base.valid_samples`, each position rounded to 1/32
   pixel as ``cv2.remap`` rounds it, so the samples are the reference's to
@@ -28,12 +29,15 @@ fallback: without numba (``pip install glaam[fast]``) or with
 product is BLAS's sgemv (``np.dot`` inside the kernel: at 81 x 1280 it took
 5.2 µs where a vectorised loop took 7.7, the same 25 µs at 83 x 3840).
 
+On the gl backend only the residual runs compiled (:class:`CompiledResidual`),
+after the GL warp's read-back.
+
 The numba functions live in :mod:`glaam.tracking._jit`, imported (with numba)
-on the first :class:`CompiledSearch`.  Compilation: ``cache=True`` keeps the machine code next to this file, or, when
-the package is installed read-only, in numba's per-user cache (or
-``NUMBA_CACHE_DIR``).  The first :class:`CompiledSearch` of a process
-compiles or loads it (see ``docs/speed.md`` for the cost) on a dummy frame,
-so a tracker's per-frame timings never include it.
+on the first :class:`CompiledSearch` or :class:`CompiledResidual`.  Compilation:
+``cache=True`` keeps the machine code beside that module or, when the package
+is installed read-only, in numba's per-user cache (or ``NUMBA_CACHE_DIR``).
+The first build in a process compiles or loads it (``docs/speed.md`` has the
+cost) on a dummy input, so a tracker's per-frame timings never include it.
 
 The split of a search's time into warp and ``dp`` comes from the processor's
 cycle counter read inside the kernel (``llvm.readcyclecounter``), converted
