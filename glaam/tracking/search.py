@@ -12,6 +12,12 @@ lips touch when it would pass them through each other
 (:mod:`glaam.candide.lips`), and its action units are held within
 :attr:`FixedUpdateSearch.bounds` when it has them.
 
+With ``GLAAM_KERNEL=compiled`` (or ``SearchSettings.kernel``) and numba, the
+whole search on the cpu backend runs in one compiled call
+(:mod:`glaam.tracking.kernel`), and on gl the residual does; the Python loop
+below with the NumPy residual is the reference and the default, and runs
+whenever :attr:`FixedUpdateSearch.bounds` holds.
+
 Convention: ``p`` ``(6 + k,)`` in the pixels of the image the backend holds
 (a working window, :mod:`glaam.warp.window`); ``shape_levels``
 ``(n_shape_units,)``; errors ``|r|^2 / D`` in normalised units.
@@ -29,7 +35,9 @@ from glaam.activemodel import ActiveModel
 from glaam.candide.model import CandideModel
 from glaam.candide.pose import compose
 from glaam.candide.projector import PersonGeometry
+from glaam.errors import BackendUnavailableError
 from glaam.texture.residual import CpuResidual
+from glaam.tracking import kernel
 from glaam.warp.base import WarpBackend
 
 
@@ -60,6 +68,11 @@ class SearchSettings:
     min_improvement: float = 0.03
     #: keep the inner lips from crossing (:mod:`glaam.candide.lips`)
     lip_contact: bool = True
+    #: ``"compiled"`` (with the CPU residual): on the cpu backend the whole search in one numba
+    #: call, on gl the Python loop with the residual compiled (:mod:`glaam.tracking.kernel`);
+    #: ``"numpy"``: the Python loop and the NumPy residual; ``"auto"``: what ``GLAAM_KERNEL``
+    #: names, numpy by default (:func:`glaam.tracking.kernel.default_kernel`)
+    kernel: str = "auto"
 
 
 class FixedUpdateSearch:
@@ -79,13 +92,44 @@ class FixedUpdateSearch:
         #: ``(low, high)`` ``(k,)`` arrays, each action unit's range (``None``: unbounded):
         #: every point tried is clipped into it, so a unit that would leave it stops at its bound
         self.bounds: tuple[np.ndarray, np.ndarray] | None = None
+        self.kernel = self._kernel_name()
+        self._compiled: kernel.CompiledSearch | None = None  # for self._geometry
+        # the residual of each evaluation: compiled too where the backend samples elsewhere (gl)
+        self._solve = self.residual.solve
+        if self.kernel == "compiled" and not self.backend.samples_frame:
+            compiled = kernel.CompiledResidual(self.residual)
+            self._solve = lambda sampled: compiled(*sampled)
+
+    def _kernel_name(self) -> str:
+        """Which search runs: ``"compiled"`` or ``"numpy"`` (see :attr:`SearchSettings.kernel`)."""
+        wanted = self.settings.kernel
+        if wanted not in ("auto",) + kernel.KERNELS:
+            raise ValueError(f"SearchSettings.kernel must be auto, compiled or numpy, got {wanted!r}")
+        fits = type(self.residual) is CpuResidual
+        if wanted == "compiled":
+            if not kernel.available():
+                raise BackendUnavailableError("SearchSettings(kernel='compiled') needs numba: "
+                                              "pip install 'glaam[fast]'")
+            if not fits:
+                raise ValueError("the compiled search needs the CPU residual")
+        elif wanted == "auto":
+            wanted = kernel.default_kernel() if fits else "numpy"
+        return wanted
 
     def geometry(self, shape_levels: np.ndarray) -> PersonGeometry:
         """The person's projectors (built once per person, then cached)."""
         g = self._geometry
         if g is None or not g.is_for(shape_levels):
             g = self._geometry = PersonGeometry(self.model, self.backend.layout, shape_levels)
+            self._compiled = None
         return g
+
+    def compiled(self, shape_levels: np.ndarray) -> kernel.CompiledSearch:
+        """The person's compiled search (built, and compiled or loaded, on first use)."""
+        geometry = self.geometry(shape_levels)
+        if self._compiled is None:
+            self._compiled = kernel.CompiledSearch(self.residual, geometry)
+        return self._compiled
 
     def vertices(self, p: np.ndarray, shape_levels: np.ndarray) -> np.ndarray:
         """Projected vertices ``(n, 2)`` at ``p``."""
@@ -96,7 +140,7 @@ class FixedUpdateSearch:
         t0 = time.perf_counter()
         sampled = self._sampled = self.residual.sample(self.backend, p, geometry)
         t1 = time.perf_counter()
-        dp, error = self.residual.solve(sampled)
+        dp, error = self._solve(sampled)
         t2 = time.perf_counter()
         self._ms_warp += (t1 - t0) * 1e3
         self._ms_dp += (t2 - t1) * 1e3
@@ -115,6 +159,10 @@ class FixedUpdateSearch:
     def run(self, p0: np.ndarray, shape_levels: np.ndarray) -> SearchResult:
         """Search from ``p0``; the backend must hold the frame (``set_frame``)."""
         s = self.settings
+        if self.kernel == "compiled" and self.backend.samples_frame and self.bounds is None:
+            p, e, it, converged, errors, ms_warp, ms_dp, sampled = self.compiled(shape_levels).run(
+                self.backend.image, p0, s.steps, s.max_iterations, s.min_improvement, s.lip_contact)
+            return SearchResult(p, e, it, converged, errors, ms_warp, ms_dp, sampled)
         self._ms_warp = self._ms_dp = 0.0
         geometry = self.geometry(shape_levels)
         lips = geometry.lips.project if s.lip_contact else (lambda q: q)

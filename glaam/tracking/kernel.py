@@ -1,0 +1,244 @@
+"""The search of :class:`~glaam.tracking.search.FixedUpdateSearch` compiled with numba: one call per search.
+
+On the cpu backend an evaluation is a handful of small NumPy and OpenCV
+calls (the positions product, ``cv2.remap``, the residual's product and
+sums) and a step adds :func:`~glaam.candide.pose.compose` and the lip
+contact; at N = 1280 samples the calls' own overhead is most of their time.
+Here the same work runs in one compiled function per search, so Python
+costs nothing per iteration:
+
+- the sample positions from ``p``: the vertices by
+  :class:`~glaam.candide.projector.Projector`'s ``outer(M, w) @ C``, then each
+  sample's three barycentric weights (the rows of the layout's ``B``);
+- bilinear sampling of the frame with clamp-to-edge reads and the validity
+  of :func:`glaam.warp.base.valid_samples`, each position rounded to 1/32
+  pixel as ``cv2.remap`` rounds it, so the samples are the reference's to
+  float32 rounding (exact positions changed the errors by ~2% and, through
+  the stopping rule, the tracks: on the cut-and-clutter montage of
+  ``tests/test_montage.py`` a clip was lost for four more frames);
+- the residual, its error and ``dp`` as :class:`~glaam.texture.residual.CpuResidual`
+  computes them, from its constants (``A Z j`` and float64 sums when every
+  sample is valid, ``A d`` with the normalisation over the valid samples otherwise);
+- the loop of :meth:`FixedUpdateSearch.run <glaam.tracking.search.FixedUpdateSearch.run>`:
+  ``compose``, the lip contact of :class:`~glaam.candide.lips.LipContact`, the
+  step sizes, the stopping rule.
+
+The NumPy path stays the reference (the tests compare the two) and the
+default: the compiled search runs with ``GLAAM_KERNEL=compiled`` (and numba,
+``pip install glaam[fast]``) or ``SearchSettings(kernel="compiled")``.  The residual's matrix
+product is BLAS's sgemv (``np.dot`` inside the kernel: at 81 x 1280 it took
+5.2 µs where a vectorised loop took 7.7, the same 25 µs at 83 x 3840).
+
+On the gl backend only the residual runs compiled (:class:`CompiledResidual`),
+after the GL warp's read-back.
+
+The numba functions live in :mod:`glaam.tracking._jit`, imported (with numba)
+on the first :class:`CompiledSearch` or :class:`CompiledResidual`.  Compilation:
+``cache=True`` keeps the machine code beside that module or, when the package
+is installed read-only, in numba's per-user cache (or ``NUMBA_CACHE_DIR``).
+The first build in a process compiles or loads it (``docs/speed.md`` has the
+cost) on a dummy input, so a tracker's per-frame timings never include it.
+
+The split of a search's time into warp and ``dp`` comes from the processor's
+cycle counter read inside the kernel (``llvm.readcyclecounter``), converted
+to milliseconds with a rate measured against ``time.perf_counter``.
+
+Convention: as :mod:`glaam.tracking.search`: ``p`` ``(6 + k,)`` float64 in the
+pixels of the backend's image; the frame ``(H, W)`` or ``(H, W, 3)`` uint8, what
+:attr:`glaam.warp.cpu.CpuWarp.image` holds (read as ``/ 255``, as
+:func:`glaam.warp.base.unit_floats`); textures flattened pixel-major ``(N C,)``
+float32 in [0, 1].
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import time
+
+import numpy as np
+
+from glaam.errors import BackendUnavailableError, GlaamError
+
+#: values of ``GLAAM_KERNEL``: which search ``SearchSettings(kernel="auto")`` runs
+KERNELS = ("compiled", "numpy")
+
+
+def available() -> bool:
+    """Whether numba is installed, so the compiled search can run (nothing is imported yet)."""
+    return importlib.util.find_spec("numba") is not None
+
+
+def default_kernel() -> str:
+    """The search ``GLAAM_KERNEL`` names: ``"numpy"`` (the default) or ``"compiled"`` (needs numba).
+
+    The compiled search is opt-in: each search matches the reference to
+    float rounding (``tests/test_kernel.py``), but a track is a chain of
+    searches, and the tiny differences grow apart on poorly determined
+    action units (on short synthetic tracks the AU RMSE of either search
+    ranges over 0.03-0.08 across seeds), so the reference stays what runs
+    unless asked.
+    """
+    wanted = os.environ.get("GLAAM_KERNEL", "numpy").strip().lower() or "numpy"
+    if wanted not in KERNELS:
+        raise GlaamError(f"GLAAM_KERNEL must be one of {', '.join(KERNELS)}, got {wanted!r}")
+    if wanted == "compiled" and not available():
+        raise GlaamError("GLAAM_KERNEL=compiled needs numba: pip install 'glaam[fast]'")
+    return wanted
+
+
+def _compiled():
+    """The module of numba functions, imported on first use (it imports numba: about a second)."""
+    if not available():
+        raise BackendUnavailableError("the compiled search needs numba: pip install 'glaam[fast]'")
+    from glaam.tracking import _jit
+
+    return _jit
+
+
+def _three_per_row(B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(corners, weights)`` ``(N, 3)`` int64 / float64: the non-zeros of each row of ``B``, zero-padded."""
+    B = np.asarray(B, np.float64)
+    corners = np.zeros((B.shape[0], 3), np.int64)
+    weights = np.zeros((B.shape[0], 3))
+    for i, row in enumerate(B):
+        nz = np.flatnonzero(row)
+        if nz.size > 3:
+            raise ValueError("the layout's barycentric matrix has more than three non-zeros in a row")
+        corners[i, : nz.size], weights[i, : nz.size] = nz, row[nz]
+    return corners, weights
+
+
+def sample(frame: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The kernel's bilinear sampling alone: ``(j, valid)`` of ``frame`` at ``xy``.
+
+    Convention: ``frame`` ``uint8`` as :meth:`CompiledSearch.run`; ``xy`` ``(2, N)``
+    float32 frame x and y rows; ``j`` ``(N,)`` or ``(N, 3)`` float32, ``valid``
+    ``(N,)`` bool, as :meth:`glaam.warp.base.WarpBackend.sample_at` returns them.
+    """
+    jit = _compiled()
+    f = np.ascontiguousarray(frame, np.uint8)
+    f = f.reshape(f.shape[0], f.shape[1], -1)
+    xy = np.ascontiguousarray(xy, np.float32)
+    j = np.empty(xy.shape[1] * f.shape[2], np.float32)
+    valid = np.empty(xy.shape[1], np.bool_)
+    jit._sample(f, xy, j, valid)
+    return (j if f.shape[2] == 1 else j.reshape(-1, 3)), valid
+
+
+class CompiledResidual:
+    """:class:`~glaam.texture.residual.CpuResidual`'s ``(dp, error)`` in one compiled call.
+
+    For backends that sample elsewhere (the GL warp's read-back texture): the
+    same formulas as the compiled search's evaluation, on ``(j, valid)`` as
+    :meth:`glaam.warp.base.WarpBackend.sample_at` returns them (float32,
+    ``(N,)`` or ``(N, 3)``).  Building one compiles (or loads) and warms it up.
+    """
+
+    name = "cpu"
+
+    def __init__(self, residual):
+        self._jit = _compiled()
+        c = residual.constants()
+        self.n_params = c.n_params
+        self._consts = (c.A, c.stacked, c.sums, c.A_x, c.x, float(c.x_x), int(c.n_params), int(c.channels))
+        rows, dim = c.A.shape
+        self._d, self._z, self._y = np.empty(dim, np.float32), np.empty(rows, np.float32), np.empty(rows)
+        n = dim // c.channels
+        self(np.full((n, c.channels) if c.channels > 1 else n, 0.5, np.float32), np.ones(n, bool))
+
+    def __call__(self, j: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, float]:
+        flat = np.ascontiguousarray(j, np.float32).reshape(-1)
+        error = self._jit._residual(flat, valid, bool(valid.all()), self._consts, self._d, self._z, self._y)
+        return self._y[: self.n_params].copy(), error
+
+
+class CompiledSearch:
+    """The compiled evaluation and search of one person on one residual.
+
+    ``residual``: a :class:`~glaam.texture.residual.CpuResidual` (its
+    constants are read once); ``geometry``: the person's
+    :class:`~glaam.candide.projector.PersonGeometry`.  Building one compiles
+    (or loads from the cache) and warms up the kernel.
+
+    Convention: ``frame`` of :meth:`evaluate` and :meth:`run`: ``(H, W)`` or
+    ``(H, W, 3)`` C-contiguous ``uint8``, what :attr:`glaam.warp.cpu.CpuWarp.image`
+    holds; results as :meth:`glaam.texture.residual.CpuResidual.__call__`
+    and :class:`~glaam.tracking.search.SearchResult`.
+    """
+
+    #: cycle-counter ticks per millisecond, measured once per process
+    _ticks_per_ms: float | None = None
+
+    def __init__(self, residual, geometry):
+        self._jit = _compiled()
+        c = residual.constants()
+        self.channels = c.channels
+        self.n_params = c.n_params
+        self._consts = (c.A, c.stacked, c.sums, c.A_x, c.x, float(c.x_x), int(c.n_params), int(c.channels))
+        C = np.ascontiguousarray(geometry.vertices.coefficients, np.float64)
+        corners, weights = _three_per_row(geometry.layout.barycentric_matrix)
+        n = corners.shape[0]
+        self._xy = np.empty((2, n), np.float32)
+        self._geometry = (C, np.empty((2, C.shape[0])), np.empty((2, C.shape[1])), corners, weights, self._xy)
+        self._lips = geometry.lips.arrays()
+        rows, dim = c.A.shape
+        self._js = np.empty((2, dim), np.float32)
+        self._valids = np.empty((2, n), np.bool_)
+        self._d = np.empty(dim, np.float32)
+        self._z = np.empty(rows, np.float32)
+        self._ys = np.empty((2, rows))
+        self._clock = np.zeros(2, np.int64)
+        self._run_key = None
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Compile or load the kernel on a dummy frame, and measure the tick rate once per process."""
+        frame = np.full((8, 8, self.channels), 128, np.uint8)
+        p = np.zeros(self._geometry[0].shape[0] // 4 + 5)
+        p[3:6] = 4.0, 4.0, 2.0
+        self.run(frame, p, (1.0, 0.5), 3, 0.03, True)
+        if CompiledSearch._ticks_per_ms is None:
+            self._jit._read_ticks()  # compiled or loaded outside the interval
+            t0, k0 = time.perf_counter(), self._jit._read_ticks()
+            while time.perf_counter() - t0 < 0.01:  # 10 ms: a rate good to 0.1%
+                pass
+            t1, k1 = time.perf_counter(), self._jit._read_ticks()
+            CompiledSearch._ticks_per_ms = (k1 - k0) / ((t1 - t0) * 1e3) if k1 > k0 else 0.0
+
+    def _frame(self, frame: np.ndarray) -> np.ndarray:
+        if frame.dtype != np.uint8 or not frame.flags.c_contiguous:
+            raise ValueError(f"the compiled search reads C-contiguous uint8 frames, got {frame.dtype}")
+        return frame.reshape(frame.shape[0], frame.shape[1], -1)
+
+    def _texture(self, slot: int):
+        j = self._js[slot].copy()
+        return (j if self.channels == 1 else j.reshape(-1, 3)), self._valids[slot].copy()
+
+    def evaluate(self, frame: np.ndarray, p: np.ndarray):
+        """``(dp, error, (j, valid))`` at ``p``: one compiled evaluation."""
+        error = self._jit._evaluate(np.asarray(p, np.float64), self._frame(frame), self._geometry, self._js[0],
+                                    self._valids[0], self._consts, self._d, self._z, self._ys[0], self._clock)
+        return self._ys[0, : self.n_params].copy(), float(error), self._texture(0)
+
+    def bare_evaluation(self, frame: np.ndarray, p: np.ndarray):
+        """A no-argument callable of the kernel's evaluation at ``p`` with nothing around it (benchmarks)."""
+        args = (np.asarray(p, np.float64), self._frame(frame), self._geometry, self._js[0], self._valids[0],
+                self._consts, self._d, self._z, self._ys[0], self._clock)
+        evaluate = self._jit._evaluate
+        return lambda: evaluate(*args)
+
+    def run(self, frame: np.ndarray, p0: np.ndarray, steps, max_iterations: int, min_improvement: float,
+            lip_contact: bool):
+        """``(p, error, iterations, converged, errors, ms_warp, ms_delta_p, (j, valid))`` of one search."""
+        key = (tuple(steps), int(max_iterations))
+        if key != self._run_key:  # once per settings: the arrays the kernel takes
+            self._run_key = key
+            self._steps, self._errors = np.asarray(key[0], np.float64), np.empty(key[1] + 1)
+        p, e, it, converged, slot, n_errors, warp, dp = self._jit._search(
+            np.array(p0, np.float64), self._frame(frame), self._geometry, self._consts, self._lips,
+            self._steps, key[1], float(min_improvement), bool(lip_contact),
+            self._js, self._valids, self._d, self._z, self._ys, self._errors, self._clock)
+        rate = CompiledSearch._ticks_per_ms
+        return (p, e, it, converged, self._errors[:n_errors].tolist(), warp / rate if rate else 0.0,
+                dp / rate if rate else 0.0, self._texture(slot))
