@@ -173,3 +173,38 @@ def same_wireframe(a, b) -> None:
     np.testing.assert_array_equal(a.global_rotation, b.global_rotation)
     np.testing.assert_array_equal(a.global_scale, b.global_scale)
     np.testing.assert_array_equal(a.global_translation, b.global_translation)
+
+
+def photo_poses(candide, pts, rng, n, off_image=False) -> list[np.ndarray]:
+    """``n`` random parameter vectors ``(6 + k,)`` about a photo's annotated face.
+
+    ``pts`` ``(68, 2)`` the photo's landmarks in pixels: the face's centre and
+    size come from them; rotations within 0.15 rad, the centre within 5% of the
+    size, the scale within 10%, action units in [-0.3, 0.6].  ``off_image``
+    moves the face centre near x = 0, so the left part of every texture
+    samples outside the photo (invalid).
+    """
+    centre = pts.mean(axis=0)
+    size = np.ptp(pts[:, 0]) / np.ptp(candide.standard_shape[:, 0])
+    out = []
+    for _ in range(n):
+        p = np.zeros(6 + candide.n_action_units)
+        p[:3] = rng.uniform(-0.15, 0.15, 3)
+        p[3:5] = centre + rng.uniform(-0.05, 0.05, 2) * size
+        if off_image:
+            p[3] = rng.uniform(-0.1, 0.1) * size
+        p[5] = size * rng.uniform(0.9, 1.1)
+        p[6:] = rng.uniform(-0.3, 0.6, candide.n_action_units)
+        out.append(p)
+    return out
+
+
+def load_photo(shared_dir: Path, name: str):
+    """A 300-W photo of the shared data and its 68 points: ``(BGR uint8 image, (68, 2) pixels)``,
+    or skip the calling test when it is missing.  ``name`` as ``"afw/1051618982_1"``."""
+    import cv2
+
+    base = shared_dir / "data" / "faces-300w" / name
+    if not base.with_suffix(".jpg").is_file():
+        pytest.skip(f"{base}.jpg missing")
+    return cv2.imread(str(base.with_suffix(".jpg"))), np.loadtxt(base.with_suffix(".pts"))

@@ -30,6 +30,11 @@ from glaam.training.trainer import train_active_model
 from glaam.warp import CpuWarp, NormalisedLayout
 from glaam.warp.window import working_window
 
+try:
+    from tests._data import load_photo, photo_poses
+except ImportError:  # tests/ is on sys.path itself (no tests/__init__.py)
+    from _data import load_photo, photo_poses
+
 PHOTO = "afw/1051618982_1"  # one face, fully inside the photo (as tests/test_residual.py)
 N_PARAMS, N_COMPONENTS = 12, 20
 needs_numba = pytest.mark.skipif(not kernel.available(), reason="numba not installed (glaam[fast])")
@@ -42,27 +47,7 @@ def layout(candide):
 
 @pytest.fixture(scope="module")
 def photo(shared_dir):
-    base = shared_dir / "data" / "faces-300w" / PHOTO
-    if not base.with_suffix(".jpg").is_file():
-        pytest.skip(f"{base}.jpg missing")
-    return cv2.imread(str(base.with_suffix(".jpg"))), np.loadtxt(base.with_suffix(".pts"))
-
-
-def _poses(candide, pts, rng, n, off_image=False):
-    """``n`` random parameter vectors about the annotated face (``off_image``: centred on x = 0)."""
-    centre = pts.mean(axis=0)
-    size = np.ptp(pts[:, 0]) / np.ptp(candide.standard_shape[:, 0])
-    out = []
-    for _ in range(n):
-        p = np.zeros(6 + candide.n_action_units)
-        p[:3] = rng.uniform(-0.15, 0.15, 3)
-        p[3:5] = centre + rng.uniform(-0.05, 0.05, 2) * size
-        if off_image:
-            p[3] = rng.uniform(-0.1, 0.1) * size
-        p[5] = size * rng.uniform(0.9, 1.1)
-        p[6:] = rng.uniform(-0.3, 0.6, candide.n_action_units)
-        out.append(p)
-    return out
+    return load_photo(shared_dir, PHOTO)
 
 
 @pytest.fixture(scope="module", params=["gray", "rgb"])
@@ -75,11 +60,11 @@ def scene(request, candide, layout, photo):
     warp = CpuWarp(layout)
     warp.set_frame(to_mode(image, mode))
     rng = np.random.default_rng(7)
-    train = [pose_points(candide.shape(p[6:]), p)[:, :2] for p in _poses(candide, pts, rng, 36)]
+    train = [pose_points(candide.shape(p[6:]), p)[:, :2] for p in photo_poses(candide, pts, rng, 36)]
     tex, valid = warp.warp_many(np.array(train))
     model = TextureModel.fit(normalise_textures(tex, valid), mode, N_COMPONENTS)
     U = rng.normal(size=(N_PARAMS, model.dim)) / np.sqrt(model.dim)
-    poses = {False: _poses(candide, pts, rng, 4), True: _poses(candide, pts, rng, 4, off_image=True)}
+    poses = {False: photo_poses(candide, pts, rng, 4), True: photo_poses(candide, pts, rng, 4, off_image=True)}
     return dict(warp=warp, residual=CpuResidual(model, U), geometry=PersonGeometry(candide, layout), poses=poses)
 
 

@@ -5,7 +5,6 @@ the update matrix is random (only the algebra is under test), and the test
 textures come from other poses, some of them partly off the image.
 """
 
-import cv2
 import numpy as np
 import pytest
 
@@ -14,6 +13,11 @@ from glaam.errors import GlaamError
 from glaam.io.images import to_mode
 from glaam.texture import CpuResidual, TextureModel, normalise_textures
 from glaam.warp import CpuWarp, NormalisedLayout
+
+try:
+    from tests._data import load_photo, photo_poses
+except ImportError:  # tests/ is on sys.path itself (no tests/__init__.py)
+    from _data import load_photo, photo_poses
 
 PHOTO = "afw/1051618982_1"  # one face, fully inside the photo
 N_PARAMS, N_COMPONENTS = 12, 20
@@ -43,31 +47,13 @@ def gl_warp(layout, gl_ctx):
 
 @pytest.fixture(scope="module")
 def photo(shared_dir):
-    base = shared_dir / "data" / "faces-300w" / PHOTO
-    if not base.with_suffix(".jpg").is_file():
-        pytest.skip(f"{base}.jpg missing")
-    return cv2.imread(str(base.with_suffix(".jpg"))), np.loadtxt(base.with_suffix(".pts"))
+    return load_photo(shared_dir, PHOTO)
 
 
 def _vertices(candide, pts, rng, n, off_image=False):
-    """Projected vertices at ``n`` random poses about the annotated face.
-
-    ``off_image`` moves the face centre to x = 0, so the left part of every
-    texture samples outside the photo (invalid).
-    """
-    centre = pts.mean(axis=0)
-    size = np.ptp(pts[:, 0]) / np.ptp(candide.standard_shape[:, 0])
-    out = []
-    for _ in range(n):
-        p = np.zeros(6 + candide.n_action_units)
-        p[:3] = rng.uniform(-0.15, 0.15, 3)
-        p[3:5] = centre + rng.uniform(-0.05, 0.05, 2) * size
-        if off_image:
-            p[3] = rng.uniform(-0.1, 0.1) * size
-        p[5] = size * rng.uniform(0.9, 1.1)
-        p[6:] = rng.uniform(-0.3, 0.6, candide.n_action_units)
-        out.append(pose_points(candide.shape(p[6:]), p)[:, :2])
-    return np.array(out)
+    """Projected vertices ``(n, 113, 2)`` at :func:`photo_poses` about the annotated face."""
+    return np.array([pose_points(candide.shape(p[6:]), p)[:, :2]
+                     for p in photo_poses(candide, pts, rng, n, off_image)])
 
 
 @pytest.fixture(scope="module", params=["gray", "rgb"])

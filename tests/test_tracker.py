@@ -255,16 +255,21 @@ def test_prediction_and_the_retry_from_the_last_fit(candide, trained, sequences)
     np.testing.assert_array_equal(result.params, now)
 
 
+def _frame_and_truth(directory, index):
+    """Frame ``index`` of a synthetic sequence (BGR) and its true parameters."""
+    from glaam.synth.sequence import load_sequence
+
+    seq = load_sequence(directory)
+    return next(f for i, f in enumerate(seq.read_frames(rgb=False)) if i == index), seq.params[index]
+
+
 def test_restarts_search_again_from_moved_action_units(candide, trained, sequences):
     """With restarts a fit is searched again from its result with the units moved; the lowest error wins."""
-    from glaam.synth.sequence import load_sequence
     from glaam.tracking.tracker import TrackerSettings
 
     active, _ = trained
     warp = CpuWarp(NormalisedLayout(candide))
-    seq = load_sequence(sequences[0])
-    frame = next(f for i, f in enumerate(seq.read_frames(rgb=False)) if i == 40)
-    truth = seq.params[40]
+    frame, truth = _frame_and_truth(sequences[0], 40)
     jaw = 6 + candide.action_unit_keys.index("jaw_drop")
     start = truth.copy()
     start[jaw] += 1.0  # the mouth far open: beyond what one search from here undoes
@@ -369,13 +374,9 @@ def test_a_person_models_label_range_bounds_its_action_units(candide, trained, s
 
 def test_bounded_search_keeps_action_units_in_range(candide, trained, sequences):
     """With :attr:`FixedUpdateSearch.bounds` a search from outside the range ends inside it."""
-    from glaam.synth.sequence import load_sequence
-
     active, _ = trained
     warp = CpuWarp(NormalisedLayout(candide))
-    seq = load_sequence(sequences[0])
-    frame = next(f for i, f in enumerate(seq.read_frames(rgb=False)) if i == 40)
-    truth = seq.params[40]
+    frame, truth = _frame_and_truth(sequences[0], 40)
     search = FixedUpdateSearch(candide, active, warp)
     k = len(active.action_units)
     low, high = truth[6:] - 0.05, truth[6:] + 0.05
