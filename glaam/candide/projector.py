@@ -88,7 +88,8 @@ class PersonGeometry:
     :meth:`glaam.warp.base.WarpBackend.sample_at` reads (the search's path);
     ``lips`` the person's :class:`~glaam.candide.lips.LipContact`; ``layout`` the layout given.
     ``layout`` is a :class:`glaam.warp.layout.NormalisedLayout` (duck-typed:
-    only its ``barycentric_matrix`` is read).
+    only its ``barycentric_matrix`` is read here; the compiled search reads its
+    ``pixel_vertices`` and ``pixel_weights``, the same non-zeros).
     """
 
     def __init__(self, model: CandideModel, layout, shape_levels=None):

@@ -96,19 +96,6 @@ def _compiled():
     return _jit
 
 
-def _three_per_row(B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(corners, weights)`` ``(N, 3)`` int64 / float64: the non-zeros of each row of ``B``, zero-padded."""
-    B = np.asarray(B, np.float64)
-    corners = np.zeros((B.shape[0], 3), np.int64)
-    weights = np.zeros((B.shape[0], 3))
-    for i, row in enumerate(B):
-        nz = np.flatnonzero(row)
-        if nz.size > 3:
-            raise ValueError("the layout's barycentric matrix has more than three non-zeros in a row")
-        corners[i, : nz.size], weights[i, : nz.size] = nz, row[nz]
-    return corners, weights
-
-
 def sample(frame: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The kernel's bilinear sampling alone: ``(j, valid)`` of ``frame`` at ``xy``.
 
@@ -126,6 +113,11 @@ def sample(frame: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return (j if f.shape[2] == 1 else j.reshape(-1, 3)), valid
 
 
+def _kernel_constants(c) -> tuple:
+    """A :class:`~glaam.texture.residual.ResidualConstants` as the tuple the numba functions take."""
+    return (c.A, c.stacked, c.sums, c.A_x, c.x, float(c.x_x), int(c.n_params), int(c.channels))
+
+
 class CompiledResidual:
     """:class:`~glaam.texture.residual.CpuResidual`'s ``(dp, error)`` in one compiled call.
 
@@ -141,7 +133,7 @@ class CompiledResidual:
         self._jit = _compiled()
         c = residual.constants()
         self.n_params = c.n_params
-        self._consts = (c.A, c.stacked, c.sums, c.A_x, c.x, float(c.x_x), int(c.n_params), int(c.channels))
+        self._consts = _kernel_constants(c)
         rows, dim = c.A.shape
         self._d, self._z, self._y = np.empty(dim, np.float32), np.empty(rows, np.float32), np.empty(rows)
         n = dim // c.channels
@@ -175,9 +167,11 @@ class CompiledSearch:
         c = residual.constants()
         self.channels = c.channels
         self.n_params = c.n_params
-        self._consts = (c.A, c.stacked, c.sums, c.A_x, c.x, float(c.x_x), int(c.n_params), int(c.channels))
+        self._consts = _kernel_constants(c)
         C = np.ascontiguousarray(geometry.vertices.coefficients, np.float64)
-        corners, weights = _three_per_row(geometry.layout.barycentric_matrix)
+        layout = geometry.layout
+        corners = np.ascontiguousarray(layout.pixel_vertices, np.int64)  # (N, 3): the non-zeros of B's rows
+        weights = np.ascontiguousarray(layout.pixel_weights, np.float64)
         n = corners.shape[0]
         self._xy = np.empty((2, n), np.float32)
         self._geometry = (C, np.empty((2, C.shape[0])), np.empty((2, C.shape[1])), corners, weights, self._xy)

@@ -36,10 +36,9 @@ class CpuWarp(WarpBackend):
         super().__init__(layout)
         # (n, N): V^T @ B^T gives the (2, N) rows remap takes
         self._BT = np.ascontiguousarray(layout.barycentric_matrix.T, np.float32)
-        # (3, N): each pixel's three vertices (a vertex pixel's spare ones at weight 0) and weights
-        B = np.asarray(layout.barycentric_matrix)
-        self._corners = np.ascontiguousarray(np.argsort(-np.abs(B), axis=1, kind="stable")[:, :3].T)
-        self._weights = np.ascontiguousarray(np.take_along_axis(B, self._corners.T, axis=1).T, np.float32)
+        # (3, N): each pixel's three vertices and their weights (the non-zeros of B's rows)
+        self._corners = np.ascontiguousarray(layout.pixel_vertices.T)
+        self._weights = np.ascontiguousarray(layout.pixel_weights.T, np.float32)
         self._image: np.ndarray | None = None
         self._floats: np.ndarray | None = None
         self._ones: dict[tuple, np.ndarray] = {}
