@@ -47,9 +47,9 @@ def _broken(name: str, exc: BaseException):
     return add_parser
 
 
-def _command_modules():
-    """(name, add_parser) for each command in COMMANDS whose module exists."""
-    for name in COMMANDS:
+def _command_modules(names=COMMANDS):
+    """(name, add_parser) for each command of ``names`` whose module exists."""
+    for name in names:
         modname = f"glaam.commands.{name}"
         try:
             if importlib.util.find_spec(modname) is None:
@@ -62,7 +62,9 @@ def _command_modules():
             yield name, _broken(name, exc)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The parser of every command, or where ``argv`` starts with a command's name, of that one only
+    (each command module imports what it runs: ``glaam track`` need not import the synthesiser)."""
     parser = argparse.ArgumentParser(
         prog="glaam",
         description="Real-time facial feature tracking with a CANDIDE-3 active model.",
@@ -70,7 +72,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"glaam {__version__}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     subparsers.required = True
-    for _name, add_parser in _command_modules():
+    names = argv[:1] if argv and argv[0] in COMMANDS else COMMANDS
+    for _name, add_parser in _command_modules(names):
         add_parser(subparsers)
     return parser
 
@@ -95,7 +98,8 @@ def _names_as_given() -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Parse ``argv`` (default ``sys.argv[1:]``), run the command, return its status."""
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(argv)
     args = parser.parse_args(argv)  # usage errors: argparse prints and exits 2
     _names_as_given()
     try:

@@ -72,6 +72,7 @@ from glaam.detect.finder import hog_detector
 from glaam.errors import GlaamError, TooFewFitsError
 from glaam.io.video import VideoSource, open_video
 from glaam.person.bootstrap import frame_sources, read_frames, select_frames, track_fits
+from glaam.person.cascade import cascade_for
 from glaam.training.faces import reduction_for
 from glaam.training.trainer import train_active_model
 from glaam.warp.base import WarpBackend
@@ -185,7 +186,10 @@ class DlibTeacher:
     around it (a crop ``search`` times the face box, shrunk so the face is
     about 100 pixels wide: the detector's 80-pixel window with room to
     grow), which costs a few milliseconds instead of tens.  The predictor
-    runs on the full-resolution gray frame.
+    runs on the full-resolution gray frame, as the arrays of
+    :mod:`glaam.person.cascade` (the same points, unrounded, without dlib's
+    0.6 s of loading) where they can be had, else as dlib's own
+    ``shape_predictor`` (points rounded to whole pixels).
 
     ``redetect > 1`` detects the face only every ``redetect`` calls and in
     between places the box from the last landmarks as the last detection's
@@ -211,7 +215,8 @@ class DlibTeacher:
                              "(pip install 'glaam[teacher]': face_recognition_models ships it)")
         self._dlib = dlib
         self.detector = hog_detector()  # the face finder's too: building one takes 0.3-0.8 s
-        self.predictor = dlib.shape_predictor(str(predictor_path))
+        self.cascade = cascade_for(predictor_path)
+        self.predictor = dlib.shape_predictor(str(predictor_path)) if self.cascade is None else None
         self.detect_side = detect_side
         self.search = search
         self.redetect = redetect
@@ -252,6 +257,8 @@ class DlibTeacher:
         return points.mean(axis=0), float(np.linalg.norm(points[EYE_CORNERS[1]] - points[EYE_CORNERS[0]]))
 
     def _predict(self, gray: np.ndarray, box) -> np.ndarray:
+        if self.cascade is not None:
+            return self.cascade.predict(gray, box)
         rect = self._dlib.rectangle(*(int(round(v)) for v in box))
         shape = self.predictor(gray, rect)
         return np.array([[p.x, p.y] for p in shape.parts()], dtype=np.float64)

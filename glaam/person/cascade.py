@@ -1,0 +1,324 @@
+"""dlib's 68-point shape predictor as NumPy arrays: the teacher's landmarks without dlib's loading.
+
+dlib's ``shape_predictor`` is a cascade of regression-tree ensembles (Kazemi
+and Sullivan, "One millisecond face alignment with an ensemble of regression
+trees", CVPR 2014).  ``shape_predictor_68_face_landmarks.dat`` holds 15
+cascade levels of 500 trees of depth 4, each leaf a shape increment of 68
+points: 99 MB that dlib decodes number by number in about 0.6 s, holding
+Python's interpreter lock, on every start of a process.  Read here once
+(:func:`read_dlib_predictor`), kept in the user data folder's ``cache/`` as
+one ``.npz`` of plain arrays (:func:`load_cascade`), it loads in about
+0.05 s; :meth:`TreeCascade.predict` runs the same cascade as dlib's
+``shape_predictor.__call__`` in NumPy (the same feature pixels, splits and
+leaves, the same points: about 3 ms a face against dlib's 2).  dlib rounds
+its output points to whole pixels; ``predict`` returns them unrounded.
+
+The file format is dlib's serialisation (``dlib/serialize.h``): every
+integer is one header byte (bit 7 the sign, the low four bits a byte count)
+followed by that many little-endian bytes; a float is two such integers, a
+mantissa and a power of two; a matrix is its negated row and column counts
+and then its elements; a vector its length and then its elements.  The
+predictor is ``version, initial_shape, forests, anchor_idx, deltas``; a tree
+is its splits (``idx1, idx2, thresh``) and its leaves.
+
+Reading the file's 33 million numbers takes about 2 s, once per predictor
+file, compiled with numba (the ``fast`` extra; in plain Python it would take
+a minute).  Without numba and without a cache :func:`cascade_for` returns
+``None``, and the teacher uses dlib's own predictor.
+
+Convention: images gray ``uint8`` ``(H, W)``; boxes ``(left, top, right,
+bottom)`` in pixels as dlib's ``rectangle`` (inclusive corners); shapes
+``(68, 2)`` ``float64`` pixels ``(x, y)``, origin top-left, pixel centres at
+integers.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import importlib.util
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from glaam.errors import GlaamError
+from glaam.io.atomic import atomic_path
+from glaam.io.paths import user_dir
+
+_ARRAYS = ("initial", "anchors", "deltas", "split_pixels", "thresholds", "leaves")
+
+
+def _decode_ints(data, pos, out):
+    """Decode ``len(out)`` packed integers of ``data`` from byte ``pos`` into ``out``; returns the
+    position after them, or -1 where the bytes are not packed integers."""
+    n = data.shape[0]
+    for i in range(out.shape[0]):
+        if pos >= n:
+            return -1
+        head = int(data[pos])
+        size = head & 15
+        if size > 8 or pos + 1 + size > n:
+            return -1
+        v = 0
+        for j in range(size):
+            v |= int(data[pos + 1 + j]) << (8 * j)
+        out[i] = -v if head & 128 else v
+        pos += 1 + size
+    return pos
+
+
+_compiled_decoder = None
+
+
+def _decoder():
+    """:func:`_decode_ints` compiled with numba (its compiled code cached on disk by numba), or
+    ``None`` where numba is not installed."""
+    global _compiled_decoder
+    if _compiled_decoder is None and importlib.util.find_spec("numba") is not None:
+        import numba
+
+        _compiled_decoder = numba.njit(cache=True, nogil=True)(_decode_ints)
+    return _compiled_decoder
+
+
+class _Reader:
+    """Sequential reads of dlib's packed integers and floats from ``data`` (``uint8``)."""
+
+    def __init__(self, data: np.ndarray, decode):
+        self.data, self.pos, self._decode = data, 0, decode
+
+    def ints(self, count: int) -> np.ndarray:
+        out = np.empty(count, np.int64)
+        pos = self._decode(self.data, self.pos, out)
+        if pos < 0:
+            raise GlaamError(f"not a dlib shape predictor: bad number at byte {self.pos}")
+        self.pos = pos
+        return out
+
+    def int(self) -> int:
+        return int(self.ints(1)[0])
+
+    def floats(self, count: int) -> np.ndarray:
+        """``count`` floats (mantissa, exponent pairs) as ``float64``."""
+        pairs = self.ints(2 * count).reshape(count, 2)
+        if np.abs(pairs[:, 1]).max(initial=0) > 1000:  # dlib's codes for inf and NaN
+            raise GlaamError("not a finite dlib shape predictor")
+        return np.ldexp(pairs[:, 0].astype(np.float64), pairs[:, 1].astype(np.int32))
+
+    def column(self, length: int | None = None) -> np.ndarray:
+        """A ``matrix<float,0,1>``: its header (``-rows, -1``), then its floats."""
+        rows, cols = -self.int(), -self.int()
+        if cols != 1 or rows < 1 or (length is not None and rows != length):
+            raise GlaamError("not a dlib shape predictor: unexpected matrix size")
+        return self.floats(rows)
+
+
+def read_dlib_predictor(path, decode=None) -> dict:
+    """The arrays of a dlib ``shape_predictor`` file (see the module docstring).
+
+    ``decode``: the integer decoder (default :func:`_decoder`).
+
+    Returns ``{name: array}`` for :class:`TreeCascade`; raises
+    :class:`GlaamError` when the file is not a whole, well-formed predictor
+    with full trees.
+
+    Convention: ``initial`` ``(P, 2)`` ``float32`` the mean shape in the face
+    box's unit square; ``anchors`` ``(L, F)`` ``int32`` each feature pixel's
+    landmark, ``deltas`` ``(L, F, 2)`` ``float32`` its offset in the mean
+    shape's frame; ``split_pixels`` ``(L, T, S, 2)`` ``int16``; ``thresholds``
+    ``(L, T, S)`` ``float32``; ``leaves`` ``(L, T, S + 1, 2 P)`` ``float32``
+    (L levels, T trees, S splits, F feature pixels, P points).
+    """
+    decode = decode or _decoder()
+    if decode is None:
+        raise GlaamError("reading a dlib shape predictor needs numba: pip install 'glaam[fast]'")
+    r = _Reader(np.fromfile(path, dtype=np.uint8), decode)
+    if r.int() != 1:
+        raise GlaamError(f"{path}: not a version-1 dlib shape predictor")
+    initial = r.column()
+    dims = len(initial)
+    levels = r.int()
+    split_pixels, thresholds, leaves = [], [], []
+    for _ in range(levels):
+        trees = r.int()
+        for _ in range(trees):
+            splits = r.int()
+            s = r.ints(4 * splits).reshape(splits, 4)  # idx1, idx2, mantissa, exponent
+            n_leaves = r.int()
+            if n_leaves != splits + 1:
+                raise GlaamError(f"{path}: a tree that is not full ({splits} splits, {n_leaves} leaves)")
+            block = r.ints(n_leaves * (2 + 2 * dims)).reshape(n_leaves, 2 + 2 * dims)
+            if not ((block[:, 0] == -dims) & (block[:, 1] == -1)).all():
+                raise GlaamError(f"{path}: a leaf of another size than the shape")
+            split_pixels.append(s[:, :2])
+            thresholds.append(np.ldexp(s[:, 2].astype(np.float64), s[:, 3].astype(np.int32)))
+            pairs = block[:, 2:].reshape(n_leaves, dims, 2)
+            leaves.append(np.ldexp(pairs[..., 0].astype(np.float64), pairs[..., 1].astype(np.int32)))
+    if levels == 0 or len(split_pixels) % levels:
+        raise GlaamError(f"{path}: levels with different numbers of trees")
+    anchors = [r.ints(r.int()) for _ in range(r.int())]
+    n_deltas = r.int()
+    deltas = [r.floats(2 * r.int()).reshape(-1, 2) for _ in range(n_deltas)]
+    if r.pos != r.data.shape[0] or len(anchors) != levels or n_deltas != levels:
+        raise GlaamError(f"{path}: not a whole dlib shape predictor")
+    if len({len(a) for a in anchors} | {len(d) for d in deltas}) != 1:
+        raise GlaamError(f"{path}: levels with different numbers of feature pixels")
+    trees = len(split_pixels) // levels
+    return {
+        "initial": initial.reshape(-1, 2).astype(np.float32),
+        "anchors": np.array(anchors, np.int32),
+        "deltas": np.array(deltas, np.float32),
+        "split_pixels": np.array(split_pixels, np.int16).reshape(levels, trees, -1, 2),
+        "thresholds": np.array(thresholds, np.float32).reshape(levels, trees, -1),
+        "leaves": np.array(leaves, np.float32).reshape(levels, trees, -1, dims),
+    }
+
+
+@dataclass(frozen=True)
+class TreeCascade:
+    """A cascade of regression-tree ensembles that places landmarks in a face box (dlib's
+    ``shape_predictor``); the arrays as :func:`read_dlib_predictor` returns them.
+
+    Each level maps the mean shape's feature pixels onto the current shape
+    (a similarity fitted from the mean shape to it, each pixel riding on its
+    anchor landmark), reads them at the nearest pixel (0 outside the image),
+    walks every tree by ``pixel[a] - pixel[b] > threshold`` (left child
+    ``2i + 1``, right ``2i + 2``) and adds the leaves reached to the shape.
+    """
+
+    initial: np.ndarray
+    anchors: np.ndarray
+    deltas: np.ndarray
+    split_pixels: np.ndarray
+    thresholds: np.ndarray
+    leaves: np.ndarray
+
+    def __post_init__(self):
+        levels, trees, splits, _ = self.split_pixels.shape
+        depth = int(np.log2(splits + 1))
+        if 2 ** depth != splits + 1 or self.leaves.shape[2] != splits + 1 or splits > 16:
+            raise GlaamError("a tree cascade needs full trees of depth 4 or less")
+        # the leaf each pattern of split outcomes reaches (bit i: split i goes to its left child)
+        codes = np.arange(2 ** splits)
+        node = np.zeros_like(codes)
+        for _ in range(depth):
+            node = 2 * node + np.where((codes >> node) & 1, 1, 2)
+        derived = {
+            "_leaf_of": (node - splits).astype(np.intp),
+            "_bits": (1 << np.arange(splits)).astype(np.int32),
+            "_rows": np.arange(trees) * (splits + 1),  # each tree's first leaf in a level's leaf rows
+            "_first": self.split_pixels[..., 0].astype(np.intp),
+            "_second": self.split_pixels[..., 1].astype(np.intp),
+            "_leaf_rows": self.leaves.reshape(levels, -1, self.leaves.shape[-1]),
+            "_dx": np.ascontiguousarray(self.deltas[..., 0]),
+            "_dy": np.ascontiguousarray(self.deltas[..., 1]),
+        }
+        for name, value in derived.items():
+            object.__setattr__(self, name, value)
+
+    @property
+    def points(self) -> int:
+        return len(self.initial)
+
+    def predict(self, gray: np.ndarray, box) -> np.ndarray:
+        """The landmarks of the face in ``box`` of ``gray``: :meth:`predict_many` of one face."""
+        return self.predict_many([gray], [box])[0]
+
+    def predict_many(self, grays, boxes) -> np.ndarray:
+        """The landmarks of the face in ``boxes[i]`` of ``grays[i]``, for every ``i`` at once.
+
+        The faces go through each level together, so NumPy's per-call cost
+        is paid once per level rather than once per face (about 1 ms a face
+        in batches of 16, 3 ms one by one).  The arithmetic follows dlib's:
+        the similarity in ``float64``, cast to ``float32``; feature pixels
+        placed in ``float32`` on the current shape, mapped into the box in
+        ``float64`` and rounded half up; the shape accumulated leaf after
+        leaf in ``float32``.  So the rounded points are dlib's but where a
+        feature pixel lands within a rounding error of a pixel's edge.
+
+        Parameters
+        ----------
+        grays : sequence of ndarray
+            ``uint8`` ``(H, W)`` each (sizes may differ).
+        boxes : sequence of 4 numbers each
+            ``(left, top, right, bottom)`` pixels, rounded to integers as dlib's
+            ``rectangle`` holds them.
+
+        Returns
+        -------
+        ndarray
+            ``(n, points, 2)`` ``float64`` pixels.
+        """
+        n = len(grays)
+        corners = np.array([[float(round(v)) for v in box] for box in boxes], np.float64).reshape(n, 4)
+        origin = corners[:, None, :2]
+        scale = (corners[:, 2:] - corners[:, :2])[:, None, :]
+        ref = self.initial.astype(np.float64)
+        ref = ref - ref.mean(axis=0)
+        ref_norm = float((ref * ref).sum())
+        shape = np.repeat(self.initial[None], n, axis=0)  # (n, points, 2) float32
+        trees, dims = len(self._rows), self.leaves.shape[-1]
+        rows = np.empty((n, trees + 1, dims), np.float32)  # the shape, then the leaves reached
+        for level in range(len(self.leaves)):
+            # the similarity taking the mean shape to each current one, least squares (as complex a z + b)
+            cur = shape.astype(np.float64)
+            cur -= cur.mean(axis=1, keepdims=True)
+            a = ((ref * cur).sum(axis=(1, 2)) / ref_norm).astype(np.float32)[:, None]
+            b = ((ref[:, 0] * cur[..., 1] - ref[:, 1] * cur[..., 0]).sum(axis=1) / ref_norm).astype(np.float32)[:, None]
+            dx, dy, anchor = self._dx[level], self._dy[level], shape[:, self.anchors[level]]
+            x = (a * dx - b * dy + anchor[..., 0]).astype(np.float64) * scale[..., 0] + origin[..., 0]
+            y = (b * dx + a * dy + anchor[..., 1]).astype(np.float64) * scale[..., 1] + origin[..., 1]
+            ix, iy = np.floor(x + 0.5).astype(np.intp), np.floor(y + 0.5).astype(np.intp)
+            values = np.zeros(ix.shape, np.float32)
+            for k, gray in enumerate(grays):
+                h, w = gray.shape
+                inside = (ix[k] >= 0) & (ix[k] < w) & (iy[k] >= 0) & (iy[k] < h)
+                values[k, inside] = gray[iy[k, inside], ix[k, inside]]
+            goes_left = values[:, self._first[level]] - values[:, self._second[level]] > self.thresholds[level]
+            leaf = self._leaf_of[goes_left @ self._bits]  # (n, trees)
+            rows[:, 0] = shape.reshape(n, dims)
+            np.take(self._leaf_rows[level], self._rows + leaf, axis=0, out=rows[:, 1:])
+            # summed along the rows, the shape first: NumPy adds row after row, as dlib does
+            shape = rows.sum(axis=1).reshape(n, -1, 2)
+        return shape.astype(np.float64) * scale + origin
+
+
+def _cache_path(path: Path) -> Path:
+    """The cache file for predictor ``path``: named by its size and a hash of its first and last MiB."""
+    h = hashlib.sha256()
+    size = path.stat().st_size
+    with open(path, "rb") as f:
+        h.update(f.read(1 << 20))
+        f.seek(max(0, size - (1 << 20)))
+        h.update(f.read())
+    return user_dir() / "cache" / f"{path.stem}-{size}-{h.hexdigest()[:16]}.npz"
+
+
+def load_cascade(path) -> TreeCascade:
+    """The :class:`TreeCascade` of dlib predictor file ``path``, from the cache, or read and cached.
+
+    Raises :class:`GlaamError` when the file cannot be read as a predictor
+    (or, without a cache, numba is not installed).  A cache that cannot be written is skipped; one that cannot be read is
+    made again.
+    """
+    path = Path(path)
+    cache = _cache_path(path)
+    if cache.is_file():
+        with contextlib.suppress(OSError, ValueError, KeyError, GlaamError):
+            with np.load(cache, allow_pickle=False) as z:
+                return TreeCascade(**{k: z[k] for k in _ARRAYS})
+    arrays = read_dlib_predictor(path)
+    with contextlib.suppress(OSError, GlaamError):
+        with atomic_path(cache) as tmp:
+            np.savez(tmp, **arrays)
+    return TreeCascade(**arrays)
+
+
+def cascade_for(path) -> TreeCascade | None:
+    """:func:`load_cascade`, or ``None`` where it cannot be had (no cache and no numba, or a
+    predictor of another layout): the caller then uses dlib's own predictor."""
+    try:
+        return load_cascade(path)
+    except GlaamError:
+        return None
