@@ -61,6 +61,8 @@ class FitOptions:
     sigma_rot: float = 0.7
     yaw_starts: tuple[float, ...] = (0.0, -0.5, 0.5)
     max_iterations: int = 100
+    #: The solver stops when a step lowers the cost by less than this fraction of it.
+    tolerance: float = 1e-8
     #: A fit whose median inner-point residual exceeds this fraction of the
     #: inter-ocular distance is reported as failed.
     max_inner_error: float = 0.15
@@ -213,7 +215,7 @@ class _Problem:
         return r, uv, np.vstack([J, np.diag(self.prior)])
 
 
-def _levenberg_marquardt(problem: _Problem, theta, free, max_iter):
+def _levenberg_marquardt(problem: _Problem, theta, free, max_iter, tolerance=1e-8):
     """Minimise ``|r|^2`` over the ``free`` unknowns; returns (theta, cost, iterations)."""
     r, _, J = problem.residuals(theta)
     cost = r @ r
@@ -245,7 +247,7 @@ def _levenberg_marquardt(problem: _Problem, theta, free, max_iter):
         theta, cost = cand, c2
         mu = max(mu / 10, 1e-9)
         r, _, J = problem.residuals(theta)
-        if rel < 1e-8 or np.abs(step).max() < 1e-9:
+        if rel < tolerance or np.abs(step).max() < 1e-9:
             break
     return theta, cost, it
 
@@ -298,11 +300,11 @@ def fit_landmarks(model: CandideModel, points68, image_size=None, options: FitOp
         theta[:N_POSE] = pose0
         theta[1] = yaw
         theta[5] = np.log(d)
-        theta, cost, it = _levenberg_marquardt(problem, theta, pose_only, opts.max_iterations)
+        theta, cost, it = _levenberg_marquardt(problem, theta, pose_only, opts.max_iterations, opts.tolerance)
         total_it += it
         if best is None or cost < best[1]:
             best = (theta, cost)
-    theta, cost, it = _levenberg_marquardt(problem, best[0], everything, opts.max_iterations)
+    theta, cost, it = _levenberg_marquardt(problem, best[0], everything, opts.max_iterations, opts.tolerance)
     total_it += it
     params = np.concatenate([theta[:N_POSE], theta[N_POSE:N_POSE + problem.k]])
     params[5] = np.exp(theta[5])

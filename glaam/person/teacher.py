@@ -70,6 +70,7 @@ from glaam.adapt.fit import FitOptions, fit_landmarks
 from glaam.candide.model import CandideModel
 from glaam.detect.finder import hog_detector
 from glaam.errors import GlaamError, TooFewFitsError
+from glaam.io.reader import ReadAhead
 from glaam.io.video import VideoSource, open_video
 from glaam.person.bootstrap import frame_sources, read_frames, select_frames, track_fits
 from glaam.person.cascade import cascade_for
@@ -82,6 +83,9 @@ Teacher = Callable[[np.ndarray], "np.ndarray | None"]
 
 #: iBUG-68 outer eye corners (subject's right, left): the face frame's axis and unit.
 EYE_CORNERS = (36, 45)
+
+#: The landmark fit's stopping tolerance on the teacher's labels (:attr:`FitOptions.tolerance`).
+FIT_TOLERANCE = 1e-6
 
 
 @dataclass(frozen=True)
@@ -372,22 +376,23 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
         if settings.max_frames is not None:
             total = min(total, settings.max_frames)
         stride = max(1, math.ceil(total / max(settings.candidates, 1)))
-        for index, _, frame in v:
-            if settings.max_frames is not None and index >= settings.max_frames:
-                break
-            read += 1
-            if index % stride:
-                continue
-            labelled += 1
-            pts = teacher(frame)
-            if pts is None:
-                continue
-            pts = np.asarray(pts, float)
-            if pts.shape != (68, 2) or not np.isfinite(pts[list(EYE_CORNERS)]).all():
-                continue
-            n = reduction_for(np.linalg.norm(pts[EYE_CORNERS[1]] - pts[EYE_CORNERS[0]]) / iod_model)
-            image = frame if n == 1 else cv2.resize(frame, None, fx=1 / n, fy=1 / n, interpolation=cv2.INTER_AREA)
-            found[index] = (image, (pts + 0.5) / n - 0.5, n)
+        # decoded in a thread of their own (OpenCV releases the GIL), beside the teacher
+        with ReadAhead(v, settings.max_frames) as frames:
+            for index, _, frame, _ in frames:
+                read += 1
+                if index % stride:
+                    continue
+                labelled += 1
+                pts = teacher(frame)
+                if pts is None:
+                    continue
+                pts = np.asarray(pts, float)
+                if pts.shape != (68, 2) or not np.isfinite(pts[list(EYE_CORNERS)]).all():
+                    continue
+                n = reduction_for(np.linalg.norm(pts[EYE_CORNERS[1]] - pts[EYE_CORNERS[0]]) / iod_model)
+                image = frame if n == 1 else cv2.resize(frame, None, fx=1 / n, fy=1 / n,
+                                                        interpolation=cv2.INTER_AREA)
+                found[index] = (image, (pts + 0.5) / n - 0.5, n)
     return read, labelled, found
 
 
@@ -401,7 +406,9 @@ def fit_frames(model: CandideModel, labels: dict, indexes, settings: TeacherSett
     """
 
     indexes = list(indexes)
-    free = FitOptions(yaw_starts=(0.0,))
+    # the teacher's points carry a pixel of noise: a cost falling by less than a millionth moves
+    # the parameters by about 1e-3 (against 1e-8's), and the fits end a quarter sooner
+    free = FitOptions(yaw_starts=(0.0,), tolerance=FIT_TOLERANCE)
     step = max(1, len(indexes) // max(settings.shape_frames, 1))
     shapes = []
     for i in indexes[::step][:settings.shape_frames]:
@@ -418,7 +425,7 @@ def fit_frames(model: CandideModel, labels: dict, indexes, settings: TeacherSett
         image, pts, _ = labels[i]
         yaw = params[max(params)][1] if params else 0.0  # the last fit's yaw starts the next
         r = fit_landmarks(held, pts, image_size=(image.shape[1], image.shape[0]),
-                          options=FitOptions(yaw_starts=(yaw,), shape_units=()))
+                          options=FitOptions(yaw_starts=(yaw,), shape_units=(), tolerance=FIT_TOLERANCE))
         if r.success and r.inner_error <= settings.max_fit_error:
             params[i], errors[i] = r.params, r.inner_error
     return shape, params, errors

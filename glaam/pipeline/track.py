@@ -176,10 +176,11 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
     source = open_video(video, fps=fps)  # a missing or unreadable video: its one-line error before any work
     with source:
         out = output_folder(out) if out is not None else None  # a bad --out: its error before any work
-        if adapt:
-            active = _adapted(video, active, candide, backend, out, adapt_frames, max_frames, teacher, log, source)
         warp = backend if isinstance(backend, WarpBackend) else make_backend(backend, layout)
         try:
+            if adapt:
+                active = _adapted(video, active, candide, _trainer(backend, warp), out, adapt_frames, max_frames,
+                                  teacher, log, source)
             tracker = Tracker(candide, active, warp, detector=detector, settings=settings, finder=finder)
             if out is None:
                 return track_video(tracker, source, max_frames=max_frames, keep_frames=keep_frames,
@@ -195,6 +196,19 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
         finally:
             if warp is not backend:
                 warp.close()
+
+
+def _trainer(backend, warp: WarpBackend) -> str | None:
+    """The training backend's name for :func:`person_model`: as asked, else what
+    :func:`~glaam.warp.training_backend` would choose, judged from the tracking backend
+    ``warp`` already made (a software GL renderer trains on the CPU) without a second GL context."""
+    if backend is not None:
+        return backend.name if isinstance(backend, WarpBackend) else backend
+    if warp.name == "cpu":
+        return "cpu"
+    from glaam.gl.context import is_software_renderer
+
+    return "cpu" if is_software_renderer(warp.ctx) else None
 
 
 def file_fingerprint(path: str | os.PathLike) -> str:
@@ -253,9 +267,8 @@ def _adapted(video, generic: ActiveModel, candide: CandideModel, backend, out: P
     if out is not None and (cached := _cached_person(out / "model.npz", key)) is not None:
         log(f"{out / 'model.npz'}: the person model made from this video and generic model before, reused")
         return cached
-    name = backend.name if isinstance(backend, WarpBackend) else backend
     try:
-        person, report = person_model(video, generic, candide, name, settings, log, source)
+        person, report = person_model(video, generic, candide, backend, settings, log, source)
     except TooFewFitsError as exc:
         log(f"warning: cannot adapt the model to this video ({exc}); tracking with the generic model")
         return generic

@@ -12,6 +12,8 @@ times in milliseconds unless named ``seconds``.
 
 from __future__ import annotations
 
+import contextlib
+
 import os
 import signal
 import sys
@@ -21,7 +23,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from glaam.errors import GlaamError
 from glaam.io import signals
@@ -162,6 +163,16 @@ def track_info(tracker: Tracker, source: VideoSource) -> TrackInfo:
                      action_units=tuple(tracker.active.action_units))
 
 
+class _NoBar(contextlib.nullcontext):
+    """The progress bar's interface, doing nothing."""
+
+    def update(self, n: int = 1) -> None:
+        pass
+
+    def set_postfix(self, **values) -> None:
+        pass
+
+
 def track_video(tracker: Tracker, video: str | os.PathLike | VideoSource, *, max_frames: int | None = None,
                 fps: float | None = None, on_frame: OnFrame | None = None, keep_frames: bool = True,
                 read_ahead: bool = True, progress: bool = False, desc: str | None = None) -> TrackResult:
@@ -211,10 +222,14 @@ def track_video(tracker: Tracker, video: str | os.PathLike | VideoSource, *, max
     t0 = time.perf_counter()
     frames = (ReadAhead(source, max_frames, prepare=tracker.preparer()) if read_ahead
               else _in_turn(source, max_frames, lambda f: tracker.prepare(f, convert=False)))
+    if progress and sys.stderr.isatty():
+        from tqdm import tqdm  # only here: its import is 30 ms of a command's start
+
+        bar = tqdm(total=total, unit="frame", desc=desc or Path(str(source.path)).name, file=sys.stderr)
+    else:
+        bar = _NoBar()
     try:
-        with signals.deferred(drop_late=True) as stop, frames, \
-                tqdm(total=total, unit="frame", desc=desc or Path(str(source.path)).name, file=sys.stderr,
-                     disable=None if progress else True) as bar:
+        with signals.deferred(drop_late=True) as stop, frames, bar:
             try:
                 for index, timestamp, frame, decode_ms in frames:
                     t_frame = time.perf_counter()

@@ -27,7 +27,6 @@ from glaam.candide.model import CandideModel
 from glaam.candide.pose import resample_params
 from glaam.errors import GlaamError
 from glaam.io.images import read_image, to_mode
-from glaam.synth.sequence import load_face_image, load_sequence, read_video
 from glaam.warp.window import WORKING_SCALE
 
 
@@ -112,6 +111,8 @@ def _from_adaptation(model: CandideModel, path: Path) -> FaceSource:
         a = load_adaptation(path)
         p = a.params(model)
         if a.image.startswith("skimage:"):
+            from glaam.synth.sequence import load_face_image  # the synthesiser, only for its faces
+
             image = to_mode(load_face_image(a.image), mode, order="rgb")
         else:
             # the working window shrinks large faces anyway: decode them reduced
@@ -148,6 +149,8 @@ def _from_landmarks(model: CandideModel, image: Path, landmarks: Path) -> FaceSo
 
 
 def _from_sequence(model: CandideModel, folder: Path, stride: int) -> list[FaceSource]:
+    from glaam.synth.sequence import load_sequence, read_video  # not imported by a tracking command
+
     seq = load_sequence(folder)
     keys = ["rx", "ry", "rz", "tx", "ty", "scale"] + [f"au_{k}" for k in model.action_unit_keys]
     if seq.keys != keys:

@@ -112,7 +112,8 @@ class NormalisedLayout:
     @cached_property
     def triangle_ids(self) -> np.ndarray:
         """Indices of the wireframe faces that own pixels, ascending."""
-        return np.unique(self.owner_faces)
+        # not np.unique: it imports numpy.ma, 20 ms of every command's start
+        return np.flatnonzero(np.bincount(self.owner_faces))
 
     @cached_property
     def triangles(self) -> np.ndarray:
