@@ -126,14 +126,15 @@ def test_the_cascade_places_dlibs_points(cascade):
             r = max(rects, key=lambda r: r.area())
             box = (r.left(), r.top(), r.right(), r.bottom())
             theirs = np.array([[p.x, p.y] for p in predictor(gray, r).parts()], float)
-            ours = cascade.predict(gray, box)
+            ours = cascade.predict(gray, box, rounded=False)
             faces += 1
-            same += bool((np.floor(ours + 0.5) == theirs).all())
+            same += bool((cascade.predict(gray, box) == theirs).all())
+            assert (np.floor(ours + 0.5) == cascade.predict(gray, box)).all()
             worst = max(worst, float(np.abs(ours - theirs).max()))
         cap.release()
     assert faces >= 40
     assert same >= 0.98 * faces
-    assert worst <= 2.0
+    assert worst <= 2.0  # the unrounded points: dlib's within its rounding but where a split flipped
 
 
 def test_several_faces_at_once_are_each_face_alone(cascade):
@@ -143,9 +144,9 @@ def test_several_faces_at_once_are_each_face_alone(cascade):
     grays = [np.clip(rng.normal(120, 40, (h, w)), 0, 255).astype(np.uint8) for h, w in ((200, 240), (120, 90))]
     grays = [np.ascontiguousarray(np.repeat(np.repeat(g, 2, 0), 2, 1)) for g in grays]  # some structure
     boxes = [(60, 50, 300, 290), (-30, 40, 120, 190)]
-    both = cascade.predict_many(grays, boxes)
+    both = cascade.predict_many(grays, boxes, rounded=False)
     for k in range(2):
-        alone = cascade.predict(grays[k], boxes[k])
+        alone = cascade.predict(grays[k], boxes[k], rounded=False)
         # the same float operations in the same order on each face's own rows
         np.testing.assert_allclose(both[k], alone, atol=1e-9)
         assert np.isfinite(alone).all()

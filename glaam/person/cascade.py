@@ -10,8 +10,8 @@ Python's interpreter lock, on every start of a process.  Read here once
 one ``.npz`` of plain arrays (:func:`load_cascade`), it loads in about
 0.05 s; :meth:`TreeCascade.predict` runs the same cascade as dlib's
 ``shape_predictor.__call__`` in NumPy (the same feature pixels, splits and
-leaves, the same points: about 3 ms a face against dlib's 2).  dlib rounds
-its output points to whole pixels; ``predict`` returns them unrounded.
+leaves, the same points: about 3 ms a face against dlib's 2), rounded to
+whole pixels as dlib rounds them (``rounded=False`` keeps the fraction).
 
 The file format is dlib's serialisation (``dlib/serialize.h``): every
 integer is one header byte (bit 7 the sign, the low four bits a byte count)
@@ -221,11 +221,11 @@ class TreeCascade:
     def points(self) -> int:
         return len(self.initial)
 
-    def predict(self, gray: np.ndarray, box) -> np.ndarray:
+    def predict(self, gray: np.ndarray, box, rounded: bool = True) -> np.ndarray:
         """The landmarks of the face in ``box`` of ``gray``: :meth:`predict_many` of one face."""
-        return self.predict_many([gray], [box])[0]
+        return self.predict_many([gray], [box], rounded)[0]
 
-    def predict_many(self, grays, boxes) -> np.ndarray:
+    def predict_many(self, grays, boxes, rounded: bool = True) -> np.ndarray:
         """The landmarks of the face in ``boxes[i]`` of ``grays[i]``, for every ``i`` at once.
 
         The faces go through each level together, so NumPy's per-call cost
@@ -244,6 +244,11 @@ class TreeCascade:
         boxes : sequence of 4 numbers each
             ``(left, top, right, bottom)`` pixels, rounded to integers as dlib's
             ``rectangle`` holds them.
+        rounded : bool
+            Round the points half up to whole pixels, as dlib's
+            ``full_object_detection`` holds them: the labels, and the person
+            model trained on them, are then the same whichever predictor
+            made them.
 
         Returns
         -------
@@ -281,7 +286,8 @@ class TreeCascade:
             np.take(self._leaf_rows[level], self._rows + leaf, axis=0, out=rows[:, 1:])
             # summed along the rows, the shape first: NumPy adds row after row, as dlib does
             shape = rows.sum(axis=1).reshape(n, -1, 2)
-        return shape.astype(np.float64) * scale + origin
+        points = shape.astype(np.float64) * scale + origin
+        return np.floor(points + 0.5) if rounded else points
 
 
 def _cache_path(path: Path) -> Path:

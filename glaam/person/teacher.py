@@ -191,9 +191,8 @@ class DlibTeacher:
     about 100 pixels wide: the detector's 80-pixel window with room to
     grow), which costs a few milliseconds instead of tens.  The predictor
     runs on the full-resolution gray frame, as the arrays of
-    :mod:`glaam.person.cascade` (the same points, unrounded, without dlib's
-    0.6 s of loading) where they can be had, else as dlib's own
-    ``shape_predictor`` (points rounded to whole pixels).
+    :mod:`glaam.person.cascade` (the same points without dlib's 0.6 s of
+    loading) where they can be had, else as dlib's own ``shape_predictor``.
 
     ``redetect > 1`` detects the face only every ``redetect`` calls and in
     between places the box from the last landmarks as the last detection's
