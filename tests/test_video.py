@@ -62,6 +62,47 @@ def test_second_iteration_starts_again(tmp_path):
     assert first == again == [0, 1, 2]
 
 
+def _counting_captures(monkeypatch):
+    from glaam.io import video as video_module
+
+    opened = []
+    real = video_module._capture
+
+    def capture(path):
+        opened.append(path)
+        return real(path)
+
+    monkeypatch.setattr(video_module, "_capture", capture)
+    return opened
+
+
+def test_a_second_pass_seeks_back_with_the_same_frames(tmp_path, monkeypatch):
+    """A second pass seeks the open decoder back to the start (a decoder's start can take
+    seconds) and gives the first pass's frames, also after a pass left early."""
+    path = _write_video(tmp_path / "six.avi", _frames(6))
+    opened = _counting_captures(monkeypatch)
+    with open_video(path) as src:
+        first = [frame for _, _, frame in src]
+        for index, _, _ in src:  # a pass left early (a generator closed mid-way)
+            if index == 2:
+                break
+        again = [frame for _, _, frame in src]
+    assert len(opened) == 1
+    assert len(first) == len(again) == 6
+    assert all(np.array_equal(a, b) for a, b in zip(first, again))
+
+
+def test_a_second_pass_opens_the_file_again_where_the_seek_misses(tmp_path, monkeypatch):
+    path = _write_video(tmp_path / "four.avi", _frames(4))
+    opened = _counting_captures(monkeypatch)
+    with open_video(path) as src:
+        first = [frame for _, _, frame in src]
+        src._start = np.zeros_like(src._start)  # the seek then lands on "another" frame
+        again = [frame for _, _, frame in src]
+    assert len(opened) == 2
+    assert all(np.array_equal(a, b) for a, b in zip(first, again)) and len(again) == 4
+
+
 def test_fps_override_and_bad_fps(tmp_path):
     path = _write_video(tmp_path / "two.avi", _frames(2), fps=30.0)
     assert open_video(path, fps=12.5).fps == 12.5

@@ -148,6 +148,7 @@ class VideoSource:
         self.path = Path(path)
         self.last_decode_ms = 0.0
         self._cap = None
+        self._closed = False
         self._first = None  # (frame, ms) read while validating, yielded first
         if self.path.is_dir():
             self._init_folder(fps)
@@ -222,6 +223,7 @@ class VideoSource:
             raise GlaamError(f"{self.path}: cannot decode the first frame (corrupt video?)")
         frame = _to_bgr(frame)
         self._cap, self._first = cap, (frame, ms)
+        self._start = frame  # to check that a later pass, seeking back, starts where this one did
         self.frame_size = (frame.shape[1], frame.shape[0])
         rate = cap.get(cv2.CAP_PROP_FPS)
         self.fps = float(fps) if fps else (float(rate) if rate and np.isfinite(rate) and rate > 0 else DEFAULT_FPS)
@@ -259,13 +261,31 @@ class VideoSource:
             self.last_decode_ms = ms
             yield index, index / self.fps, frame
 
+    def _rewound(self, cap):
+        """``cap`` seeked back to the first frame, and that frame with its decode time; or
+        ``(None, None)`` where the seek does not land on the frame the first pass began with."""
+        t0 = time.perf_counter()
+        if cap is not None and cap.set(cv2.CAP_PROP_POS_FRAMES, 0):
+            ok, frame = cap.read()
+            if ok and frame is not None:
+                frame = _to_bgr(frame)
+                if frame.shape == self._start.shape and np.array_equal(frame, self._start):
+                    return cap, (frame, (time.perf_counter() - t0) * 1e3)
+        if cap is not None:
+            cap.release()
+        return None, None
+
     def _iter_file(self):
         cap, self._cap = self._cap, None
         first = self._take_first()
-        if cap is None:  # a second pass: reopen from the start
-            cap = _capture(self.path)
-            if not cap.isOpened():
-                raise GlaamError(f"{self.path}: cannot reopen video")
+        if first is None:
+            # a second pass: the open decoder seeked back to the start (starting a decoder
+            # again can take seconds: an HEVC file's first frame), else the file opened again
+            cap, first = self._rewound(cap)
+            if cap is None:
+                cap = _capture(self.path)
+                if not cap.isOpened():
+                    raise GlaamError(f"{self.path}: cannot reopen video")
         try:
             index = 0
             while True:
@@ -283,10 +303,14 @@ class VideoSource:
                 yield index, index / self.fps, frame
                 index += 1
         finally:
-            cap.release()
+            if self._closed:
+                cap.release()
+            else:
+                self._cap = cap  # kept for the next pass, until the source closes
 
     # -- lifetime --------------------------------------------------------
     def close(self) -> None:
+        self._closed = True
         if self._cap is not None:
             self._cap.release()
             self._cap = None
