@@ -46,7 +46,7 @@ def main(argv=None) -> int:
     from glaam.tracking.tracker import TrackerSettings
     from glaam.person.bootstrap import MOUTH_RESTARTS
     from glaam.person.teacher import DlibTeacher, TeacherSettings, teach_person_model
-    from glaam.warp import NormalisedLayout, make_backend, training_backend
+    from glaam.warp import NormalisedLayout, make_backend
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--mode", choices=("gray", "rgb"), default="gray")
@@ -59,7 +59,6 @@ def main(argv=None) -> int:
     p.add_argument("--refine", action="store_true")
     p.add_argument("--au-scale", type=float, default=None)
     p.add_argument("--ridge", type=float, default=0.0)
-    p.add_argument("--redetect", type=int, default=1, help="DlibTeacher: detect the face every N calls")
     p.add_argument("--track-restarts", action="store_true", help="the final track searches again from "
                    "each fit with the mouth moved (glaam.person.bootstrap.MOUTH_RESTARTS)")
     p.add_argument("--out")
@@ -72,10 +71,10 @@ def main(argv=None) -> int:
                                action_unit_scale=args.au_scale, ridge=args.ridge)
     clips = [c for c in discover_clips(DATA) if not args.clip or any(fnmatch.fnmatchcase(c[0], g) for g in args.clip)]
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="teacher-clips-"))
-    train_backend = training_backend(None, NormalisedLayout(model))
+    train_backend = make_backend(None, NormalisedLayout(model))
     track_backend = make_backend(None, NormalisedLayout(model))
     t = time.perf_counter()
-    teacher = DlibTeacher(redetect=args.redetect)
+    teacher = DlibTeacher()
     print(f"teacher loaded in {time.perf_counter() - t:.2f} s", file=sys.stderr)
     rows, evals, totals = [], [], [0.0, 0.0, 0.0]
     for name, video, ref in clips:

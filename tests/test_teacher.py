@@ -253,3 +253,21 @@ def test_dlib_teacher_labels_a_real_clip(candide, generic):
     assert pts.shape == (68, 2) and np.isfinite(pts).all()
     assert (pts >= 0).all() and (pts[:, 0] < 360).all() and (pts[:, 1] < 288).all()
     assert 40 < np.linalg.norm(pts[45] - pts[36]) < 80
+
+
+@pytest.mark.skipif(not tm.teacher_available(), reason="dlib and its 68-point predictor are not installed "
+                    "(pip install 'glaam[teacher]')")
+def test_dlib_teacher_labels_in_batches_as_one_by_one(candide):
+    """label_video predicts the faces of a batch together; the labels are the frame-by-frame
+    call's (the same points: a face's arithmetic does not depend on the others in its batch)."""
+    if not GRID_CLIP.is_file():
+        pytest.skip(f"{GRID_CLIP} not found (../shared/data/video is absent)")
+    settings = tm.TeacherSettings(candidates=30, max_frames=30)
+    teacher = tm.DlibTeacher()
+    read, labelled, batched = tm.label_video(GRID_CLIP, teacher, settings, candide)
+    teacher.reset()
+    _, _, alone = tm.label_video(GRID_CLIP, lambda frame: teacher(frame), settings, candide)
+    assert read == labelled == 30 and sorted(batched) == sorted(alone) == list(range(30))
+    for i in batched:
+        np.testing.assert_array_equal(batched[i][1], alone[i][1])
+        assert batched[i][2] == alone[i][2]

@@ -28,7 +28,7 @@ def add_track_options(p) -> None:
     p.add_argument("--mode", choices=("gray", "rgb"), default=None,
                    help="texture mode (default gray); with --model it must match the model's")
     p.add_argument("--backend", choices=("gl", "cpu"), default=None,
-                   help="warp backend (default: gl if available, else cpu)")
+                   help="warp backend (default: gl on a GPU, cpu on a software GL renderer or without GL)")
     p.add_argument("--overlay", action="store_true", help="also write overlay.mp4")
     p.add_argument("--adapt", action=argparse.BooleanOptionalAction, default=None,
                    help="first learn a person model from this video with --model as the generic one "

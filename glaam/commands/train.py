@@ -68,7 +68,7 @@ def run(args) -> int:
     from glaam.io.atomic import output_file
     from glaam.training.faces import collect_faces
     from glaam.training.trainer import train_active_model
-    from glaam.warp import NormalisedLayout, training_backend
+    from glaam.warp import NormalisedLayout, make_backend
 
     components = _components(args.components or "0.95")
     if not args.out.endswith(".npz"):
@@ -77,7 +77,7 @@ def run(args) -> int:
         raise GlaamError("--stride must be >= 1")
     output_file(args.out)  # a bad --out: its one-line error before training
     model = load_default_model(args.candide)
-    backend = training_backend(args.backend, NormalisedLayout(model))
+    backend = make_backend(args.backend, NormalisedLayout(model))
     faces = collect_faces(model, args.inputs, stride=args.stride)
     for name, why in faces.skipped:
         print(f"skipped {name}: {why}", file=sys.stderr)

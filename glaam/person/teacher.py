@@ -194,22 +194,17 @@ class DlibTeacher:
     :mod:`glaam.person.cascade` (the same points without dlib's 0.6 s of
     loading) where they can be had, else as dlib's own ``shape_predictor``.
 
-    ``redetect > 1`` detects the face only every ``redetect`` calls and in
-    between places the box from the last landmarks as the last detection's
-    box was placed to its landmarks (unless the new landmarks moved by more
-    than half an inter-ocular distance or changed size by more than a
-    quarter; that frame is then detected afresh).  It halves the labelling
-    time, but the labels of those frames differ a little from a detection's,
-    and on the expressive clips (benchmarks/teacher_clips.py --redetect 3)
-    the person models then lost more frames (skyreels_2: 5.8% of frames
-    above 0.10 IOD against 0.4%, xportrait_driving 20% against 5%), so the
-    default detects every frame.
+    Besides the :data:`Teacher` call it labels in two steps, which
+    :func:`label_video` uses to predict several faces at once (the cascade
+    runs them through each level together: a third faster than one by one):
+    :meth:`detect` (in frame order: each frame is searched around the last
+    face) and :meth:`landmarks`.
 
     Convention: ``__call__(frame)``: BGR ``uint8`` ``(H, W, 3)`` -> iBUG-68
     ``float64`` ``(68, 2)`` frame pixels, or ``None`` without a face.
     """
 
-    def __init__(self, predictor_path=None, detect_side: int = 480, search: float = 2.0, redetect: int = 1):
+    def __init__(self, predictor_path=None, detect_side: int = 480, search: float = 2.0):
         import dlib
 
         predictor_path = predictor_path or default_predictor_path()
@@ -222,15 +217,11 @@ class DlibTeacher:
         self.predictor = dlib.shape_predictor(str(predictor_path)) if self.cascade is None else None
         self.detect_side = detect_side
         self.search = search
-        self.redetect = redetect
         self.reset()
 
     def reset(self) -> None:
         """Forget the last face (a new video)."""
         self.box: tuple[float, float, float, float] | None = None  # last face (x0, y0, x1, y1)
-        self._points: np.ndarray | None = None  # the last landmarks (68, 2)
-        self._relation: np.ndarray | None = None  # the last detected box from its landmarks, IOD units
-        self._since = 0  # calls since the last detection
 
     def _detect(self, gray: np.ndarray, offset=(0.0, 0.0), k: float = 1.0, upsample: int = 0):
         """The largest face box in ``gray`` shrunk by ``k``, in the frame of ``gray`` moved by ``offset``."""
@@ -254,43 +245,48 @@ class DlibTeacher:
         k = min(1.0, 100.0 / max(x1 - x0, 1.0))
         return self._detect(np.ascontiguousarray(gray[b:d, a:c]), (a, b), k)
 
-    @staticmethod
-    def _frame_of(points: np.ndarray) -> tuple[np.ndarray, float]:
-        """Centroid ``(2,)`` and inter-ocular distance (pixels) of landmarks ``(68, 2)``."""
-        return points.mean(axis=0), float(np.linalg.norm(points[EYE_CORNERS[1]] - points[EYE_CORNERS[0]]))
+    def detect(self, frame: np.ndarray):
+        """``(gray frame, face box (x0, y0, x1, y1))`` of the largest face, or ``None``.
 
-    def _predict(self, gray: np.ndarray, box) -> np.ndarray:
-        if self.cascade is not None:
-            return self.cascade.predict(gray, box)
-        rect = self._dlib.rectangle(*(int(round(v)) for v in box))
-        shape = self.predictor(gray, rect)
-        return np.array([[p.x, p.y] for p in shape.parts()], dtype=np.float64)
-
-    def __call__(self, frame: np.ndarray) -> np.ndarray | None:
+        Stateful: searches around the last frame's face first, so call it in frame order.
+        """
         gray = frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
-        if self._points is not None and self._relation is not None and self._since < self.redetect - 1:
-            c, iod = self._frame_of(self._points)
-            centre, side = c + self._relation[:2] * iod, self._relation[2] * iod
-            pts = self._predict(gray, (*(centre - side / 2), *(centre + side / 2)))
-            c2, iod2 = self._frame_of(pts)
-            if np.linalg.norm(c2 - c) <= 0.5 * iod and abs(np.log(max(iod2, 1e-9) / iod)) <= np.log(1.25):
-                self._points, self._since = pts, self._since + 1
-                return pts
         box = self._near(gray) if self.box is not None else None
         if box is None:
             k = min(1.0, self.detect_side / max(gray.shape))
             box = self._detect(gray, k=k) or self._detect(gray, k=k, upsample=1)
-        self.box, self._since = box, 0
-        if box is None:
-            self._points = self._relation = None
-            return None
-        pts = self._predict(gray, box)
-        c, iod = self._frame_of(pts)
-        if iod > 0:
-            centre = np.array([(box[0] + box[2]) / 2, (box[1] + box[3]) / 2])
-            self._relation = np.r_[(centre - c) / iod, (box[2] - box[0]) / iod]
-        self._points = pts
-        return pts
+        self.box = box
+        return None if box is None else (gray, box)
+
+    def landmarks(self, grays, boxes) -> np.ndarray:
+        """The landmarks ``(n, 68, 2)`` of the faces :meth:`detect` found (its gray frames and boxes)."""
+        if self.cascade is not None:
+            return self.cascade.predict_many(grays, boxes)
+        rects = [self._dlib.rectangle(*(int(round(v)) for v in box)) for box in boxes]
+        return np.array([[[p.x, p.y] for p in self.predictor(g, r).parts()] for g, r in zip(grays, rects)],
+                        dtype=np.float64).reshape(len(rects), 68, 2)
+
+    def __call__(self, frame: np.ndarray) -> np.ndarray | None:
+        found = self.detect(frame)
+        return None if found is None else self.landmarks([found[0]], [found[1]])[0]
+
+
+class _OneByOne:
+    """Any :data:`Teacher` in :class:`DlibTeacher`'s two steps: ``detect`` keeps the frame and
+    ``landmarks`` calls the teacher on each (``None`` where it finds no face)."""
+
+    def __init__(self, teacher: Teacher):
+        self._teacher = teacher
+
+    def detect(self, frame):
+        return frame, None
+
+    def landmarks(self, frames, _boxes):
+        return [self._teacher(f) for f in frames]
+
+
+#: frames :func:`label_video` gathers before the teacher predicts their landmarks together
+LABEL_BATCH = 8
 
 
 def face_frame_points(points: np.ndarray) -> np.ndarray:
@@ -375,14 +371,12 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
         if settings.max_frames is not None:
             total = min(total, settings.max_frames)
         stride = max(1, math.ceil(total / max(settings.candidates, 1)))
-        # decoded in a thread of their own (OpenCV releases the GIL), beside the teacher
-        with ReadAhead(v, settings.max_frames) as frames:
-            for index, _, frame, _ in frames:
-                read += 1
-                if index % stride:
-                    continue
-                labelled += 1
-                pts = teacher(frame)
+        steps = teacher if hasattr(teacher, "detect") and hasattr(teacher, "landmarks") else _OneByOne(teacher)
+        batch = []  # (index, frame, detected) of faces whose landmarks are still to come
+
+        def predict():
+            points = steps.landmarks([d[0] for _, _, d in batch], [d[1] for _, _, d in batch])
+            for (index, frame, _), pts in zip(batch, points):
                 if pts is None:
                     continue
                 pts = np.asarray(pts, float)
@@ -392,6 +386,22 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
                 image = frame if n == 1 else cv2.resize(frame, None, fx=1 / n, fy=1 / n,
                                                         interpolation=cv2.INTER_AREA)
                 found[index] = (image, (pts + 0.5) / n - 0.5, n)
+            batch.clear()
+
+        # decoded in a thread of their own (OpenCV releases the GIL), beside the teacher
+        with ReadAhead(v, settings.max_frames) as frames:
+            for index, _, frame, _ in frames:
+                read += 1
+                if index % stride:
+                    continue
+                labelled += 1
+                detected = steps.detect(frame)
+                if detected is not None:
+                    batch.append((index, frame, detected))
+                if len(batch) == LABEL_BATCH:
+                    predict()
+        if batch:
+            predict()
     return read, labelled, found
 
 
@@ -439,7 +449,7 @@ def teach_person_model(model: CandideModel, generic: ActiveModel, backend: WarpB
     ``generic``: gives the texture mode and the perturbation protocol (it
     tracks nothing).  ``teacher``: default :class:`DlibTeacher`.  An integer
     :attr:`TeacherSettings.components` is capped at a third of the frames kept.
-    ``backend``: a training backend (:func:`glaam.warp.training_backend`).
+    ``backend``: the training backend (:func:`glaam.warp.make_backend`).
     ``source``: ``video`` already open, labelled from without opening it
     again (an HEVC file's decoder takes seconds to start).
 

@@ -39,7 +39,7 @@ from glaam.pipeline.track import ADAPT_FRAMES, person_model, person_settings, tr
 from glaam.synth.sequence import DEFAULT_ADAPTATION, load_face_image, load_sequence, synthesize, write_sequence
 from glaam.training.faces import collect_faces
 from glaam.training.trainer import train_active_model
-from glaam.warp import CpuWarp, NormalisedLayout, make_backend, training_backend
+from glaam.warp import CpuWarp, NormalisedLayout, make_backend
 
 SHARED = shared_dir()
 
@@ -86,7 +86,7 @@ def run_demo(out: Path, candide=None, frames: int = 300, log=print) -> dict:
     t_start = time.perf_counter()
     model = load_default_model(candide)
     layout = NormalisedLayout(model)
-    backend, trainer = make_backend(None, layout), training_backend(None, layout)
+    backend, trainer = make_backend(None, layout), make_backend(None, layout)
     summary: dict = {}
     try:
         synthetic_sequences(model, out, frames, log)

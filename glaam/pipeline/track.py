@@ -30,7 +30,7 @@ from glaam.person.bootstrap import BootstrapSettings, bootstrap_person_model
 from glaam.person.teacher import TeacherSettings, teach_person_model, teacher_available
 from glaam.tracking.tracker import Tracker, TrackerSettings
 from glaam.tracking.video import TrackResult, track_info, track_video
-from glaam.warp import NormalisedLayout, make_backend, training_backend
+from glaam.warp import NormalisedLayout, make_backend
 from glaam.warp.base import WarpBackend
 
 #: Frames the person bootstrap uses by default: a minute at 25 fps.  It tracks
@@ -85,7 +85,7 @@ def person_model(video, generic: ActiveModel, candide: CandideModel, backend: st
     :class:`~glaam.errors.TooFewFitsError` when the video holds too few usable frames.
     """
     generic.require_action_units(candide, "the generic model")
-    warp = training_backend(backend, NormalisedLayout(candide))
+    warp = make_backend(backend, NormalisedLayout(candide))
     try:
         if isinstance(settings, TeacherSettings):
             return teach_person_model(candide, generic, warp, video, settings, progress=log, source=source)
@@ -141,7 +141,7 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
     candide
         The CANDIDE-3 model, its file, or ``None`` for the default file.
     backend
-        ``"gl"``, ``"cpu"``, ``None`` (GL when it works), or a backend
+        ``"gl"``, ``"cpu"``, ``None`` (GL on a GPU, else the CPU), or a backend
         instance (left open).
     max_frames, fps
         Track the first ``max_frames`` frames only; an image folder's rate.
@@ -179,8 +179,9 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
         warp = backend if isinstance(backend, WarpBackend) else make_backend(backend, layout)
         try:
             if adapt:
-                active = _adapted(video, active, candide, _trainer(backend, warp), out, adapt_frames, max_frames,
-                                  teacher, log, source)
+                trainer = backend.name if isinstance(backend, WarpBackend) else backend
+                active = _adapted(video, active, candide, trainer, out, adapt_frames, max_frames, teacher, log,
+                                  source)
             tracker = Tracker(candide, active, warp, detector=detector, settings=settings, finder=finder)
             if out is None:
                 return track_video(tracker, source, max_frames=max_frames, keep_frames=keep_frames,
@@ -196,19 +197,6 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
         finally:
             if warp is not backend:
                 warp.close()
-
-
-def _trainer(backend, warp: WarpBackend) -> str | None:
-    """The training backend's name for :func:`person_model`: as asked, else what
-    :func:`~glaam.warp.training_backend` would choose, judged from the tracking backend
-    ``warp`` already made (a software GL renderer trains on the CPU) without a second GL context."""
-    if backend is not None:
-        return backend.name if isinstance(backend, WarpBackend) else backend
-    if warp.name == "cpu":
-        return "cpu"
-    from glaam.gl.context import is_software_renderer
-
-    return "cpu" if is_software_renderer(warp.ctx) else None
 
 
 def file_fingerprint(path: str | os.PathLike) -> str:

@@ -1,7 +1,9 @@
 """Warp backends: the frame mapped onto the model and rendered as the 40x42 texture j(p).
 
-``make_backend("gl" | "cpu" | None, layout)``; ``None`` (unspecified) tries GL
-and falls back to the CPU with a warning when no GL context can be made.
+``make_backend("gl" | "cpu" | None, layout)``; ``None`` (unspecified) is GL
+on a GPU and the CPU on a software GL renderer (Mesa's llvmpipe: the CPU
+backend tracks about 20% faster there, and trains 3x faster) or where no
+GL context can be made (with a warning).
 """
 
 from __future__ import annotations
@@ -17,12 +19,22 @@ BACKENDS = ("gl", "cpu")
 
 
 def make_backend(name: str | None, layout: NormalisedLayout) -> WarpBackend:
-    """A warp backend by name; ``None`` means GL if it works, else CPU."""
+    """A warp backend by name; ``None``: GL on a GPU, else the CPU (see the module docstring).
+
+    Training warps 241 perturbed copies per face in a batch; on Mesa llvmpipe
+    that is ~3x slower than the CPU's single remap (133 s against 46 s for all
+    of 300-W mirrored, measured); tracking on the shared clips gives the same
+    accuracy on both (docs/speed.md) and is faster on the CPU there.
+    """
     if name not in (None, *BACKENDS):
         raise GlaamError(f"unknown backend {name!r}; choose one of {', '.join(BACKENDS)}")
     if name == "cpu":
         return CpuWarp(layout)
     try:
+        from glaam.gl.context import get_context, is_software_renderer
+
+        if name is None and is_software_renderer(get_context()):
+            return CpuWarp(layout)
         from glaam.warp.gl import GlWarp
 
         return GlWarp(layout)
@@ -33,24 +45,5 @@ def make_backend(name: str | None, layout: NormalisedLayout) -> WarpBackend:
         return CpuWarp(layout)
 
 
-def training_backend(name: str | None, layout: NormalisedLayout) -> WarpBackend:
-    """The backend for training: as named, else the CPU on a software GL renderer.
-
-    Training warps 241 perturbed copies per face in a batch; on Mesa llvmpipe
-    that is ~3x slower than the CPU's single remap (133 s against 46 s for all
-    of 300-W mirrored, measured), while a real GPU does it in a fraction.
-    """
-    if name is not None:
-        return make_backend(name, layout)
-    backend = make_backend(None, layout)
-    if backend.name == "gl":
-        from glaam.gl.context import is_software_renderer
-
-        if is_software_renderer(backend.ctx):
-            backend.close()
-            return CpuWarp(layout)
-    return backend
-
-
-__all__ = ["training_backend", "BACKENDS", "CpuWarp", "HEIGHT", "NormalisedLayout", "WIDTH", "WarpBackend",
+__all__ = ["BACKENDS", "CpuWarp", "HEIGHT", "NormalisedLayout", "WIDTH", "WarpBackend",
            "make_backend", "valid_samples"]
