@@ -47,6 +47,8 @@ from glaam.io.atomic import atomic_path
 from glaam.io.paths import user_dir
 
 _ARRAYS = ("initial", "anchors", "deltas", "split_pixels", "thresholds", "leaves")
+#: in the cache file's name: a cache of other arrays (another layout of them) is not read
+_LAYOUT = 1
 
 
 def _decode_ints(data, pos, out):
@@ -106,10 +108,10 @@ class _Reader:
             raise GlaamError("not a finite dlib shape predictor")
         return np.ldexp(pairs[:, 0].astype(np.float64), pairs[:, 1].astype(np.int32))
 
-    def column(self, length: int | None = None) -> np.ndarray:
+    def column(self) -> np.ndarray:
         """A ``matrix<float,0,1>``: its header (``-rows, -1``), then its floats."""
         rows, cols = -self.int(), -self.int()
-        if cols != 1 or rows < 1 or (length is not None and rows != length):
+        if cols != 1 or rows < 2 or rows % 2:
             raise GlaamError("not a dlib shape predictor: unexpected matrix size")
         return self.floats(rows)
 
@@ -140,10 +142,14 @@ def read_dlib_predictor(path, decode=None) -> dict:
     dims = len(initial)
     levels = r.int()
     split_pixels, thresholds, leaves = [], [], []
+    shapes = set()  # (trees, splits) of each level: one for all
     for _ in range(levels):
         trees = r.int()
         for _ in range(trees):
             splits = r.int()
+            shapes.add((trees, splits))
+            if len(shapes) > 1 or splits < 1:
+                raise GlaamError(f"{path}: trees or levels of different sizes")
             s = r.ints(4 * splits).reshape(splits, 4)  # idx1, idx2, mantissa, exponent
             n_leaves = r.int()
             if n_leaves != splits + 1:
@@ -155,16 +161,20 @@ def read_dlib_predictor(path, decode=None) -> dict:
             thresholds.append(np.ldexp(s[:, 2].astype(np.float64), s[:, 3].astype(np.int32)))
             pairs = block[:, 2:].reshape(n_leaves, dims, 2)
             leaves.append(np.ldexp(pairs[..., 0].astype(np.float64), pairs[..., 1].astype(np.int32)))
-    if levels == 0 or len(split_pixels) % levels:
-        raise GlaamError(f"{path}: levels with different numbers of trees")
+    if not shapes:
+        raise GlaamError(f"{path}: a shape predictor without trees")
     anchors = [r.ints(r.int()) for _ in range(r.int())]
     n_deltas = r.int()
     deltas = [r.floats(2 * r.int()).reshape(-1, 2) for _ in range(n_deltas)]
     if r.pos != r.data.shape[0] or len(anchors) != levels or n_deltas != levels:
         raise GlaamError(f"{path}: not a whole dlib shape predictor")
-    if len({len(a) for a in anchors} | {len(d) for d in deltas}) != 1:
+    features = {len(a) for a in anchors} | {len(d) for d in deltas}
+    if len(features) != 1:
         raise GlaamError(f"{path}: levels with different numbers of feature pixels")
-    trees = len(split_pixels) // levels
+    (trees, _), = shapes
+    if (max(a.max(initial=0) for a in anchors) >= dims // 2
+            or max(int(s.max()) for s in split_pixels) >= features.pop()):
+        raise GlaamError(f"{path}: an index beyond the points or the feature pixels")
     return {
         "initial": initial.reshape(-1, 2).astype(np.float32),
         "anchors": np.array(anchors, np.int32),
@@ -298,7 +308,7 @@ def _cache_path(path: Path) -> Path:
         h.update(f.read(1 << 20))
         f.seek(max(0, size - (1 << 20)))
         h.update(f.read())
-    return user_dir() / "cache" / f"{path.stem}-{size}-{h.hexdigest()[:16]}.npz"
+    return user_dir() / "cache" / f"{path.stem}-{size}-{h.hexdigest()[:16]}-{_LAYOUT}.npz"
 
 
 def load_cascade(path) -> TreeCascade:
@@ -326,5 +336,5 @@ def cascade_for(path) -> TreeCascade | None:
     predictor of another layout): the caller then uses dlib's own predictor."""
     try:
         return load_cascade(path)
-    except GlaamError:
+    except (GlaamError, OSError):
         return None
