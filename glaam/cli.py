@@ -27,7 +27,7 @@ import sys
 
 from glaam._version import __version__
 from glaam.errors import GlaamError, os_error_message
-from glaam.io import signals
+from glaam.io import heap, signals
 
 COMMANDS = ["info", "fit", "synth", "train", "track", "batch", "eval", "bench", "animate", "demo"]
 
@@ -98,6 +98,7 @@ def _names_as_given() -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Parse ``argv`` (default ``sys.argv[1:]``), run the command, return its status."""
+    heap.keep_freed_memory()  # before the first large array
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser(argv)
     args = parser.parse_args(argv)  # usage errors: argparse prints and exits 2

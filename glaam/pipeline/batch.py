@@ -34,6 +34,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from glaam.errors import GlaamError
+from glaam.io import heap
 from glaam.io.atomic import atomic_write_text
 from glaam.io.video import IMAGE_SUFFIXES
 from glaam.pipeline.track import track
@@ -189,7 +190,8 @@ def _worker_environment():
 
 
 def _local_executor(jobs: int):
-    return ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"))
+    # glaam's own workers keep freed memory as the command does (a Dask cluster's workers are left as they are)
+    return ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=heap.keep_freed_memory)
 
 
 def run_batch(inputs, out, options: dict | None = None, jobs: int | None = None, dask: str | None = None,
