@@ -2,8 +2,9 @@
 
 ``make_backend("gl" | "cpu" | None, layout)``; ``None`` (unspecified) is GL
 on a GPU and the CPU on a software GL renderer (Mesa's llvmpipe: the CPU
-backend tracks about 20% faster there, and trains 3x faster) or where no
-GL context can be made (with a warning).
+backend tracks about 20% faster there, and trains 3x faster), on a machine
+without a GPU device (:func:`glaam.gl.context.gpu_device_present`: no GL
+context is made at all), or where no GL context can be made (with a warning).
 """
 
 from __future__ import annotations
@@ -31,9 +32,9 @@ def make_backend(name: str | None, layout: NormalisedLayout) -> WarpBackend:
     if name == "cpu":
         return CpuWarp(layout)
     try:
-        from glaam.gl.context import get_context, is_software_renderer
+        from glaam.gl.context import get_context, gpu_device_present, is_software_renderer
 
-        if name is None and is_software_renderer(get_context()):
+        if name is None and (not gpu_device_present() or is_software_renderer(get_context())):
             return CpuWarp(layout)
         from glaam.warp.gl import GlWarp
 
