@@ -254,6 +254,20 @@ def test_synthetic_round_trip_action_units(candide):
     np.testing.assert_allclose(r.params, p, atol=1e-5)
 
 
+def test_a_neighbouring_frames_fit_starts_the_same_fit_in_fewer_iterations(candide):
+    """``start``: the fit of a face a frame on, from the last frame's parameters, lands where the
+    fit from the yaw starts lands (the same minimum, to the solver's tolerance), in fewer iterations."""
+    p = np.array([0.1, -0.25, 0.15, 300.0, 200.0, 120.0, 0.4, -0.3, 0.2, 0.35, -0.4, 0.3])
+    last = p + np.r_[0.03, -0.04, 0.02, 4.0, -3.0, 2.0, 0.05, -0.05, 0.05, -0.05, 0.05, -0.05]
+    pts = synthetic_points(candide, p, None) + np.random.default_rng(5).normal(0, 0.5, (68, 2))
+    opts = FitOptions(shape_units=(), tolerance=1e-10)
+    cold = fit_landmarks(candide, pts, options=opts)
+    warm = fit_landmarks(candide, pts, options=opts, start=last)
+    assert cold.success and warm.success
+    np.testing.assert_allclose(warm.params, cold.params, atol=1e-4)
+    assert warm.iterations < cold.iterations
+
+
 def test_synthetic_round_trip_default_priors(candide):
     """With the default (regularising) priors the pose is still close."""
     rng = np.random.default_rng(7)

@@ -262,12 +262,16 @@ def _shape_unit_index(model: CandideModel, keys) -> np.ndarray:
 
 
 def fit_landmarks(model: CandideModel, points68, image_size=None, options: FitOptions | None = None,
-                  table=corr.TABLE) -> FitResult:
+                  table=corr.TABLE, start=None) -> FitResult:
     """Fit pose, shape units and action units of ``model`` to iBUG-68 points.
 
     ``points68``: ``(68, 2)`` 0-based image pixels (NaN rows: missing).
     ``image_size``: ``(width, height)`` if known; a fit whose face centre
-    falls outside the image is then reported as failed.  Raises
+    falls outside the image is then reported as failed.  ``start``: the
+    parameters ``(6 + k,)`` of a fit of the same face (a neighbouring
+    frame's): its pitch, yaw and action units, with the landmarks' own 2D
+    similarity for the rest, start one solve of every unknown, in place of
+    the pose-alone solves from each yaw start.  Raises
     :class:`GlaamError` for input of the wrong shape; a fit that does not
     converge to plausible values returns ``success=False`` with a reason.
     """
@@ -295,7 +299,14 @@ def fit_landmarks(model: CandideModel, points68, image_size=None, options: FitOp
     # pose alone from each yaw start (the mean face), then everything from the best
     best = None
     total_it = 0
-    for yaw in opts.yaw_starts:
+    if start is not None:
+        theta = np.zeros(n)
+        theta[:N_POSE] = pose0
+        theta[5] = np.log(d)
+        theta[:2] = np.asarray(start, float)[:2]
+        theta[N_POSE:N_POSE + problem.k] = np.asarray(start, float)[N_POSE:N_POSE + problem.k]
+        best = (theta, None)
+    for yaw in opts.yaw_starts if start is None else ():
         theta = np.zeros(n)
         theta[:N_POSE] = pose0
         theta[1] = yaw

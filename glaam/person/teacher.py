@@ -430,11 +430,16 @@ def fit_frames(model: CandideModel, labels: dict, indexes, settings: TeacherSett
     shape = np.median(np.array(shapes), axis=0)
     held = _HeldShape(model, shape)
     params, errors = {}, {}
+    options = FitOptions(yaw_starts=(0.0,), shape_units=(), tolerance=FIT_TOLERANCE)
     for i in indexes:
         image, pts, _ = labels[i]
-        yaw = params[max(params)][1] if params else 0.0  # the last fit's yaw starts the next
-        r = fit_landmarks(held, pts, image_size=(image.shape[1], image.shape[0]),
-                          options=FitOptions(yaw_starts=(yaw,), shape_units=(), tolerance=FIT_TOLERANCE))
+        size = (image.shape[1], image.shape[0])
+        # the last good fit starts the next (the same face, a few frames on: half the solver's
+        # iterations); where that fit is poor, the frame is fitted afresh
+        r = fit_landmarks(held, pts, image_size=size, options=options, start=params[max(params)]) \
+            if params else None
+        if r is None or not r.success or r.inner_error > settings.max_fit_error:
+            r = fit_landmarks(held, pts, image_size=size, options=options)
         if r.success and r.inner_error <= settings.max_fit_error:
             params[i], errors[i] = r.params, r.inner_error
     return shape, params, errors
