@@ -103,6 +103,11 @@ class WarpBackend(ABC):
 
 def valid_samples(xy: np.ndarray, frame_shape) -> np.ndarray:
     """Whether sample positions ``(..., 2)`` lie on a frame of ``frame_shape``."""
+    return valid_positions(xy[..., 0], xy[..., 1], frame_shape)
+
+
+def valid_positions(x: np.ndarray, y: np.ndarray, frame_shape) -> np.ndarray:
+    """Whether the sample positions with coordinates ``x`` and ``y`` (arrays of one shape) lie on
+    a frame of ``frame_shape``."""
     h, w = frame_shape[:2]
-    x, y = xy[..., 0], xy[..., 1]
     return (x >= -0.5) & (x <= w - 0.5) & (y >= -0.5) & (y <= h - 0.5)

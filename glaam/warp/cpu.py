@@ -21,7 +21,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from glaam.warp.base import WarpBackend, unit_floats, valid_samples
+from glaam.warp.base import WarpBackend, unit_floats, valid_positions
 from glaam.warp.layout import NormalisedLayout
 
 
@@ -70,13 +70,18 @@ class CpuWarp(WarpBackend):
 
     def sample_positions(self, frame_vertices: np.ndarray) -> np.ndarray:
         """``(K, 2, N)`` float32 frame x and y sampled for ``(K, n, 2)`` vertices."""
+        return self._positions(frame_vertices).transpose(1, 0, 2)
+
+    def _positions(self, frame_vertices: np.ndarray) -> np.ndarray:
+        """``(2, K, N)`` float32: the x of every copy, then the y (each plane contiguous, as
+        ``cv2.remap`` and ``cv2.minMaxLoc`` read them fastest)."""
         v = np.asarray(frame_vertices, np.float32)
         k, n = v.shape[:2]
-        vt = np.ascontiguousarray(v.transpose(0, 2, 1)).reshape(2 * k, n)
+        vt = np.ascontiguousarray(v.transpose(2, 0, 1)).reshape(2 * k, n)
         out = vt[:, self._corners[0]] * self._weights[0]
         out += vt[:, self._corners[1]] * self._weights[1]
         out += vt[:, self._corners[2]] * self._weights[2]
-        return out.reshape(k, 2, -1)
+        return out.reshape(2, k, -1)
 
     def warp(self, frame_vertices):
         return self.sample_at(np.asarray(frame_vertices, np.float32).T @ self._BT)
@@ -87,8 +92,8 @@ class CpuWarp(WarpBackend):
         return tex[0], valid[0]
 
     def warp_many(self, frame_vertices):
-        xy = self.sample_positions(frame_vertices)
-        return self._sample(xy[:, 0], xy[:, 1])
+        x, y = self._positions(frame_vertices)
+        return self._sample(x, y)
 
     def _all_valid(self, shape) -> np.ndarray:
         """A shared read-only all-True validity array of ``shape``."""
@@ -105,4 +110,4 @@ class CpuWarp(WarpBackend):
         (lo_x, hi_x, _, _), (lo_y, hi_y, _, _) = cv2.minMaxLoc(x), cv2.minMaxLoc(y)
         if lo_x >= -0.5 and lo_y >= -0.5 and hi_x <= self._limits[0] and hi_y <= self._limits[1]:
             return tex, self._all_valid(x.shape)  # the common case, without four compares
-        return tex, valid_samples(np.stack([x, y], axis=-1), self._frame.shape)
+        return tex, valid_positions(x, y, self._frame.shape)
