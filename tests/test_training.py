@@ -125,6 +125,24 @@ def test_model_file_round_trips_exactly(candide, layout, split, tmp_path):
     assert back.protocol == active.protocol and back.training == active.training
 
 
+def test_threads_train_the_model_one_thread_trains(candide, layout, split, monkeypatch):
+    """Faces warped in several threads are summed in their order: the same model, bit for bit
+    (sums in one order), as one thread makes; a bad GLAAM_THREADS is a clear error."""
+    train, _ = split
+    models = {}
+    for threads in ("1", "3"):
+        monkeypatch.setenv("GLAAM_THREADS", threads)
+        models[threads], report = train_active_model(candide, train[:12], "gray", CpuWarp(layout), components=4,
+                                                     mirror=True)
+        assert report.faces_used == 24
+    np.testing.assert_array_equal(models["3"].update, models["1"].update)
+    np.testing.assert_array_equal(models["3"].texture.mean, models["1"].texture.mean)
+    np.testing.assert_array_equal(models["3"].shape_levels, models["1"].shape_levels)
+    monkeypatch.setenv("GLAAM_THREADS", "many")
+    with pytest.raises(GlaamError, match="GLAAM_THREADS"):
+        train_active_model(candide, train[:4], "gray", CpuWarp(layout), components=2, mirror=False)
+
+
 def test_bad_model_files_give_clear_errors(candide, layout, split, tmp_path):
     import json
     import zipfile

@@ -168,10 +168,10 @@ def summary_csv(rows: list[BatchRow]) -> str:
     return buf.getvalue()
 
 
-#: The BLAS thread counts every worker runs with: one, as Dask's workers do.  Several workers
-#: already fill the cores, and the person model's training then sums in the same order in every
-#: worker, local or on a cluster, so a job's files are the same whichever worker ran it.
-WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+#: The BLAS and training thread counts every worker runs with: one, as Dask's workers do.  Several
+#: workers already fill the cores, and the person model's training then sums in the same order in
+#: every worker, local or on a cluster, so a job's files are the same whichever worker ran it.
+WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "GLAAM_THREADS": "1"}
 
 
 @contextlib.contextmanager

@@ -35,6 +35,23 @@ def perturbed_params(p: np.ndarray, protocol: PerturbationProtocol) -> np.ndarra
     return np.concatenate([p[None], compose(p, dp.reshape(-1, P))])
 
 
+def face_slopes(textures: np.ndarray, valid: np.ndarray, protocol: PerturbationProtocol, n_params: int):
+    """One face's part of :class:`GradientAccumulator`: its unperturbed normalised texture
+    ``(D,)``, the slopes ``d n(j) / dp`` ``(P, D)`` and where they count ``(P, D)``.
+
+    Convention: ``textures`` ``(1 + P*S, N[, 3])`` and ``valid`` ``(1 + P*S, N)`` the warps at
+    :func:`perturbed_params`.
+    """
+    n = normalise_textures(textures, valid)  # (1 + P*S, D)
+    v = expand_valid(valid, n.shape[-1])
+    d = protocol.parameter_deltas(n_params)  # (P, S)
+    P, S = d.shape
+    base, pert = n[0], n[1:].reshape(P, S, -1)
+    both = v[0] * v[1:].reshape(P, S, -1)  # a value counts where both warps saw the image
+    slope = np.einsum("ps,psd->pd", d, (pert - base) * both) / (d * d).sum(axis=1)[:, None]
+    return base, slope, both.min(axis=1)
+
+
 class GradientAccumulator:
     """Sums per-face slopes ``d n(j) / dp`` and keeps the unperturbed textures."""
 
@@ -48,18 +65,16 @@ class GradientAccumulator:
 
     def add(self, name: str, textures: np.ndarray, valid: np.ndarray) -> None:
         """Add one face's warps for :func:`perturbed_params` ``(1 + P*S, N[, 3])``."""
-        n = normalise_textures(textures, valid)  # (1 + P*S, D)
-        v = expand_valid(valid, n.shape[-1])
-        d = self.protocol.parameter_deltas(self.n_params)  # (P, S)
-        P, S = d.shape
-        base, pert = n[0], n[1:].reshape(P, S, -1)
-        both = v[0] * v[1:].reshape(P, S, -1)  # a value counts where both warps saw the image
-        slope = np.einsum("ps,psd->pd", d, (pert - base) * both) / (d * d).sum(axis=1)[:, None]
+        self.add_slopes(name, face_slopes(textures, valid, self.protocol, self.n_params))
+
+    def add_slopes(self, name: str, slopes: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+        """Add one face's :func:`face_slopes` (made elsewhere, e.g. in another thread)."""
+        base, slope, weight = slopes
         if self.slope_sum is None:
             self.slope_sum = np.zeros(slope.shape)
             self.slope_weight = np.zeros(slope.shape)
         self.slope_sum += slope
-        self.slope_weight += both.min(axis=1)
+        self.slope_weight += weight
         self.textures.append(base.astype(np.float32))
         self.names.append(name)
 

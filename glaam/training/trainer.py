@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import os
+import threading
 import time
 from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -17,11 +20,13 @@ from glaam.training.faces import FaceSource, TrainingFace, mirror_face
 from glaam.training.perturbation import (
     GradientAccumulator,
     PerturbationProtocol,
+    face_slopes,
     face_vertices,
     perturbed_params,
     update_matrix,
 )
 from glaam.warp.base import WarpBackend
+from glaam.warp.cpu import CpuWarp
 from glaam.warp.window import working_window
 
 #: A face whose unperturbed warp sees less of the image than this is left out.
@@ -56,6 +61,45 @@ def warp_face(model: CandideModel, backend: WarpBackend, face: TrainingFace, row
     return backend.warp_many(face_vertices(model, rows, face.shape_levels))
 
 
+def training_threads(backend: WarpBackend) -> int:
+    """Threads that warp training faces at once: on the CPU backend ``$GLAAM_THREADS``, else the
+    cores this process may use (at most 4: NumPy's and OpenCV's calls release the GIL for most
+    of a face's work); one on GL (a context is current on one thread)."""
+    if backend.name != "cpu":
+        return 1
+    wanted = os.environ.get("GLAAM_THREADS", "").strip()
+    if wanted:
+        try:
+            return max(1, int(wanted))
+        except ValueError:
+            raise GlaamError(f"GLAAM_THREADS must be a whole number, got {wanted!r}") from None
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(4, cores))
+
+
+class _ThreadBackends:
+    """``backend`` for the thread that made it, a CPU backend of the same layout for each other one."""
+
+    def __init__(self, backend: WarpBackend):
+        self._backend, self._owner = backend, threading.get_ident()
+        self._local, self._made = threading.local(), []
+        self._lock = threading.Lock()
+
+    def get(self) -> WarpBackend:
+        if threading.get_ident() == self._owner:
+            return self._backend
+        mine = getattr(self._local, "backend", None)
+        if mine is None:
+            mine = self._local.backend = CpuWarp(self._backend.layout)
+            with self._lock:
+                self._made.append(mine)
+        return mine
+
+    def close(self) -> None:
+        for b in self._made:
+            b.close()
+
+
 def train_active_model(
     model: CandideModel,
     sources: Iterable[FaceSource],
@@ -86,27 +130,51 @@ def train_active_model(
     shape_sum = np.zeros(model.n_shape_units)
     mirrored = 0  # faces added mirrored: photos of many people
     t0 = time.perf_counter()
-    for src in sources:
+
+    def skip(name: str, reason: str) -> None:
+        report.faces_skipped.append((name, reason))
+        if on_skip:
+            on_skip(name, reason)
+
+    backends = _ThreadBackends(backend)
+
+    def work(src: FaceSource):
+        """One source's faces (loaded, mirrored, warped, their slopes): thread-safe."""
         try:
             face = src.load(mode)
         except GlaamError as exc:
-            report.faces_skipped.append((src.name, str(exc)))
-            if on_skip:
-                on_skip(src.name, str(exc))
-        else:
-            flip = src.kind != "synthetic" if mirror is None else mirror
-            mirrored += flip
-            for view in training_views(model, face, flip):
-                tex, valid = warp_face(model, backend, view, lambda p: perturbed_params(p, protocol))
-                if valid[0].mean() < MIN_VALID_FRACTION:
-                    report.faces_skipped.append((view.name, "face mostly outside the image"))
-                    if on_skip:
-                        on_skip(view.name, "face mostly outside the image")
-                    continue
-                acc.add(view.name, tex, valid)
-                shape_sum += view.shape_levels
-        if progress:
-            progress()
+            return None, str(exc)
+        flip = src.kind != "synthetic" if mirror is None else mirror
+        done = []
+        for view in training_views(model, face, flip):
+            tex, valid = warp_face(model, backends.get(), view, lambda p: perturbed_params(p, protocol))
+            slopes = face_slopes(tex, valid, protocol, len(names)) if valid[0].mean() >= MIN_VALID_FRACTION \
+                else None
+            done.append((view, slopes))
+        return flip, done
+
+    sources = list(sources)
+    threads = training_threads(backend)
+    pool = ThreadPoolExecutor(threads, thread_name_prefix="glaam-train") if threads > 1 else None
+    try:
+        # summed in the sources' order whichever thread warped them: the model is the same
+        for src, (flip, done) in zip(sources, pool.map(work, sources) if pool else map(work, sources)):
+            if flip is None:
+                skip(src.name, done)
+            else:
+                mirrored += flip
+                for view, slopes in done:
+                    if slopes is None:
+                        skip(view.name, "face mostly outside the image")
+                        continue
+                    acc.add_slopes(view.name, slopes)
+                    shape_sum += view.shape_levels
+            if progress:
+                progress()
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)  # an error or Ctrl-C: the faces not begun are dropped
+        backends.close()
     if acc.n_faces < 2:
         raise GlaamError(f"only {acc.n_faces} usable training faces; need at least 2")
     stacked = np.stack(acc.textures)
