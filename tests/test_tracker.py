@@ -540,14 +540,19 @@ def test_reading_ahead_tracks_as_reading_in_turn(candide, trained, sequences):
     seq = load_sequence(sequences[0])
     warp = CpuWarp(NormalisedLayout(candide))
     runs = [track_video(Tracker(candide, active, warp, detector=lambda f: [seq.params[0]]), seq.video_path,
-                        max_frames=40, read_ahead=ahead) for ahead in (False, True)]
-    in_turn, ahead = runs
-    assert ahead.n_frames == in_turn.n_frames == 40 and ahead.found == in_turn.found
-    # the reader thread converts whole frames to gray, reading in turn converts each crop:
-    # the same windows (a per-pixel integer formula, test_prepared_frames_give_the_same_windows_and_thumbnail)
-    # through the same search, so the same parameters far below a pixel's millionth
-    np.testing.assert_allclose(ahead.params, in_turn.params, rtol=0, atol=1e-9)
-    assert (ahead.ms_frame > 0).all() and all(r.ms_decode >= 0 for r in ahead.frames)
+                        max_frames=40, read_ahead=ahead, decode_batch=batch)
+            for ahead, batch in ((False, None), (True, None), (True, 16))]
+    in_turn, ahead, batched = runs
+    assert ahead.n_frames == in_turn.n_frames == batched.n_frames == 40
+    assert ahead.found == in_turn.found == batched.found
+    assert batched.index.tolist() == list(range(40))  # 16, 16, then the last 8, in order
+    # the reader thread (and the batches) convert whole frames to gray, reading in turn converts
+    # each crop: the same windows (a per-pixel integer formula,
+    # test_prepared_frames_give_the_same_windows_and_thumbnail) through the same search, so the
+    # same parameters far below a pixel's millionth
+    for run in (ahead, batched):
+        np.testing.assert_allclose(run.params, in_turn.params, rtol=0, atol=1e-9)
+        assert (run.ms_frame > 0).all() and all(r.ms_decode > 0 for r in run.frames)
 
 
 class _StubFinder:

@@ -20,9 +20,13 @@ What is timed (all with :func:`time.perf_counter`, milliseconds):
   and ``dp = U r``, on the CPU in every column) per iteration.  The split of
   an iteration is warp (``ms_warp``), residual + dp (``ms_delta_p``), the
   working windows (``ms_window``: crop, shrink, RGB's channel swap and
-  upload, once per start of the search; a gray model's frames arrive gray
-  from the reader thread, whose conversion counts as decoding) and the rest
+  upload, once per start of the search; a gray model's frames arrive gray,
+  converted with the decoding) and the rest
   (shot-cut check, steps, plausibility, landmarks, bookkeeping).
+
+The frames are decoded (and a gray model's converted) :data:`DECODE_BATCH`
+at a time, outside the timings, then tracked: no decoding runs while a
+frame is timed, on one core too.
 
 Means and medians are over frames ``warmup..N-1``: the first
 :data:`WARMUP` frames (shader compilation, first detection, caches) are
@@ -60,13 +64,17 @@ from glaam.candide.model import CandideModel
 from glaam.detect.detectors import default_detector, truth_start_detector
 from glaam.errors import BackendUnavailableError, GlaamError
 from glaam.io.atomic import atomic_path, atomic_write_text
-from glaam.io.video import first_frames, open_video
+from glaam.io.video import drawn_ahead, first_frames, open_video
 from glaam.tracking.tracker import Tracker
 from glaam.tracking.video import track_video
 from glaam.warp import NormalisedLayout, make_backend
 
 #: Frames at the start of every column left out of the statistics.
 WARMUP = 5
+#: Frames decoded at a time before they are tracked (or given to a peer): decode excluded means no
+#: decoding inside a frame's timing, and on one core a reader thread beside the tracker takes turns
+#: with it (0.1-0.25 ms a frame here).  64 frames of 640x480 BGR: 59 MB
+DECODE_BATCH = 64
 #: The paper's Table 1 (average over 341 frames).
 PAPER = {
     "frames": 341,
@@ -143,7 +151,7 @@ def time_mediapipe(video_path, max_frames: int | None = None, warmup: int = WARM
                                            refine_landmarks=False, min_detection_confidence=0.5)
     try:
         with open_video(video_path) as video:
-            for _index, _ts, frame in first_frames(video, max_frames):
+            for _index, _ts, frame in drawn_ahead(first_frames(video, max_frames), DECODE_BATCH):
                 t0 = time.perf_counter()
                 res = mesh.process(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB))
                 times.append((time.perf_counter() - t0) * 1e3)
@@ -198,8 +206,8 @@ def track_column(model: CandideModel, active: ActiveModel, backend_name: str, vi
     backend = make_backend(backend_name, NormalisedLayout(model))
     try:
         tracker = Tracker(model, active, backend, detector=detector, shape_levels=active.shape_levels)
-        result = track_video(tracker, video_path, max_frames=max_frames, progress=progress,
-                             desc=f"track {active.mode}/{backend_name}")
+        result = track_video(tracker, video_path, max_frames=max_frames, decode_batch=DECODE_BATCH,
+                             progress=progress, desc=f"track {active.mode}/{backend_name}")
     finally:
         backend.close()
     col = Column(active.mode, backend_name, search=tracker.search.kernel)
@@ -456,7 +464,8 @@ def format_table1(report: dict) -> str:
         f"- Residual: {report['residual']}.",
         "- Search: " + ", ".join(f"{c['label']} {_SEARCH.get((c.get('search'), c['backend']), '?')}" for c in report["columns"])
         + " (`glaam.tracking.kernel`; `GLAAM_KERNEL=compiled` compiles it, numpy is the default).",
-        "- Time per frame: wall time of `Tracker.process` (time.perf_counter), decode excluded; "
+        f"- Time per frame: wall time of `Tracker.process` (time.perf_counter), decode excluded (the frames "
+        f"decoded {DECODE_BATCH} at a time between the timings); "
         "time per iteration = time per frame / iterations (the paper's definition; means: total "
         "time / total iterations); Δp = the tracker's `ms_delta_p` (residual, error, U r) per iteration.",
         "- One iteration = one evaluation of the model at some p (warp + residual + Δp), "

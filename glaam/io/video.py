@@ -52,6 +52,25 @@ def first_frames(source, max_frames: int | None = None):
         yield item
 
 
+def drawn_ahead(items, size: int):
+    """``items`` in order, drawn ``size`` at a time before any of those is yielded.
+
+    What a timing on one core needs around a decoder: the work of drawing an
+    item (decoding a frame) all happens between batches, never while the
+    consumer works on one.
+
+    >>> list(drawn_ahead(iter(range(5)), 2))
+    [0, 1, 2, 3, 4]
+    """
+    batch = []
+    for item in items:
+        batch.append(item)
+        if len(batch) == size:
+            yield from batch
+            batch = []
+    yield from batch
+
+
 def natural_key(name: str):
     """Sort key that orders ``frame2`` before ``frame10``.
 

@@ -27,7 +27,7 @@ from glaam.errors import GlaamError
 from glaam.io import signals
 from glaam.io.reader import ReadAhead
 from glaam.io.signals import signal_name
-from glaam.io.video import VideoSource, first_frames, open_video
+from glaam.io.video import VideoSource, drawn_ahead, first_frames, open_video
 from glaam.tracking.result import FrameResult, TrackInfo
 from glaam.tracking.tracker import Tracker
 
@@ -139,6 +139,30 @@ class _in_turn:
         return False
 
 
+class _in_batches(_in_turn):
+    """The source's first frames decoded and prepared ``size`` at a time in this thread, then yielded.
+
+    Nothing decodes while a yielded frame is tracked (:func:`~glaam.io.video.drawn_ahead`):
+    on one core a reader thread beside the tracker takes turns with it, and
+    its decoding would fall inside the tracker's timings.  ``decode_ms``
+    includes ``prepare``, as :class:`~glaam.io.reader.ReadAhead`'s does.
+    """
+
+    def __init__(self, source, max_frames, prepare, size: int):
+        super().__init__(source, max_frames, prepare)
+        self._size = size
+
+    def _decoded(self):
+        for index, timestamp, frame in first_frames(self._source, self._max_frames):
+            ms = self._source.last_decode_ms
+            t0 = time.perf_counter()
+            prepared = self._prepare(frame)
+            yield index, timestamp, prepared, ms + (time.perf_counter() - t0) * 1e3
+
+    def __iter__(self):
+        return drawn_ahead(self._decoded(), self._size)
+
+
 def ended_early(frames: int, declared: int | None, exact: bool) -> bool:
     """Whether a video that gave ``frames`` frames ended before its ``declared`` count.
 
@@ -164,7 +188,8 @@ def track_info(tracker: Tracker, source: VideoSource) -> TrackInfo:
 
 def track_video(tracker: Tracker, video: str | os.PathLike | VideoSource, *, max_frames: int | None = None,
                 fps: float | None = None, on_frame: OnFrame | None = None, keep_frames: bool = True,
-                read_ahead: bool = True, progress: bool = False, desc: str | None = None) -> TrackResult:
+                read_ahead: bool = True, decode_batch: int | None = None, progress: bool = False,
+                desc: str | None = None) -> TrackResult:
     """Track every frame of ``video`` (a path, or an open :class:`~glaam.io.video.VideoSource`).
 
     Parameters
@@ -189,6 +214,14 @@ def track_video(tracker: Tracker, video: str | os.PathLike | VideoSource, *, max
         before; its time counts as decoding);
         ``False`` decodes each frame in turn and leaves the conversion to
         the windows' crops.  The results are the same.
+    decode_batch
+        Decode and prepare (:meth:`~glaam.tracking.tracker.Tracker.preparer`)
+        this many frames at a time in this thread, then track them, in place
+        of ``read_ahead``: no decoding runs while a frame is tracked, so each
+        frame's ``ms_frame`` is the tracker's alone on one core too, where a
+        reader thread takes turns with the tracker (what a timing pinned to
+        one core needs: ``glaam bench``).  Memory: that many frames.  The
+        results are the same.
     progress, desc
         A progress bar on stderr, labelled ``desc``.
 
@@ -204,13 +237,19 @@ def track_video(tracker: Tracker, video: str | os.PathLike | VideoSource, *, max
     """
     if max_frames is not None and max_frames < 1:
         raise GlaamError("--max-frames must be >= 1")
+    if decode_batch is not None and decode_batch < 1:
+        raise ValueError(f"decode_batch must be >= 1, got {decode_batch}")
     source = video if isinstance(video, VideoSource) else open_video(video, fps=fps)
     owned = source is not video
     result = TrackResult(track_info(tracker, source))
     total = source.n_frames if max_frames is None else min(max_frames, source.n_frames or max_frames)
     t0 = time.perf_counter()
-    frames = (ReadAhead(source, max_frames, prepare=tracker.preparer()) if read_ahead
-              else _in_turn(source, max_frames, lambda f: tracker.prepare(f, convert=False)))
+    if decode_batch is not None:
+        frames = _in_batches(source, max_frames, tracker.preparer(), decode_batch)
+    elif read_ahead:
+        frames = ReadAhead(source, max_frames, prepare=tracker.preparer())
+    else:
+        frames = _in_turn(source, max_frames, lambda f: tracker.prepare(f, convert=False))
     try:
         with signals.deferred(drop_late=True) as stop, frames, \
                 tqdm(total=total, unit="frame", desc=desc or Path(str(source.path)).name, file=sys.stderr,
