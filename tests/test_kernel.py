@@ -117,6 +117,43 @@ def test_compiled_residual_matches_the_numpy_residual(scene):
             np.testing.assert_allclose(dp, dp_ref, rtol=0, atol=1e-4 * np.abs(dp_ref).max())
 
 
+@needs_numba
+def test_compiled_projections_match_the_projectors(scene):
+    """The vertices (window extent, landmarks) and the sample positions the gl search takes.
+
+    The vertices are float64 both ways, the same products summed in another order: 1e-9 px.
+    The NumPy sample positions are a float32 product at this ~300 px face (ulp 3e-5 px, 28
+    terms), the compiled ones float64 rounded once to float32: 1e-3 px.
+    """
+    residual, geometry = scene["residual"], scene["geometry"]
+    compiled = kernel.CompiledSearch(residual, geometry)
+    for poses in scene["poses"].values():
+        for p in poses:
+            np.testing.assert_allclose(compiled.vertex_rows(p), geometry.vertices.rows(p), rtol=0, atol=1e-9)
+            xy = compiled.positions(p)
+            assert xy.dtype == np.float32 and xy.shape == (2, geometry.layout.n_pixels)
+            np.testing.assert_allclose(xy, geometry.samples.rows(p), rtol=0, atol=1e-3)
+
+
+@needs_numba
+def test_compiled_structure_matches_texture_structure(scene, layout):
+    """Contrast and sharpness of real warps, all valid and partly valid, gray and RGB: the same
+    float64 sums in another order, 1e-9 relative."""
+    from glaam.texture.structure import texture_structure
+
+    warp, geometry = scene["warp"], scene["geometry"]
+    structure = kernel.CompiledStructure(layout)
+    for poses in scene["poses"].values():
+        for p in poses:
+            j, valid = warp.sample_at(geometry.samples.rows(p))
+            for v in (valid, valid & (np.arange(len(valid)) % 3 > 0)):
+                ref, got = texture_structure(j, v, layout), structure(j, v)
+                assert ref.contrast > 0 and ref.sharpness > 0
+                assert got.contrast == pytest.approx(ref.contrast, rel=1e-9)
+                assert got.sharpness == pytest.approx(ref.sharpness, rel=1e-9)
+    assert structure(j, np.zeros_like(valid)).contrast == 0.0  # under a tenth valid: no structure
+
+
 # -- the whole search on a synthetic clip --------------------------------------------------------
 
 @pytest.fixture(scope="module")

@@ -65,15 +65,15 @@ def test_rgb_is_measured_on_its_gray(layout):
 def test_all_valid_path_matches_the_pair_definition(layout):
     """A fully valid texture takes the tile-difference path; it must give the pairs' statistics.
 
-    The reference is the definition itself over :func:`_neighbour_pairs`; the two
+    The reference is the definition itself over :func:`neighbour_pairs`; the two
     sum the same float64 terms in another order, so they agree to ~1e-15 relative
     (1e-9 leaves room for any BLAS's summation order).
     """
-    from glaam.texture.structure import _neighbour_pairs
+    from glaam.texture.structure import neighbour_pairs
 
     h, w = layout.mask.shape
     rng = np.random.default_rng(14)
-    a, b = _neighbour_pairs(layout)
+    a, b = neighbour_pairs(layout)
     for image in (rng.random((h, w)), cv2.GaussianBlur(rng.random((h, w)), (0, 0), 1.5),
                   rng.random((h, w, 3))):
         tex, valid = _texture(layout, image)

@@ -42,7 +42,7 @@ class Structure:
 
 
 @lru_cache(maxsize=8)
-def _neighbour_pairs(layout: NormalisedLayout) -> tuple[np.ndarray, np.ndarray]:
+def neighbour_pairs(layout: NormalisedLayout) -> tuple[np.ndarray, np.ndarray]:
     """Texture indices ``(a, b)`` of every horizontally or vertically adjacent pair of masked pixels."""
     mask = layout.mask
     index = np.full(mask.shape, -1, np.int64)
@@ -63,7 +63,7 @@ def _neighbour_weights(layout: NormalisedLayout) -> tuple[np.ndarray, np.ndarray
     ``horizontal[i]`` is 1 where tile pixels ``i`` and ``i + 1`` are both
     masked and on one row, ``vertical[i]`` where ``i`` and ``i + W`` are
     (float64, so each sum of squared differences is one dot product);
-    ``count`` the number of pairs, that of :func:`_neighbour_pairs`.
+    ``count`` the number of pairs, that of :func:`neighbour_pairs`.
     """
     mask = layout.mask
     h, w = mask.shape
@@ -115,7 +115,7 @@ def texture_structure(texture: np.ndarray, valid: np.ndarray, layout: Normalised
         sharp = squares / count / (2.0 * var) if var > 0 and count else 0.0
         return Structure(float(np.sqrt(var)), sharp)
     var = float(gray[ok].var())
-    a, b = _neighbour_pairs(layout)
+    a, b = neighbour_pairs(layout)
     both = ok[a] & ok[b]
     d = gray[a[both]] - gray[b[both]]
     sharp = float(np.mean(d * d) / (2.0 * var)) if var > 0 and len(d) else 0.0

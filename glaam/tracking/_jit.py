@@ -39,9 +39,8 @@ def _read_ticks():
 
 
 @_jit
-def _positions(p, C, coef, V, corners, weights, xy):
-    """``xy (2, N)`` float32: the vertices ``outer(M, w) @ C`` (:meth:`Projector.rows`), then
-    each sample's three barycentric weights (the rows of the layout's ``B``)."""
+def _vertices(p, C, coef, V):
+    """``V (2, n)`` float64: the vertices ``outer(M, w) @ C`` at ``p`` (:meth:`Projector.rows`)."""
     cx, cy, cz = math.cos(p[0]), math.cos(p[1]), math.cos(p[2])
     sx, sy, sz = math.sin(p[0]), math.sin(p[1]), math.sin(p[2])
     s = p[5]
@@ -61,6 +60,13 @@ def _positions(p, C, coef, V, corners, weights, xy):
             crow = C[c]
             for i in range(v.shape[0]):
                 v[i] += a * crow[i]
+
+
+@_jit
+def _positions(p, C, coef, V, corners, weights, xy):
+    """``xy (2, N)`` float32: the vertices (:func:`_vertices`), then each sample's three
+    barycentric weights (the rows of the layout's ``B``)."""
+    _vertices(p, C, coef, V)
     vx, vy = V[0], V[1]
     for i in range(corners.shape[0]):
         a, b, c = corners[i, 0], corners[i, 1], corners[i, 2]
@@ -293,3 +299,38 @@ def _search(p0, frame, geometry, consts, lips, steps, max_iterations, min_improv
         if converged or not moved:
             break
     return p, e, it, converged, cur, n_errors, clock[0], clock[1]
+
+
+@_jit
+def _structure(j, valid, channels, a, b):
+    """``(contrast, sharpness)`` of :func:`glaam.texture.structure.texture_structure`, float64 sums.
+
+    ``j`` the flat texture ``(N C,)``; ``a``, ``b`` the neighbour pairs' texture indices."""
+    n = valid.shape[0]
+    gray = np.empty(n)
+    n_valid, total = 0, 0.0
+    for i in range(n):
+        g = 0.0
+        for c in range(channels):
+            g += np.float64(j[i * channels + c])
+        g /= channels
+        gray[i] = g
+        if valid[i]:
+            n_valid += 1
+            total += g
+    if n_valid < 0.1 * n:
+        return 0.0, 0.0
+    mean = total / n_valid
+    var = 0.0
+    for i in range(n):
+        if valid[i]:
+            var += (gray[i] - mean) ** 2
+    var /= n_valid
+    squares, pairs = 0.0, 0
+    for k in range(a.shape[0]):
+        if valid[a[k]] and valid[b[k]]:
+            d = gray[a[k]] - gray[b[k]]
+            squares += d * d
+            pairs += 1
+    sharp = squares / pairs / (2.0 * var) if var > 0 and pairs > 0 else 0.0
+    return math.sqrt(var), sharp

@@ -29,8 +29,12 @@ default: the compiled search runs with ``GLAAM_KERNEL=compiled`` (and numba,
 product is BLAS's sgemv (``np.dot`` inside the kernel: at 81 x 1280 it took
 5.2 µs where a vectorised loop took 7.7, the same 25 µs at 83 x 3840).
 
-On the gl backend only the residual runs compiled (:class:`CompiledResidual`),
-after the GL warp's read-back.
+On the gl backend the sample positions (:meth:`CompiledSearch.positions`) and
+the residual (:class:`CompiledResidual`, after the GL warp's read-back) run
+compiled, the loop in Python.  Beside either, the tracker's per-frame
+projections of the vertices (:meth:`CompiledSearch.vertex_rows`: the
+working window's extent, the landmarks) and each fit's texture structure
+(:class:`CompiledStructure`) are one compiled call each.
 
 The numba functions live in :mod:`glaam.tracking._jit`, imported (with numba)
 on the first :class:`CompiledSearch` or :class:`CompiledResidual`.  Compilation:
@@ -59,6 +63,7 @@ import time
 import numpy as np
 
 from glaam.errors import BackendUnavailableError, GlaamError
+from glaam.texture.structure import Structure, neighbour_pairs
 
 #: values of ``GLAAM_KERNEL``: which search ``SearchSettings(kernel="auto")`` runs
 KERNELS = ("compiled", "numpy")
@@ -145,6 +150,31 @@ class CompiledResidual:
         return self._y[: self.n_params].copy(), error
 
 
+class CompiledStructure:
+    """:func:`~glaam.texture.structure.texture_structure` in one compiled call (the same sums in float64).
+
+    Once per search the tracker measures the fit's texture; NumPy takes a
+    dozen calls for it.  ``layout``: the texture's
+    :class:`~glaam.warp.layout.NormalisedLayout` (its neighbour pairs).
+
+    Convention: ``j`` ``(N,)`` or ``(N, 3)`` float32 in [0, 1], ``valid`` ``(N,)``
+    bool, as the warp backends return them.
+    """
+
+    def __init__(self, layout):
+        self._jit = _compiled()
+        a, b = neighbour_pairs(layout)
+        self._pairs = np.ascontiguousarray(a, np.int64), np.ascontiguousarray(b, np.int64)
+        self(np.full(layout.n_pixels, 0.5, np.float32), np.ones(layout.n_pixels, bool))  # compile or load
+
+    def __call__(self, j: np.ndarray, valid: np.ndarray):
+        channels = 1 if j.ndim == 1 else j.shape[1]
+        flat = np.ascontiguousarray(j, np.float32).reshape(-1)
+        contrast, sharpness = self._jit._structure(flat, np.ascontiguousarray(valid, np.bool_), channels,
+                                                   *self._pairs)
+        return Structure(contrast, sharpness)
+
+
 class CompiledSearch:
     """The compiled evaluation and search of one person on one residual.
 
@@ -214,6 +244,19 @@ class CompiledSearch:
         error = self._jit._evaluate(np.asarray(p, np.float64), self._frame(frame), self._geometry, self._js[0],
                                     self._valids[0], self._consts, self._d, self._z, self._ys[0], self._clock)
         return self._ys[0, : self.n_params].copy(), float(error), self._texture(0)
+
+    def positions(self, p: np.ndarray) -> np.ndarray:
+        """``(2, N)`` float32 sample positions at ``p`` (what :meth:`glaam.warp.base.WarpBackend.sample_at`
+        takes), the kernel's own: the vertices in float64, then each sample's barycentric weights."""
+        self._jit._positions(np.asarray(p, np.float64), *self._geometry)
+        return self._xy.copy()
+
+    def vertex_rows(self, p: np.ndarray) -> np.ndarray:
+        """``(2, n)`` float64 frame x and y of the vertices at ``p``, :meth:`Projector.rows
+        <glaam.candide.projector.Projector.rows>` of the person's vertices in one compiled call."""
+        C, coef, V = self._geometry[:3]
+        self._jit._vertices(np.asarray(p, np.float64), C, coef, V)
+        return V.copy()
 
     def bare_evaluation(self, frame: np.ndarray, p: np.ndarray):
         """A no-argument callable of the kernel's evaluation at ``p`` with nothing around it (benchmarks)."""

@@ -14,7 +14,7 @@ lips touch when it would pass them through each other
 
 With ``GLAAM_KERNEL=compiled`` (or ``SearchSettings.kernel``) and numba, the
 whole search on the cpu backend runs in one compiled call
-(:mod:`glaam.tracking.kernel`), and on gl the residual does; the Python loop
+(:mod:`glaam.tracking.kernel`), and on gl the sample positions and the residual do; the Python loop
 below with the NumPy residual is the reference and the default, and runs
 whenever :attr:`FixedUpdateSearch.bounds` holds.
 
@@ -96,9 +96,12 @@ class FixedUpdateSearch:
         self._compiled: kernel.CompiledSearch | None = None  # for self._geometry
         # the residual of each evaluation: compiled too where the backend samples elsewhere (gl)
         self._solve = self.residual.solve
+        #: the sample positions compiled too (a backend that samples at positions elsewhere: gl)
+        self._compiled_positions = False
         if self.kernel == "compiled" and not self.backend.samples_frame:
             compiled = kernel.CompiledResidual(self.residual)
             self._solve = lambda sampled: compiled(*sampled)
+            self._compiled_positions = self.backend.samples_positions
 
     def _kernel_name(self) -> str:
         """Which search runs: ``"compiled"`` or ``"numpy"`` (see :attr:`SearchSettings.kernel`)."""
@@ -131,14 +134,24 @@ class FixedUpdateSearch:
             self._compiled = kernel.CompiledSearch(self.residual, geometry)
         return self._compiled
 
+    def vertex_rows(self, p: np.ndarray, shape_levels: np.ndarray) -> np.ndarray:
+        """Projected vertices at ``p`` as ``(2, n)`` x and y rows (in one compiled call when the search is)."""
+        if self.kernel == "compiled":
+            return self.compiled(shape_levels).vertex_rows(p)
+        return self.geometry(shape_levels).vertices.rows(p)
+
     def vertices(self, p: np.ndarray, shape_levels: np.ndarray) -> np.ndarray:
         """Projected vertices ``(n, 2)`` at ``p``."""
-        return self.geometry(shape_levels).vertices(p)
+        return self.vertex_rows(p, shape_levels).T
 
     def evaluate(self, p: np.ndarray, geometry: PersonGeometry) -> tuple[np.ndarray, float]:
         """``(dp, error)`` at ``p`` on the backend's current frame (one iteration)."""
         t0 = time.perf_counter()
-        sampled = self._sampled = self.residual.sample(self.backend, p, geometry)
+        if self._compiled_positions:
+            sampled = self.backend.sample_at(self.compiled(geometry.shape_levels).positions(p))
+        else:
+            sampled = self.residual.sample(self.backend, p, geometry)
+        self._sampled = sampled
         t1 = time.perf_counter()
         dp, error = self._solve(sampled)
         t2 = time.perf_counter()

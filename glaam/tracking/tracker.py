@@ -54,6 +54,7 @@ from glaam.detect.detectors import Detector, box_start, params_box
 from glaam.detect.finder import FaceBox, FaceFinder, default_finder
 from glaam.io.images import to_mode
 from glaam.texture.structure import texture_structure
+from glaam.tracking import kernel
 from glaam.tracking.residual_choice import choose_residual
 from glaam.tracking.result import FrameResult
 from glaam.tracking.search import FixedUpdateSearch, SearchSettings
@@ -320,6 +321,9 @@ class Tracker:
         self.max_error = max(self.settings.max_error_factor * p90, self.settings.min_max_error)
         self._face_width = float(np.ptp(model.standard_shape[:, 0]))  # model units (~1.22)
         self._restarts = restart_offsets(model, self.settings.restarts)
+        # each fit's texture structure: compiled beside a compiled search, the same sums
+        self._structure = (kernel.CompiledStructure(layout) if self.search.kernel == "compiled"
+                           else lambda j, valid: texture_structure(j, valid, layout))
         self._au_bounds = action_unit_bounds(active, self.settings.plausibility)
         examples = np.asarray(active.training.get("action_unit_examples", []), float)
         self._au_examples = examples if examples.ndim == 2 and examples.shape[1] == len(active.action_units) \
@@ -559,7 +563,7 @@ class Tracker:
         Convention: ``image`` an OpenCV BGR (or gray) ``uint8`` frame, ``p0``
         in its pixels; the window holds the crop in the model's mode.
         """
-        xs, ys = self.search.geometry(self.shape_levels).vertices.rows(p0)
+        xs, ys = self.search.vertex_rows(p0, self.shape_levels)
         # cv2.minMaxLoc: one call per row where NumPy's min and max take two each
         (x_min, x_max, _, _), (y_min, y_max, _, _) = cv2.minMaxLoc(xs), cv2.minMaxLoc(ys)
         margin = self.settings.window_margin * float(p0[5])
@@ -588,7 +592,7 @@ class Tracker:
         sampled = result.sampled
         if not isinstance(sampled, tuple):  # a GPU texture: sample the fit once more for the checks
             sampled = self.backend.sample_at(self.search.geometry(self.shape_levels).samples.rows(result.params))
-        result.structure = texture_structure(sampled[0], sampled[1], self.backend.layout)
+        result.structure = self._structure(sampled[0], sampled[1])
         stats["ms_warp"] += result.ms_warp
         stats["ms_delta_p"] += result.ms_delta_p
         stats["iterations"] += result.iterations
