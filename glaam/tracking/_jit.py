@@ -63,6 +63,13 @@ def _vertices(p, C, coef, V):
 
 
 @_jit
+def _extent(p, C, coef, V):
+    """``(x_min, y_min, x_max, y_max)`` of the vertices at ``p`` (:func:`_vertices`)."""
+    _vertices(p, C, coef, V)
+    return V[0].min(), V[1].min(), V[0].max(), V[1].max()
+
+
+@_jit
 def _positions(p, C, coef, V, corners, weights, xy):
     """``xy (2, N)`` float32: the vertices (:func:`_vertices`), then each sample's three
     barycentric weights (the rows of the layout's ``B``)."""
@@ -301,36 +308,49 @@ def _search(p0, frame, geometry, consts, lips, steps, max_iterations, min_improv
     return p, e, it, converged, cur, n_errors, clock[0], clock[1]
 
 
-@_jit
-def _structure(j, valid, channels, a, b):
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"reassoc", "contract", "nsz"})
+def _structure(j, valid, channels, a, b, gray):
     """``(contrast, sharpness)`` of :func:`glaam.texture.structure.texture_structure`, float64 sums.
 
-    ``j`` the flat texture ``(N C,)``; ``a``, ``b`` the neighbour pairs' texture indices."""
+    ``j`` the flat texture ``(N C,)``; ``a``, ``b`` the neighbour pairs' texture indices; ``gray``
+    an ``(N,)`` float64 buffer.  The sums may be reassociated (vectorised): they are of at most a
+    few thousand terms, so that moves them by ~1e-13 relative."""
     n = valid.shape[0]
-    gray = np.empty(n)
-    n_valid, total = 0, 0.0
+    third = 1.0 / 3.0
+    n_valid = 0
     for i in range(n):
-        g = 0.0
-        for c in range(channels):
-            g += np.float64(j[i * channels + c])
-        g /= channels
-        gray[i] = g
-        if valid[i]:
-            n_valid += 1
-            total += g
+        if channels == 1:
+            gray[i] = np.float64(j[i])
+        else:
+            k = 3 * i
+            gray[i] = np.float64(j[k]) * third + np.float64(j[k + 1]) * third + np.float64(j[k + 2]) * third
+        n_valid += valid[i]
     if n_valid < 0.1 * n:
         return 0.0, 0.0
-    mean = total / n_valid
-    var = 0.0
-    for i in range(n):
-        if valid[i]:
-            var += (gray[i] - mean) ** 2
-    var /= n_valid
-    squares, pairs = 0.0, 0
-    for k in range(a.shape[0]):
-        if valid[a[k]] and valid[b[k]]:
+    squares, pairs, total, var = 0.0, 0, 0.0, 0.0
+    if n_valid == n:  # the tracker's case: no branches, so the loops vectorise
+        for i in range(n):
+            total += gray[i]
+        mean = total / n
+        for i in range(n):
+            var += (gray[i] - mean) * (gray[i] - mean)
+        for k in range(a.shape[0]):
             d = gray[a[k]] - gray[b[k]]
             squares += d * d
-            pairs += 1
+        pairs = a.shape[0]
+    else:
+        for i in range(n):
+            if valid[i]:
+                total += gray[i]
+        mean = total / n_valid
+        for i in range(n):
+            if valid[i]:
+                var += (gray[i] - mean) * (gray[i] - mean)
+        for k in range(a.shape[0]):
+            if valid[a[k]] and valid[b[k]]:
+                d = gray[a[k]] - gray[b[k]]
+                squares += d * d
+                pairs += 1
+    var /= n_valid
     sharp = squares / pairs / (2.0 * var) if var > 0 and pairs > 0 else 0.0
     return math.sqrt(var), sharp

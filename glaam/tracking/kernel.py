@@ -165,13 +165,14 @@ class CompiledStructure:
         self._jit = _compiled()
         a, b = neighbour_pairs(layout)
         self._pairs = np.ascontiguousarray(a, np.int64), np.ascontiguousarray(b, np.int64)
+        self._gray = np.empty(layout.n_pixels)
         self(np.full(layout.n_pixels, 0.5, np.float32), np.ones(layout.n_pixels, bool))  # compile or load
 
     def __call__(self, j: np.ndarray, valid: np.ndarray):
         channels = 1 if j.ndim == 1 else j.shape[1]
         flat = np.ascontiguousarray(j, np.float32).reshape(-1)
         contrast, sharpness = self._jit._structure(flat, np.ascontiguousarray(valid, np.bool_), channels,
-                                                   *self._pairs)
+                                                   *self._pairs, self._gray)
         return Structure(contrast, sharpness)
 
 
@@ -257,6 +258,11 @@ class CompiledSearch:
         C, coef, V = self._geometry[:3]
         self._jit._vertices(np.asarray(p, np.float64), C, coef, V)
         return V.copy()
+
+    def extent(self, p: np.ndarray) -> tuple[float, float, float, float]:
+        """``(x_min, y_min, x_max, y_max)`` of the vertices at ``p``, frame pixels."""
+        C, coef, V = self._geometry[:3]
+        return self._jit._extent(np.asarray(p, np.float64), C, coef, V)
 
     def bare_evaluation(self, frame: np.ndarray, p: np.ndarray):
         """A no-argument callable of the kernel's evaluation at ``p`` with nothing around it (benchmarks)."""

@@ -29,6 +29,7 @@ import math
 import time
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from glaam.activemodel import ActiveModel
@@ -139,6 +140,15 @@ class FixedUpdateSearch:
         if self.kernel == "compiled":
             return self.compiled(shape_levels).vertex_rows(p)
         return self.geometry(shape_levels).vertices.rows(p)
+
+    def extent(self, p: np.ndarray, shape_levels: np.ndarray) -> tuple[float, float, float, float]:
+        """``(x_min, y_min, x_max, y_max)`` of the projected vertices at ``p`` (compiled when the search is)."""
+        if self.kernel == "compiled":
+            return self.compiled(shape_levels).extent(p)
+        xs, ys = self.geometry(shape_levels).vertices.rows(p)
+        # cv2.minMaxLoc: one call per row where NumPy's min and max take two each
+        (x_min, x_max, _, _), (y_min, y_max, _, _) = cv2.minMaxLoc(xs), cv2.minMaxLoc(ys)
+        return x_min, y_min, x_max, y_max
 
     def vertices(self, p: np.ndarray, shape_levels: np.ndarray) -> np.ndarray:
         """Projected vertices ``(n, 2)`` at ``p``."""

@@ -42,6 +42,7 @@ frame pixels (:mod:`glaam.candide.pose`).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -325,6 +326,8 @@ class Tracker:
         self._structure = (kernel.CompiledStructure(layout) if self.search.kernel == "compiled"
                            else lambda j, valid: texture_structure(j, valid, layout))
         self._au_bounds = action_unit_bounds(active, self.settings.plausibility)
+        # the same as (low, high) pairs of Python floats: checked once a frame, on a fit's few units
+        self._au_ranges = None if self._au_bounds is None else list(zip(*(b.tolist() for b in self._au_bounds)))
         examples = np.asarray(active.training.get("action_unit_examples", []), float)
         self._au_examples = examples if examples.ndim == 2 and examples.shape[1] == len(active.action_units) \
             else np.zeros((0, len(active.action_units)))
@@ -549,7 +552,7 @@ class Tracker:
     def _keep(self, fit, frame_shape) -> bool:
         """Whether to go on from this frame's fit (see ``error_patience``)."""
         p, result = fit
-        if not self.plausible_geometry(p, frame_shape) or not np.isfinite(result.error):
+        if not self.plausible_geometry(p, frame_shape) or not math.isfinite(result.error):
             return False
         if result.error <= self.max_error:
             self._high_error = 0
@@ -563,9 +566,7 @@ class Tracker:
         Convention: ``image`` an OpenCV BGR (or gray) ``uint8`` frame, ``p0``
         in its pixels; the window holds the crop in the model's mode.
         """
-        xs, ys = self.search.vertex_rows(p0, self.shape_levels)
-        # cv2.minMaxLoc: one call per row where NumPy's min and max take two each
-        (x_min, x_max, _, _), (y_min, y_max, _, _) = cv2.minMaxLoc(xs), cv2.minMaxLoc(ys)
+        x_min, y_min, x_max, y_max = self.search.extent(p0, self.shape_levels)
         margin = self.settings.window_margin * float(p0[5])
         bounds = (x_min - margin, y_min - margin, x_max + margin, y_max + margin)
         return working_window(image, p0, mode=self.active.mode, bounds=bounds)
@@ -618,8 +619,8 @@ class Tracker:
 
     def _within_person_range(self, p: np.ndarray) -> bool:
         """Whether ``p``'s action units lie within :func:`action_unit_bounds` (any, without them)."""
-        b = self._au_bounds
-        return b is None or bool((b[0] <= p[6:]).all() and (p[6:] <= b[1]).all())
+        b = self._au_ranges
+        return b is None or all(lo <= a <= hi for (lo, hi), a in zip(b, p[6:].tolist()))
 
     def _shot_cut(self, frame: PreparedFrame) -> bool:
         """Whether this frame's thumbnail differs from the last processed frame's by a cut.
