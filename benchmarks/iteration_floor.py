@@ -15,8 +15,9 @@ true parameters, every call a tracked frame makes is timed alone, warm (each
   (``table1.json``'s ``search``, :mod:`glaam.tracking.kernel`) instead one
   compiled evaluation through :meth:`CompiledSearch.evaluate
   <glaam.tracking.kernel.CompiledSearch.evaluate>` (the kernel's steps cost
-  well under a microsecond), and on gl the compiled residual
-  (:class:`~glaam.tracking.kernel.CompiledResidual`) in place of the NumPy one;
+  well under a microsecond), and on gl the compiled positions
+  (:meth:`CompiledSearch.positions <glaam.tracking.kernel.CompiledSearch.positions>`)
+  and residual (:class:`~glaam.tracking.kernel.CompiledResidual`) in place of the NumPy ones;
 - per frame: the working window (the face's extent, crop, shrink, and for
   RGB the channel swap: ``Tracker.window``) and its upload (``set_frame``).
   The window is cut from the frame as ``glaam track``'s reader thread hands
@@ -36,8 +37,8 @@ moderngl, through glaam's few-line wrappers where it has them: ``to_mode``,
 product, the sampling (``cv2.remap`` on cpu), the residual's matrix product, the
 channel swap of the shrunk window (rgb; gray: none), the block mean, and the
 frame's conversion to float; in a compiled gl column the compiled
-residual (one call, nothing around it to strip) in place of the matrix
-product; in a compiled cpu column the kernel's own evaluation called bare (``kernel._evaluate``: positions, sampling, residual),
+positions and residual (one call each, nothing around them to strip) in
+place of the positions and matrix products; in a compiled cpu column the kernel's own evaluation called bare (``kernel._evaluate``: positions, sampling, residual),
 which is the only call the compiled search makes per iteration.  Their sum per
 iteration is what a search loop compiled around the same libraries could reach.  For the gl columns a
 third table times ``sample_at`` against the same call with the sampling
@@ -85,7 +86,7 @@ def median_us(fn, repeat: int) -> float:
 
 #: the per-iteration entries of time_column's dicts (the others are per frame)
 PER_ITERATION = ("positions", "sample_at", "residual", "step", "evaluation",
-                 "sampling", "matrix product", "kernel evaluation", "compiled residual")
+                 "sampling", "matrix product", "kernel evaluation", "compiled residual", "compiled positions")
 
 
 def time_column(model, active, backend_name: str, frame: np.ndarray, p: np.ndarray, repeat: int,
@@ -140,11 +141,15 @@ def time_column(model, active, backend_name: str, frame: np.ndarray, p: np.ndarr
             "block mean": median_us(lambda: shrink(crop, n), repeat),
             "to float": median_us(lambda: unit_floats(small), repeat),
         }
-        if search == "compiled" and backend_name == "gl":  # the residual compiled, the rest as above
+        if search == "compiled" and backend_name == "gl":  # positions and residual compiled, the rest as above
             compiled_residual = kernel.CompiledResidual(residual)
+            compiled = tracker.search.compiled(tracker.shape_levels)
+            calls["positions"] = median_us(lambda: compiled.positions(q), repeat)
             calls["residual"] = median_us(lambda: compiled_residual(*sampled), repeat)
-            library = {("compiled residual" if k == "matrix product" else k): v for k, v in library.items()}
+            names = {"matrix product": "compiled residual", "positions": "compiled positions"}
+            library = {names.get(k, k): v for k, v in library.items()}
             library["compiled residual"] = calls["residual"]
+            library["compiled positions"] = calls["positions"]
         elif search == "compiled":  # one call per iteration replaces the per-iteration ones
             compiled = tracker.search.compiled(tracker.shape_levels)
             image = backend.image  # the kernel reads the uint8 window: no float copy

@@ -250,8 +250,10 @@ class _Active:
 @needs_numba
 def test_the_kernel_is_chosen_by_setting_and_environment(candide, layout, monkeypatch, scene):
     warp, residual = scene["warp"], scene["residual"]
-    monkeypatch.delenv("GLAAM_KERNEL", raising=False)
-    assert FixedUpdateSearch(candide, _Active(residual), warp, residual=residual).kernel == "numpy"
+    monkeypatch.delenv("GLAAM_KERNEL", raising=False)  # numba is installed: the compiled search
+    assert FixedUpdateSearch(candide, _Active(residual), warp, residual=residual).kernel == "compiled"
+    assert FixedUpdateSearch(candide, _Active(residual), warp, SearchSettings(kernel="numpy"),
+                             residual).kernel == "numpy"
     monkeypatch.setenv("GLAAM_KERNEL", "compiled")
     assert FixedUpdateSearch(candide, _Active(residual), warp, residual=residual).kernel == "compiled"
     monkeypatch.setenv("GLAAM_KERNEL", "numpy")

@@ -171,7 +171,7 @@ def time_mediapipe(video_path, max_frames: int | None = None, warmup: int = WARM
 
 #: how "How it was measured" names each column's search
 _SEARCH = {("compiled", "cpu"): "compiled (numba, one call per search)",
-           ("compiled", "gl"): "the Python loop, its residual compiled (numba)",
+           ("compiled", "gl"): "the Python loop, its sample positions and residual compiled (numba)",
            ("numpy", "cpu"): "the Python loop", ("numpy", "gl"): "the Python loop"}
 
 @dataclass
@@ -463,7 +463,8 @@ def format_table1(report: dict) -> str:
         f"- Start: {report['start']}.",
         f"- Residual: {report['residual']}.",
         "- Search: " + ", ".join(f"{c['label']} {_SEARCH.get((c.get('search'), c['backend']), '?')}" for c in report["columns"])
-        + " (`glaam.tracking.kernel`; `GLAAM_KERNEL=compiled` compiles it, numpy is the default).",
+        + " (`glaam.tracking.kernel`: compiled where numba is installed; `GLAAM_KERNEL=numpy` runs the NumPy "
+        "reference).",
         f"- Time per frame: wall time of `Tracker.process` (time.perf_counter), decode excluded (the frames "
         f"decoded {DECODE_BATCH} at a time between the timings); "
         "time per iteration = time per frame / iterations (the paper's definition; means: total "

@@ -24,8 +24,9 @@ costs nothing per iteration:
   step sizes, the stopping rule.
 
 The NumPy path stays the reference (the tests compare the two) and the
-default: the compiled search runs with ``GLAAM_KERNEL=compiled`` (and numba,
-``pip install glaam[fast]``) or ``SearchSettings(kernel="compiled")``.  The residual's matrix
+fallback: the compiled search runs wherever numba is installed (``pip install
+glaam[fast]``), unless ``GLAAM_KERNEL=numpy`` or ``SearchSettings(kernel="numpy")``
+asks for the reference (:func:`default_kernel`).  The residual's matrix
 product is BLAS's sgemv (``np.dot`` inside the kernel: at 81 x 1280 it took
 5.2 µs where a vectorised loop took 7.7, the same 25 µs at 83 x 3840).
 
@@ -75,16 +76,18 @@ def available() -> bool:
 
 
 def default_kernel() -> str:
-    """The search ``GLAAM_KERNEL`` names: ``"numpy"`` (the default) or ``"compiled"`` (needs numba).
+    """The search ``GLAAM_KERNEL`` names, ``"compiled"`` or ``"numpy"``; unset: compiled where numba is installed.
 
-    The compiled search is opt-in: each search matches the reference to
-    float rounding (``tests/test_kernel.py``), but a track is a chain of
-    searches, and the tiny differences grow apart on poorly determined
-    action units (on short synthetic tracks the AU RMSE of either search
-    ranges over 0.03-0.08 across seeds), so the reference stays what runs
-    unless asked.
+    Each compiled search matches the reference to float rounding
+    (``tests/test_kernel.py``).  A track is a chain of searches whose
+    discrete choices (a step taken or not, the stopping rule) flip on such
+    rounding, so two tracks part on poorly determined action units, and
+    so does the reference's own track under a change of its float order
+    (its positions' product in float64): over 36 synthetic sequences the
+    two searches' AU RMSE and vertex errors agree within their standard
+    errors (``docs/speed.md``).  The reference remains one variable away.
     """
-    wanted = os.environ.get("GLAAM_KERNEL", "numpy").strip().lower() or "numpy"
+    wanted = os.environ.get("GLAAM_KERNEL", "").strip().lower() or ("compiled" if available() else "numpy")
     if wanted not in KERNELS:
         raise GlaamError(f"GLAAM_KERNEL must be one of {', '.join(KERNELS)}, got {wanted!r}")
     if wanted == "compiled" and not available():

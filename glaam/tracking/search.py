@@ -12,11 +12,11 @@ lips touch when it would pass them through each other
 (:mod:`glaam.candide.lips`), and its action units are held within
 :attr:`FixedUpdateSearch.bounds` when it has them.
 
-With ``GLAAM_KERNEL=compiled`` (or ``SearchSettings.kernel``) and numba, the
-whole search on the cpu backend runs in one compiled call
-(:mod:`glaam.tracking.kernel`), and on gl the sample positions and the residual do; the Python loop
-below with the NumPy residual is the reference and the default, and runs
-whenever :attr:`FixedUpdateSearch.bounds` holds.
+With numba installed (unless ``GLAAM_KERNEL=numpy`` or ``SearchSettings.kernel``
+says otherwise), the whole search on the cpu backend runs in one compiled
+call (:mod:`glaam.tracking.kernel`), and on gl the sample positions and the
+residual do; the Python loop below with the NumPy residual is the reference
+and the fallback, and runs whenever :attr:`FixedUpdateSearch.bounds` holds.
 
 Convention: ``p`` ``(6 + k,)`` in the pixels of the image the backend holds
 (a working window, :mod:`glaam.warp.window`); ``shape_levels``
@@ -70,9 +70,10 @@ class SearchSettings:
     #: keep the inner lips from crossing (:mod:`glaam.candide.lips`)
     lip_contact: bool = True
     #: ``"compiled"`` (with the CPU residual): on the cpu backend the whole search in one numba
-    #: call, on gl the Python loop with the residual compiled (:mod:`glaam.tracking.kernel`);
-    #: ``"numpy"``: the Python loop and the NumPy residual; ``"auto"``: what ``GLAAM_KERNEL``
-    #: names, numpy by default (:func:`glaam.tracking.kernel.default_kernel`)
+    #: call, on gl the Python loop with the positions and the residual compiled
+    #: (:mod:`glaam.tracking.kernel`); ``"numpy"``: the Python loop and the NumPy residual, the
+    #: reference; ``"auto"``: what ``GLAAM_KERNEL`` names, else compiled where numba is installed
+    #: (:func:`glaam.tracking.kernel.default_kernel`)
     kernel: str = "auto"
 
 
