@@ -209,6 +209,15 @@ def _residual(j, valid, all_valid, consts, d, z, y):
 
 
 @_jit
+def _solve(j, valid, consts, d, z, y):
+    """:func:`_residual` of a sample whose validity is not yet summed (the GL read-back's)."""
+    all_valid = True
+    for i in range(valid.shape[0]):
+        all_valid &= valid[i]
+    return _residual(j, valid, all_valid, consts, d, z, y)
+
+
+@_jit
 def _evaluate(p, frame, geometry, j, valid, consts, d, z, y, clock):
     """One iteration at ``p``: positions, samples, ``y`` and the error; ``clock`` adds ticks (warp, dp).
 

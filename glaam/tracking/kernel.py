@@ -149,7 +149,7 @@ class CompiledResidual:
 
     def __call__(self, j: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, float]:
         flat = np.ascontiguousarray(j, np.float32).reshape(-1)
-        error = self._jit._residual(flat, valid, bool(valid.all()), self._consts, self._d, self._z, self._y)
+        error = self._jit._solve(flat, valid, self._consts, self._d, self._z, self._y)
         return self._y[: self.n_params].copy(), error
 
 

@@ -158,8 +158,9 @@ class FixedUpdateSearch:
     def evaluate(self, p: np.ndarray, geometry: PersonGeometry) -> tuple[np.ndarray, float]:
         """``(dp, error)`` at ``p`` on the backend's current frame (one iteration)."""
         t0 = time.perf_counter()
-        if self._compiled_positions:
-            sampled = self.backend.sample_at(self.compiled(geometry.shape_levels).positions(p))
+        if self._compiled_positions:  # the compiled search of this geometry, which run() builds
+            compiled = self._compiled or self.compiled(geometry.shape_levels)
+            sampled = self.backend.sample_at(compiled.positions(p))
         else:
             sampled = self.residual.sample(self.backend, p, geometry)
         self._sampled = sampled
@@ -189,6 +190,8 @@ class FixedUpdateSearch:
             return SearchResult(p, e, it, converged, errors, ms_warp, ms_dp, sampled)
         self._ms_warp = self._ms_dp = 0.0
         geometry = self.geometry(shape_levels)
+        if self._compiled_positions:
+            self.compiled(shape_levels)  # for evaluate(): built once per person
         lips = geometry.lips.project if s.lip_contact else (lambda q: q)
         feasible = lips if self.bounds is None else (lambda q: lips(self._bounded(q)))
         p = feasible(np.asarray(p0, float))
