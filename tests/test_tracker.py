@@ -173,9 +173,10 @@ def test_tracking_a_synthetic_sequence(candide, sequences, trained, tmp_path, mo
     searches whose choices flip on it, and the poorly determined units follow.  Over 36
     sequences (seeds 0 and 2-36) the reference's ranges over 0.014-0.14 and exceeds 0.05 on 8;
     the compiled search's (the default with numba) over 0.014-0.15, on 11, with means 0.041
-    and 0.043 (paired difference 0.0016 +- 0.0016).  So the compiled track is held to the
-    criteria that do not flip (no frame lost, the vertex error), and the two searches are
-    compared search by search in ``tests/test_kernel.py``.
+    and 0.043 (paired difference 0.0016 +- 0.0016), and the reference with only its float order
+    changed parts from itself as much (``benchmarks/kernel_seeds.py``).  So the compiled track
+    is held to the criteria that both searches met on all 36 (no frame lost, the vertex error
+    under 0.41 px), and the two are compared search by search in ``tests/test_kernel.py``.
     """
     if search == "compiled":
         pytest.importorskip("numba")

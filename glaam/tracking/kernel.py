@@ -221,11 +221,13 @@ class CompiledSearch:
         self._warm_up()
 
     def _warm_up(self) -> None:
-        """Compile or load the kernel on a dummy frame, and measure the tick rate once per process."""
+        """Compile or load the kernel (the search, the projections) on a dummy frame, and measure the
+        tick rate once per process."""
         frame = np.full((8, 8, self.channels), 128, np.uint8)
         p = np.zeros(self._geometry[0].shape[0] // 4 + 5)
         p[3:6] = 4.0, 4.0, 2.0
         self.run(frame, p, (1.0, 0.5), 3, 0.03, True)
+        self.extent(p), self.vertex_rows(p), self.positions(p)  # the tracker's projections too
         if CompiledSearch._ticks_per_ms is None:
             self._jit._read_ticks()  # compiled or loaded outside the interval
             t0, k0 = time.perf_counter(), self._jit._read_ticks()
