@@ -72,6 +72,24 @@ def test_window_bounds_choose_the_crop():
     assert (clipped.x0, clipped.y0) == (0, 0) and clipped.image.shape == (101 // n, 640 // n)
 
 
+@pytest.mark.parametrize("scale", [50.0, 100.0, 200.0])
+def test_window_size_step_extends_the_far_edges_only(scale):
+    """With ``size_step`` the window's sides are whole multiples of it, from the same corner, with
+    the same pixels where both windows have them; at the frame's edge the crop stops there."""
+    frame = np.random.default_rng(2).integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    p = np.array([0, 0, 0, 300.0, 200.0, scale])
+    for bounds in ((250.2, 120.7, 360.0, 300.0), (101.0, 33.5, 187.9, 301.2)):
+        plain = working_window(frame, p, bounds=bounds)
+        stepped = working_window(frame, p, bounds=bounds, size_step=8)
+        h, w = plain.image.shape[:2]
+        assert (stepped.x0, stepped.y0, stepped.factor) == (plain.x0, plain.y0, plain.factor)
+        assert stepped.image.shape[0] % 8 == 0 and stepped.image.shape[1] % 8 == 0
+        assert h <= stepped.image.shape[0] <= h + 8 and w <= stepped.image.shape[1] <= w + 8
+        np.testing.assert_array_equal(stepped.image[:h, :w], plain.image)
+    edge = working_window(frame, p, bounds=(600.0, 0.0, 700.0, 50.0), size_step=8)
+    assert edge.x0 + edge.image.shape[1] / edge.factor <= 640
+
+
 @pytest.mark.parametrize("mode", ["gray", "rgb"])
 @pytest.mark.parametrize("scale", [50.0, 150.0])
 def test_window_mode_converts_only_the_crop(mode, scale):

@@ -131,6 +131,12 @@ class TrackerSettings:
     #: for the search to move within one frame, and about half the pixels of
     #: the pose-independent square crop (the window costs as much as the search)
     window_margin: float = 0.2
+    #: ... and its width and height rounded up to whole multiples of this many window pixels
+    #: (:func:`~glaam.warp.window.working_window`'s ``size_step``: the far edges move out, the
+    #: pixels stay): the GL backend keeps a frame texture per window size, and allocating one
+    #: costs about 0.2 ms on llvmpipe, where a size wandering by a pixel a frame made a new
+    #: size on every other frame of Table 1's sequence
+    window_size_step: int = 8
     #: frames a geometrically plausible fit may stay above the error threshold
     #: before the tracker gives up on it and re-initialises ("when the error
     #: stays above a threshold"): a passing shadow or expression the texture
@@ -569,7 +575,8 @@ class Tracker:
         x_min, y_min, x_max, y_max = self.search.extent(p0, self.shape_levels)
         margin = self.settings.window_margin * float(p0[5])
         bounds = (x_min - margin, y_min - margin, x_max + margin, y_max + margin)
-        return working_window(image, p0, mode=self.active.mode, bounds=bounds)
+        return working_window(image, p0, mode=self.active.mode, bounds=bounds,
+                              size_step=self.settings.window_size_step)
 
     def _fit(self, image: np.ndarray, p0: np.ndarray, stats: dict):
         """Search from ``p0``, then from each restart of the best so far; returns (p in frame pixels, result).

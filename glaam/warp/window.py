@@ -128,7 +128,8 @@ class Window:
 
 
 def working_window(frame: np.ndarray, p, working_scale: float = WORKING_SCALE,
-                   crop_half: float = CROP_HALF, mode: str | None = None, bounds=None) -> Window:
+                   crop_half: float = CROP_HALF, mode: str | None = None, bounds=None,
+                   size_step: int = 1) -> Window:
     """The window for a face at parameters ``p`` (only tx, ty and scale are read).
 
     The crop is ``bounds`` ``(x_min, y_min, x_max, y_max)`` frame pixels when
@@ -146,6 +147,11 @@ def working_window(frame: np.ndarray, p, working_scale: float = WORKING_SCALE,
     filter); RGB after it, because a channel swap commutes with the block
     mean and the shrunk image has ``n^2`` times fewer pixels.  ``None``: the
     frame is already in the wanted mode.
+
+    ``size_step``: the crop's right and bottom edges move out (within the
+    frame) so that the window's width and height are whole multiples of it:
+    windows then come in fewer sizes.  The blocks still start at the crop's
+    corner, so every window pixel is the same.
 
     Convention: ``frame`` ``(H, W)`` or ``(H, W, 3)`` ``uint8``; ``p`` and
     ``bounds`` in its pixels (x right, y down, pixel centres at integers);
@@ -165,10 +171,13 @@ def working_window(frame: np.ndarray, p, working_scale: float = WORKING_SCALE,
     y0 = min(max(math.floor(bounds[1]), 0), h - 1)
     x1 = min(max(math.ceil(bounds[2]) + 1, x0 + 1), w)
     y1 = min(max(math.ceil(bounds[3]) + 1, y0 + 1), h)
+    n = math.ceil(scale / working_scale - 1e-9)
+    if size_step > 1:
+        step = size_step * max(n, 1)  # frame pixels per size_step window pixels
+        x1, y1 = min(x0 - (x0 - x1) // step * step, w), min(y0 - (y0 - y1) // step * step, h)
     crop = frame[y0:y1, x0:x1]
     if mode == "gray":
         crop = to_mode(crop, mode)
-    n = math.ceil(scale / working_scale - 1e-9)
     factor = 1.0
     if n > 1 and min(crop.shape[:2]) >= 2 * n:
         factor = 1.0 / n
