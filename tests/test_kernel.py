@@ -117,6 +117,43 @@ def test_compiled_residual_matches_the_numpy_residual(scene):
             np.testing.assert_allclose(dp, dp_ref, rtol=0, atol=1e-4 * np.abs(dp_ref).max())
 
 
+@needs_numba
+def test_compiled_projections_match_the_projectors(scene):
+    """The vertices (window extent, landmarks) and the sample positions the gl search takes.
+
+    The vertices are float64 both ways, the same products summed in another order: 1e-9 px.
+    The NumPy sample positions are a float32 product at this ~300 px face (ulp 3e-5 px, 28
+    terms), the compiled ones float64 rounded once to float32: 1e-3 px.
+    """
+    residual, geometry = scene["residual"], scene["geometry"]
+    compiled = kernel.CompiledSearch(residual, geometry)
+    for poses in scene["poses"].values():
+        for p in poses:
+            np.testing.assert_allclose(compiled.vertex_rows(p), geometry.vertices.rows(p), rtol=0, atol=1e-9)
+            xy = compiled.positions(p)
+            assert xy.dtype == np.float32 and xy.shape == (2, geometry.layout.n_pixels)
+            np.testing.assert_allclose(xy, geometry.samples.rows(p), rtol=0, atol=1e-3)
+
+
+@needs_numba
+def test_compiled_structure_matches_texture_structure(scene, layout):
+    """Contrast and sharpness of real warps, all valid and partly valid, gray and RGB: the same
+    float64 sums in another order, 1e-9 relative."""
+    from glaam.texture.structure import texture_structure
+
+    warp, geometry = scene["warp"], scene["geometry"]
+    structure = kernel.CompiledStructure(layout)
+    for poses in scene["poses"].values():
+        for p in poses:
+            j, valid = warp.sample_at(geometry.samples.rows(p))
+            for v in (valid, valid & (np.arange(len(valid)) % 3 > 0)):
+                ref, got = texture_structure(j, v, layout), structure(j, v)
+                assert ref.contrast > 0 and ref.sharpness > 0
+                assert got.contrast == pytest.approx(ref.contrast, rel=1e-9)
+                assert got.sharpness == pytest.approx(ref.sharpness, rel=1e-9)
+    assert structure(j, np.zeros_like(valid)).contrast == 0.0  # under a tenth valid: no structure
+
+
 # -- the whole search on a synthetic clip --------------------------------------------------------
 
 @pytest.fixture(scope="module")
@@ -213,8 +250,10 @@ class _Active:
 @needs_numba
 def test_the_kernel_is_chosen_by_setting_and_environment(candide, layout, monkeypatch, scene):
     warp, residual = scene["warp"], scene["residual"]
-    monkeypatch.delenv("GLAAM_KERNEL", raising=False)
-    assert FixedUpdateSearch(candide, _Active(residual), warp, residual=residual).kernel == "numpy"
+    monkeypatch.delenv("GLAAM_KERNEL", raising=False)  # numba is installed: the compiled search
+    assert FixedUpdateSearch(candide, _Active(residual), warp, residual=residual).kernel == "compiled"
+    assert FixedUpdateSearch(candide, _Active(residual), warp, SearchSettings(kernel="numpy"),
+                             residual).kernel == "numpy"
     monkeypatch.setenv("GLAAM_KERNEL", "compiled")
     assert FixedUpdateSearch(candide, _Active(residual), warp, residual=residual).kernel == "compiled"
     monkeypatch.setenv("GLAAM_KERNEL", "numpy")
@@ -237,3 +276,17 @@ def test_bad_kernel_environment_exits_2(clip, monkeypatch, tmp_path, capsys):
                  "--out", str(tmp_path / "t"), "--backend", "cpu"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "GLAAM_KERNEL" in err[0]
+
+
+def test_a_short_video_is_searched_without_loading_numba(monkeypatch):
+    """A video shorter than the frames loading numba pays for is searched with NumPy; a long (or
+    unbounded) one compiled where numba is installed; GLAAM_KERNEL decides for every video."""
+    monkeypatch.delenv("GLAAM_KERNEL", raising=False)
+    assert kernel.kernel_for(kernel.COMPILED_FROM_FRAMES - 1) == "numpy"
+    long_one = "compiled" if kernel.available() else "numpy"
+    assert kernel.kernel_for(kernel.COMPILED_FROM_FRAMES) == kernel.kernel_for(None) == long_one
+    monkeypatch.setenv("GLAAM_KERNEL", "numpy")
+    assert kernel.kernel_for(None) == "numpy"
+    if kernel.available():
+        monkeypatch.setenv("GLAAM_KERNEL", "compiled")
+        assert kernel.kernel_for(10) == "compiled"

@@ -164,8 +164,23 @@ def test_the_preparers_change_decides_a_cut_only_for_the_frame_it_followed(candi
 
 
 @pytest.mark.slow
-def test_tracking_a_synthetic_sequence(candide, sequences, trained, tmp_path):
-    """The issue's criteria: median vertex error <= 1 px, AU RMSE <= 0.05, no frame lost."""
+@pytest.mark.parametrize("search", ["numpy", "compiled"])
+def test_tracking_a_synthetic_sequence(candide, sequences, trained, tmp_path, monkeypatch, search):
+    """The issue's criteria: median vertex error <= 1 px, AU RMSE <= 0.05, no frame lost.
+
+    The AU RMSE criterion is the reference search's (``GLAAM_KERNEL=numpy``) on this sequence.
+    One 90-frame track's worst AU RMSE is chaotic at float rounding: a track is a chain of
+    searches whose choices flip on it, and the poorly determined units follow.  Over 36
+    sequences (seeds 0 and 2-36) the reference's ranges over 0.014-0.14 and exceeds 0.05 on 8;
+    the compiled search's (the default with numba) over 0.014-0.15, on 11, with means 0.041
+    and 0.043 (paired difference 0.0016 +- 0.0016), and the reference with only its float order
+    changed parts from itself as much (``benchmarks/kernel_seeds.py``).  So the compiled track
+    is held to the criteria that both searches met on all 36 (no frame lost, the vertex error
+    under 0.41 px), and the two are compared search by search in ``tests/test_kernel.py``.
+    """
+    if search == "compiled":
+        pytest.importorskip("numba")
+    monkeypatch.setenv("GLAAM_KERNEL", search)
     _, path = trained
     out = tmp_path / "track"
     assert main(["track", str(sequences[0] / "video.avi"), "--model", str(path), "--out", str(out),
@@ -173,7 +188,8 @@ def test_tracking_a_synthetic_sequence(candide, sequences, trained, tmp_path):
     acc = evaluate_synthetic(out, sequences[0])
     assert acc["lost"] == 0
     assert acc["median_vertex_error_px"] <= 1.0
-    assert max(acc["au_rmse"].values()) <= 0.05
+    if search == "numpy":
+        assert max(acc["au_rmse"].values()) <= 0.05
     timing = json.loads((out / "timing.json").read_text())
     assert timing["frames"] == 90 and timing["iterations_per_frame"] <= 10
 
@@ -540,14 +556,19 @@ def test_reading_ahead_tracks_as_reading_in_turn(candide, trained, sequences):
     seq = load_sequence(sequences[0])
     warp = CpuWarp(NormalisedLayout(candide))
     runs = [track_video(Tracker(candide, active, warp, detector=lambda f: [seq.params[0]]), seq.video_path,
-                        max_frames=40, read_ahead=ahead) for ahead in (False, True)]
-    in_turn, ahead = runs
-    assert ahead.n_frames == in_turn.n_frames == 40 and ahead.found == in_turn.found
-    # the reader thread converts whole frames to gray, reading in turn converts each crop:
-    # the same windows (a per-pixel integer formula, test_prepared_frames_give_the_same_windows_and_thumbnail)
-    # through the same search, so the same parameters far below a pixel's millionth
-    np.testing.assert_allclose(ahead.params, in_turn.params, rtol=0, atol=1e-9)
-    assert (ahead.ms_frame > 0).all() and all(r.ms_decode >= 0 for r in ahead.frames)
+                        max_frames=40, read_ahead=ahead, decode_batch=batch)
+            for ahead, batch in ((False, None), (True, None), (True, 16))]
+    in_turn, ahead, batched = runs
+    assert ahead.n_frames == in_turn.n_frames == batched.n_frames == 40
+    assert ahead.found == in_turn.found == batched.found
+    assert batched.index.tolist() == list(range(40))  # 16, 16, then the last 8, in order
+    # the reader thread (and the batches) convert whole frames to gray, reading in turn converts
+    # each crop: the same windows (a per-pixel integer formula,
+    # test_prepared_frames_give_the_same_windows_and_thumbnail) through the same search, so the
+    # same parameters far below a pixel's millionth
+    for run in (ahead, batched):
+        np.testing.assert_allclose(run.params, in_turn.params, rtol=0, atol=1e-9)
+        assert (run.ms_frame > 0).all() and all(r.ms_decode > 0 for r in run.frames)
 
 
 class _StubFinder:

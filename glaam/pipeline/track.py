@@ -9,6 +9,7 @@ For example (``glaam.track`` is :func:`track`)::
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import os
 import sys
@@ -28,6 +29,7 @@ from glaam.io.video import open_video
 from glaam.outputs.files import TrackOutputs
 from glaam.person.bootstrap import BootstrapSettings, bootstrap_person_model
 from glaam.person.teacher import TeacherSettings, teach_person_model, teacher_available
+from glaam.tracking import kernel
 from glaam.tracking.tracker import Tracker, TrackerSettings
 from glaam.tracking.video import TrackResult, track_info, track_video
 from glaam.warp import NormalisedLayout, make_backend
@@ -177,6 +179,7 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
     with source:
         out = output_folder(out) if out is not None else None  # a bad --out: its error before any work
         warp = backend if isinstance(backend, WarpBackend) else make_backend(backend, layout)
+        settings = _search_for_length(settings, source.n_frames, max_frames)
         try:
             if adapt:
                 trainer = backend.name if isinstance(backend, WarpBackend) else backend
@@ -197,6 +200,17 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
         finally:
             if warp is not backend:
                 warp.close()
+
+
+def _search_for_length(settings: TrackerSettings | None, n_frames: int | None, max_frames: int | None):
+    """``settings`` with an ``"auto"`` search resolved for the video's length
+    (:func:`glaam.tracking.kernel.kernel_for`: short videos are searched with NumPy, which needs no loading)."""
+    settings = settings or TrackerSettings()
+    if settings.search.kernel != "auto":
+        return settings
+    lengths = [n for n in (n_frames, max_frames) if n is not None]
+    chosen = kernel.kernel_for(min(lengths) if lengths else None)
+    return dataclasses.replace(settings, search=dataclasses.replace(settings.search, kernel=chosen))
 
 
 def file_fingerprint(path: str | os.PathLike) -> str:

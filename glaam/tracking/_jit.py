@@ -39,9 +39,8 @@ def _read_ticks():
 
 
 @_jit
-def _positions(p, C, coef, V, corners, weights, xy):
-    """``xy (2, N)`` float32: the vertices ``outer(M, w) @ C`` (:meth:`Projector.rows`), then
-    each sample's three barycentric weights (the rows of the layout's ``B``)."""
+def _vertices(p, C, coef, V):
+    """``V (2, n)`` float64: the vertices ``outer(M, w) @ C`` at ``p`` (:meth:`Projector.rows`)."""
     cx, cy, cz = math.cos(p[0]), math.cos(p[1]), math.cos(p[2])
     sx, sy, sz = math.sin(p[0]), math.sin(p[1]), math.sin(p[2])
     s = p[5]
@@ -61,6 +60,20 @@ def _positions(p, C, coef, V, corners, weights, xy):
             crow = C[c]
             for i in range(v.shape[0]):
                 v[i] += a * crow[i]
+
+
+@_jit
+def _extent(p, C, coef, V):
+    """``(x_min, y_min, x_max, y_max)`` of the vertices at ``p`` (:func:`_vertices`)."""
+    _vertices(p, C, coef, V)
+    return V[0].min(), V[1].min(), V[0].max(), V[1].max()
+
+
+@_jit
+def _positions(p, C, coef, V, corners, weights, xy):
+    """``xy (2, N)`` float32: the vertices (:func:`_vertices`), then each sample's three
+    barycentric weights (the rows of the layout's ``B``)."""
+    _vertices(p, C, coef, V)
     vx, vy = V[0], V[1]
     for i in range(corners.shape[0]):
         a, b, c = corners[i, 0], corners[i, 1], corners[i, 2]
@@ -196,6 +209,15 @@ def _residual(j, valid, all_valid, consts, d, z, y):
 
 
 @_jit
+def _solve(j, valid, consts, d, z, y):
+    """:func:`_residual` of a sample whose validity is not yet summed (the GL read-back's)."""
+    all_valid = True
+    for i in range(valid.shape[0]):
+        all_valid &= valid[i]
+    return _residual(j, valid, all_valid, consts, d, z, y)
+
+
+@_jit
 def _evaluate(p, frame, geometry, j, valid, consts, d, z, y, clock):
     """One iteration at ``p``: positions, samples, ``y`` and the error; ``clock`` adds ticks (warp, dp).
 
@@ -293,3 +315,51 @@ def _search(p0, frame, geometry, consts, lips, steps, max_iterations, min_improv
         if converged or not moved:
             break
     return p, e, it, converged, cur, n_errors, clock[0], clock[1]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"reassoc", "contract", "nsz"})
+def _structure(j, valid, channels, a, b, gray):
+    """``(contrast, sharpness)`` of :func:`glaam.texture.structure.texture_structure`, float64 sums.
+
+    ``j`` the flat texture ``(N C,)``; ``a``, ``b`` the neighbour pairs' texture indices; ``gray``
+    an ``(N,)`` float64 buffer.  The sums may be reassociated (vectorised): they are of at most a
+    few thousand terms, so that moves them by ~1e-13 relative."""
+    n = valid.shape[0]
+    third = 1.0 / 3.0
+    n_valid = 0
+    for i in range(n):
+        if channels == 1:
+            gray[i] = np.float64(j[i])
+        else:
+            k = 3 * i
+            gray[i] = np.float64(j[k]) * third + np.float64(j[k + 1]) * third + np.float64(j[k + 2]) * third
+        n_valid += valid[i]
+    if n_valid < 0.1 * n:
+        return 0.0, 0.0
+    squares, pairs, total, var = 0.0, 0, 0.0, 0.0
+    if n_valid == n:  # the tracker's case: no branches, so the loops vectorise
+        for i in range(n):
+            total += gray[i]
+        mean = total / n
+        for i in range(n):
+            var += (gray[i] - mean) * (gray[i] - mean)
+        for k in range(a.shape[0]):
+            d = gray[a[k]] - gray[b[k]]
+            squares += d * d
+        pairs = a.shape[0]
+    else:
+        for i in range(n):
+            if valid[i]:
+                total += gray[i]
+        mean = total / n_valid
+        for i in range(n):
+            if valid[i]:
+                var += (gray[i] - mean) * (gray[i] - mean)
+        for k in range(a.shape[0]):
+            if valid[a[k]] and valid[b[k]]:
+                d = gray[a[k]] - gray[b[k]]
+                squares += d * d
+                pairs += 1
+    var /= n_valid
+    sharp = squares / pairs / (2.0 * var) if var > 0 and pairs > 0 else 0.0
+    return math.sqrt(var), sharp

@@ -24,13 +24,18 @@ costs nothing per iteration:
   step sizes, the stopping rule.
 
 The NumPy path stays the reference (the tests compare the two) and the
-default: the compiled search runs with ``GLAAM_KERNEL=compiled`` (and numba,
-``pip install glaam[fast]``) or ``SearchSettings(kernel="compiled")``.  The residual's matrix
+fallback: the compiled search runs wherever numba is installed (``pip install
+glaam[fast]``), unless ``GLAAM_KERNEL=numpy`` or ``SearchSettings(kernel="numpy")``
+asks for the reference (:func:`default_kernel`).  The residual's matrix
 product is BLAS's sgemv (``np.dot`` inside the kernel: at 81 x 1280 it took
 5.2 µs where a vectorised loop took 7.7, the same 25 µs at 83 x 3840).
 
-On the gl backend only the residual runs compiled (:class:`CompiledResidual`),
-after the GL warp's read-back.
+On the gl backend the sample positions (:meth:`CompiledSearch.positions`) and
+the residual (:class:`CompiledResidual`, after the GL warp's read-back) run
+compiled, the loop in Python.  Beside either, the tracker's per-frame
+projections of the vertices (:meth:`CompiledSearch.vertex_rows`: the
+working window's extent, the landmarks) and each fit's texture structure
+(:class:`CompiledStructure`) are one compiled call each.
 
 The numba functions live in :mod:`glaam.tracking._jit`, imported (with numba)
 on the first :class:`CompiledSearch` or :class:`CompiledResidual`.  Compilation:
@@ -59,6 +64,7 @@ import time
 import numpy as np
 
 from glaam.errors import BackendUnavailableError, GlaamError
+from glaam.texture.structure import Structure, neighbour_pairs
 
 #: values of ``GLAAM_KERNEL``: which search ``SearchSettings(kernel="auto")`` runs
 KERNELS = ("compiled", "numpy")
@@ -69,17 +75,36 @@ def available() -> bool:
     return importlib.util.find_spec("numba") is not None
 
 
-def default_kernel() -> str:
-    """The search ``GLAAM_KERNEL`` names: ``"numpy"`` (the default) or ``"compiled"`` (needs numba).
+#: frames from which a video is searched compiled by default (:func:`kernel_for`): loading
+#: numba and its cached code takes about 0.7 s in each process, and the compiled search saves
+#: about 0.3 ms a frame on the cpu backend (docs/speed.md), so a shorter video would lose time
+COMPILED_FROM_FRAMES = 2500
 
-    The compiled search is opt-in: each search matches the reference to
-    float rounding (``tests/test_kernel.py``), but a track is a chain of
-    searches, and the tiny differences grow apart on poorly determined
-    action units (on short synthetic tracks the AU RMSE of either search
-    ranges over 0.03-0.08 across seeds), so the reference stays what runs
-    unless asked.
+
+def kernel_for(frames: int | None) -> str:
+    """The search for a video of ``frames`` frames (``None``: unknown or unbounded, e.g. Table 1's
+    timed frames): ``GLAAM_KERNEL`` where set, else compiled where numba is installed and the
+    video is long enough to pay for loading it (:data:`COMPILED_FROM_FRAMES`)."""
+    if os.environ.get("GLAAM_KERNEL", "").strip():
+        return default_kernel()
+    if frames is not None and frames < COMPILED_FROM_FRAMES:
+        return "numpy"
+    return default_kernel()
+
+
+def default_kernel() -> str:
+    """The search ``GLAAM_KERNEL`` names, ``"compiled"`` or ``"numpy"``; unset: compiled where numba is installed.
+
+    Each compiled search matches the reference to float rounding
+    (``tests/test_kernel.py``).  A track is a chain of searches whose
+    discrete choices (a step taken or not, the stopping rule) flip on such
+    rounding, so two tracks part on poorly determined action units, and
+    so does the reference's own track under a change of its float order
+    (its positions' product in float64): over 36 synthetic sequences the
+    two searches' AU RMSE and vertex errors agree within their standard
+    errors (``docs/speed.md``).  The reference remains one variable away.
     """
-    wanted = os.environ.get("GLAAM_KERNEL", "numpy").strip().lower() or "numpy"
+    wanted = os.environ.get("GLAAM_KERNEL", "").strip().lower() or ("compiled" if available() else "numpy")
     if wanted not in KERNELS:
         raise GlaamError(f"GLAAM_KERNEL must be one of {', '.join(KERNELS)}, got {wanted!r}")
     if wanted == "compiled" and not available():
@@ -141,8 +166,34 @@ class CompiledResidual:
 
     def __call__(self, j: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, float]:
         flat = np.ascontiguousarray(j, np.float32).reshape(-1)
-        error = self._jit._residual(flat, valid, bool(valid.all()), self._consts, self._d, self._z, self._y)
+        error = self._jit._solve(flat, valid, self._consts, self._d, self._z, self._y)
         return self._y[: self.n_params].copy(), error
+
+
+class CompiledStructure:
+    """:func:`~glaam.texture.structure.texture_structure` in one compiled call (the same sums in float64).
+
+    Once per search the tracker measures the fit's texture; NumPy takes a
+    dozen calls for it.  ``layout``: the texture's
+    :class:`~glaam.warp.layout.NormalisedLayout` (its neighbour pairs).
+
+    Convention: ``j`` ``(N,)`` or ``(N, 3)`` float32 in [0, 1], ``valid`` ``(N,)``
+    bool, as the warp backends return them.
+    """
+
+    def __init__(self, layout):
+        self._jit = _compiled()
+        a, b = neighbour_pairs(layout)
+        self._pairs = np.ascontiguousarray(a, np.int64), np.ascontiguousarray(b, np.int64)
+        self._gray = np.empty(layout.n_pixels)
+        self(np.full(layout.n_pixels, 0.5, np.float32), np.ones(layout.n_pixels, bool))  # compile or load
+
+    def __call__(self, j: np.ndarray, valid: np.ndarray):
+        channels = 1 if j.ndim == 1 else j.shape[1]
+        flat = np.ascontiguousarray(j, np.float32).reshape(-1)
+        contrast, sharpness = self._jit._structure(flat, np.ascontiguousarray(valid, np.bool_), channels,
+                                                   *self._pairs, self._gray)
+        return Structure(contrast, sharpness)
 
 
 class CompiledSearch:
@@ -187,11 +238,13 @@ class CompiledSearch:
         self._warm_up()
 
     def _warm_up(self) -> None:
-        """Compile or load the kernel on a dummy frame, and measure the tick rate once per process."""
+        """Compile or load the kernel (the search, the projections) on a dummy frame, and measure the
+        tick rate once per process."""
         frame = np.full((8, 8, self.channels), 128, np.uint8)
         p = np.zeros(self._geometry[0].shape[0] // 4 + 5)
         p[3:6] = 4.0, 4.0, 2.0
         self.run(frame, p, (1.0, 0.5), 3, 0.03, True)
+        self.extent(p), self.vertex_rows(p), self.positions(p)  # the tracker's projections too
         if CompiledSearch._ticks_per_ms is None:
             self._jit._read_ticks()  # compiled or loaded outside the interval
             t0, k0 = time.perf_counter(), self._jit._read_ticks()
@@ -214,6 +267,24 @@ class CompiledSearch:
         error = self._jit._evaluate(np.asarray(p, np.float64), self._frame(frame), self._geometry, self._js[0],
                                     self._valids[0], self._consts, self._d, self._z, self._ys[0], self._clock)
         return self._ys[0, : self.n_params].copy(), float(error), self._texture(0)
+
+    def positions(self, p: np.ndarray) -> np.ndarray:
+        """``(2, N)`` float32 sample positions at ``p`` (what :meth:`glaam.warp.base.WarpBackend.sample_at`
+        takes), the kernel's own: the vertices in float64, then each sample's barycentric weights."""
+        self._jit._positions(np.asarray(p, np.float64), *self._geometry)
+        return self._xy.copy()
+
+    def vertex_rows(self, p: np.ndarray) -> np.ndarray:
+        """``(2, n)`` float64 frame x and y of the vertices at ``p``, :meth:`Projector.rows
+        <glaam.candide.projector.Projector.rows>` of the person's vertices in one compiled call."""
+        C, coef, V = self._geometry[:3]
+        self._jit._vertices(np.asarray(p, np.float64), C, coef, V)
+        return V.copy()
+
+    def extent(self, p: np.ndarray) -> tuple[float, float, float, float]:
+        """``(x_min, y_min, x_max, y_max)`` of the vertices at ``p``, frame pixels."""
+        C, coef, V = self._geometry[:3]
+        return self._jit._extent(np.asarray(p, np.float64), C, coef, V)
 
     def bare_evaluation(self, frame: np.ndarray, p: np.ndarray):
         """A no-argument callable of the kernel's evaluation at ``p`` with nothing around it (benchmarks)."""

@@ -12,11 +12,11 @@ lips touch when it would pass them through each other
 (:mod:`glaam.candide.lips`), and its action units are held within
 :attr:`FixedUpdateSearch.bounds` when it has them.
 
-With ``GLAAM_KERNEL=compiled`` (or ``SearchSettings.kernel``) and numba, the
-whole search on the cpu backend runs in one compiled call
-(:mod:`glaam.tracking.kernel`), and on gl the residual does; the Python loop
-below with the NumPy residual is the reference and the default, and runs
-whenever :attr:`FixedUpdateSearch.bounds` holds.
+With numba installed (unless ``GLAAM_KERNEL=numpy`` or ``SearchSettings.kernel``
+says otherwise), the whole search on the cpu backend runs in one compiled
+call (:mod:`glaam.tracking.kernel`), and on gl the sample positions and the
+residual do; the Python loop below with the NumPy residual is the reference
+and the fallback, and runs whenever :attr:`FixedUpdateSearch.bounds` holds.
 
 Convention: ``p`` ``(6 + k,)`` in the pixels of the image the backend holds
 (a working window, :mod:`glaam.warp.window`); ``shape_levels``
@@ -29,6 +29,7 @@ import math
 import time
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from glaam.activemodel import ActiveModel
@@ -69,9 +70,10 @@ class SearchSettings:
     #: keep the inner lips from crossing (:mod:`glaam.candide.lips`)
     lip_contact: bool = True
     #: ``"compiled"`` (with the CPU residual): on the cpu backend the whole search in one numba
-    #: call, on gl the Python loop with the residual compiled (:mod:`glaam.tracking.kernel`);
-    #: ``"numpy"``: the Python loop and the NumPy residual; ``"auto"``: what ``GLAAM_KERNEL``
-    #: names, numpy by default (:func:`glaam.tracking.kernel.default_kernel`)
+    #: call, on gl the Python loop with the positions and the residual compiled
+    #: (:mod:`glaam.tracking.kernel`); ``"numpy"``: the Python loop and the NumPy residual, the
+    #: reference; ``"auto"``: what ``GLAAM_KERNEL`` names, else compiled where numba is installed
+    #: (:func:`glaam.tracking.kernel.default_kernel`)
     kernel: str = "auto"
 
 
@@ -96,9 +98,12 @@ class FixedUpdateSearch:
         self._compiled: kernel.CompiledSearch | None = None  # for self._geometry
         # the residual of each evaluation: compiled too where the backend samples elsewhere (gl)
         self._solve = self.residual.solve
+        #: the sample positions compiled too (a backend that samples at positions elsewhere: gl)
+        self._compiled_positions = False
         if self.kernel == "compiled" and not self.backend.samples_frame:
             compiled = kernel.CompiledResidual(self.residual)
             self._solve = lambda sampled: compiled(*sampled)
+            self._compiled_positions = self.backend.samples_positions
 
     def _kernel_name(self) -> str:
         """Which search runs: ``"compiled"`` or ``"numpy"`` (see :attr:`SearchSettings.kernel`)."""
@@ -131,14 +136,34 @@ class FixedUpdateSearch:
             self._compiled = kernel.CompiledSearch(self.residual, geometry)
         return self._compiled
 
+    def vertex_rows(self, p: np.ndarray, shape_levels: np.ndarray) -> np.ndarray:
+        """Projected vertices at ``p`` as ``(2, n)`` x and y rows (in one compiled call when the search is)."""
+        if self.kernel == "compiled":
+            return self.compiled(shape_levels).vertex_rows(p)
+        return self.geometry(shape_levels).vertices.rows(p)
+
+    def extent(self, p: np.ndarray, shape_levels: np.ndarray) -> tuple[float, float, float, float]:
+        """``(x_min, y_min, x_max, y_max)`` of the projected vertices at ``p`` (compiled when the search is)."""
+        if self.kernel == "compiled":
+            return self.compiled(shape_levels).extent(p)
+        xs, ys = self.geometry(shape_levels).vertices.rows(p)
+        # cv2.minMaxLoc: one call per row where NumPy's min and max take two each
+        (x_min, x_max, _, _), (y_min, y_max, _, _) = cv2.minMaxLoc(xs), cv2.minMaxLoc(ys)
+        return x_min, y_min, x_max, y_max
+
     def vertices(self, p: np.ndarray, shape_levels: np.ndarray) -> np.ndarray:
         """Projected vertices ``(n, 2)`` at ``p``."""
-        return self.geometry(shape_levels).vertices(p)
+        return self.vertex_rows(p, shape_levels).T
 
     def evaluate(self, p: np.ndarray, geometry: PersonGeometry) -> tuple[np.ndarray, float]:
         """``(dp, error)`` at ``p`` on the backend's current frame (one iteration)."""
         t0 = time.perf_counter()
-        sampled = self._sampled = self.residual.sample(self.backend, p, geometry)
+        if self._compiled_positions:  # the compiled search of this geometry, which run() builds
+            compiled = self._compiled or self.compiled(geometry.shape_levels)
+            sampled = self.backend.sample_at(compiled.positions(p))
+        else:
+            sampled = self.residual.sample(self.backend, p, geometry)
+        self._sampled = sampled
         t1 = time.perf_counter()
         dp, error = self._solve(sampled)
         t2 = time.perf_counter()
@@ -165,6 +190,8 @@ class FixedUpdateSearch:
             return SearchResult(p, e, it, converged, errors, ms_warp, ms_dp, sampled)
         self._ms_warp = self._ms_dp = 0.0
         geometry = self.geometry(shape_levels)
+        if self._compiled_positions:
+            self.compiled(shape_levels)  # for evaluate(): built once per person
         lips = geometry.lips.project if s.lip_contact else (lambda q: q)
         feasible = lips if self.bounds is None else (lambda q: lips(self._bounded(q)))
         p = feasible(np.asarray(p0, float))

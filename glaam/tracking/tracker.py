@@ -42,6 +42,7 @@ frame pixels (:mod:`glaam.candide.pose`).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -54,6 +55,7 @@ from glaam.detect.detectors import Detector, box_start, params_box
 from glaam.detect.finder import FaceBox, FaceFinder, default_finder
 from glaam.io.images import to_mode
 from glaam.texture.structure import texture_structure
+from glaam.tracking import kernel
 from glaam.tracking.residual_choice import choose_residual
 from glaam.tracking.result import FrameResult
 from glaam.tracking.search import FixedUpdateSearch, SearchSettings
@@ -129,6 +131,12 @@ class TrackerSettings:
     #: for the search to move within one frame, and about half the pixels of
     #: the pose-independent square crop (the window costs as much as the search)
     window_margin: float = 0.2
+    #: ... and its width and height rounded up to whole multiples of this many window pixels
+    #: (:func:`~glaam.warp.window.working_window`'s ``size_step``: the far edges move out, the
+    #: pixels stay): the GL backend keeps a frame texture per window size, and allocating one
+    #: costs about 0.2 ms on llvmpipe, where a size wandering by a pixel a frame made a new
+    #: size on every other frame of Table 1's sequence
+    window_size_step: int = 8
     #: frames a geometrically plausible fit may stay above the error threshold
     #: before the tracker gives up on it and re-initialises ("when the error
     #: stays above a threshold"): a passing shadow or expression the texture
@@ -320,7 +328,12 @@ class Tracker:
         self.max_error = max(self.settings.max_error_factor * p90, self.settings.min_max_error)
         self._face_width = float(np.ptp(model.standard_shape[:, 0]))  # model units (~1.22)
         self._restarts = restart_offsets(model, self.settings.restarts)
+        # each fit's texture structure: compiled beside a compiled search, the same sums
+        self._structure = (kernel.CompiledStructure(layout) if self.search.kernel == "compiled"
+                           else lambda j, valid: texture_structure(j, valid, layout))
         self._au_bounds = action_unit_bounds(active, self.settings.plausibility)
+        # the same as (low, high) pairs of Python floats: checked once a frame, on a fit's few units
+        self._au_ranges = None if self._au_bounds is None else list(zip(*(b.tolist() for b in self._au_bounds)))
         examples = np.asarray(active.training.get("action_unit_examples", []), float)
         self._au_examples = examples if examples.ndim == 2 and examples.shape[1] == len(active.action_units) \
             else np.zeros((0, len(active.action_units)))
@@ -545,7 +558,7 @@ class Tracker:
     def _keep(self, fit, frame_shape) -> bool:
         """Whether to go on from this frame's fit (see ``error_patience``)."""
         p, result = fit
-        if not self.plausible_geometry(p, frame_shape) or not np.isfinite(result.error):
+        if not self.plausible_geometry(p, frame_shape) or not math.isfinite(result.error):
             return False
         if result.error <= self.max_error:
             self._high_error = 0
@@ -559,12 +572,11 @@ class Tracker:
         Convention: ``image`` an OpenCV BGR (or gray) ``uint8`` frame, ``p0``
         in its pixels; the window holds the crop in the model's mode.
         """
-        xs, ys = self.search.geometry(self.shape_levels).vertices.rows(p0)
-        # cv2.minMaxLoc: one call per row where NumPy's min and max take two each
-        (x_min, x_max, _, _), (y_min, y_max, _, _) = cv2.minMaxLoc(xs), cv2.minMaxLoc(ys)
+        x_min, y_min, x_max, y_max = self.search.extent(p0, self.shape_levels)
         margin = self.settings.window_margin * float(p0[5])
         bounds = (x_min - margin, y_min - margin, x_max + margin, y_max + margin)
-        return working_window(image, p0, mode=self.active.mode, bounds=bounds)
+        return working_window(image, p0, mode=self.active.mode, bounds=bounds,
+                              size_step=self.settings.window_size_step)
 
     def _fit(self, image: np.ndarray, p0: np.ndarray, stats: dict):
         """Search from ``p0``, then from each restart of the best so far; returns (p in frame pixels, result).
@@ -588,7 +600,7 @@ class Tracker:
         sampled = result.sampled
         if not isinstance(sampled, tuple):  # a GPU texture: sample the fit once more for the checks
             sampled = self.backend.sample_at(self.search.geometry(self.shape_levels).samples.rows(result.params))
-        result.structure = texture_structure(sampled[0], sampled[1], self.backend.layout)
+        result.structure = self._structure(sampled[0], sampled[1])
         stats["ms_warp"] += result.ms_warp
         stats["ms_delta_p"] += result.ms_delta_p
         stats["iterations"] += result.iterations
@@ -614,8 +626,8 @@ class Tracker:
 
     def _within_person_range(self, p: np.ndarray) -> bool:
         """Whether ``p``'s action units lie within :func:`action_unit_bounds` (any, without them)."""
-        b = self._au_bounds
-        return b is None or bool((b[0] <= p[6:]).all() and (p[6:] <= b[1]).all())
+        b = self._au_ranges
+        return b is None or all(lo <= a <= hi for (lo, hi), a in zip(b, p[6:].tolist()))
 
     def _shot_cut(self, frame: PreparedFrame) -> bool:
         """Whether this frame's thumbnail differs from the last processed frame's by a cut.
