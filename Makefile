@@ -45,7 +45,11 @@ all: test
 sysdeps:
 	$(call apt_ensure,$(SYSDEPS))
 
+# The package byte-compiled as a wheel's install does (only files changed since): an editable
+# install leaves it to the first import, which under PYTHONDONTWRITEBYTECODE compiles every module
+# again in each command (0.2 s of every glaam command).
 venv: $(STAMP)
+	@$(PY) -m compileall -q glaam
 
 $(PY):
 	@$(PYTHON) -c 'import ensurepip, venv' 2>/dev/null || $(MAKE) --no-print-directory _venv_pkg
