@@ -59,6 +59,7 @@ import importlib.util
 import math
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -371,10 +372,11 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
         if settings.max_frames is not None:
             total = min(total, settings.max_frames)
         stride = max(1, math.ceil(total / max(settings.candidates, 1)))
-        steps = teacher if hasattr(teacher, "detect") and hasattr(teacher, "landmarks") else _OneByOne(teacher)
-        batch = []  # (index, frame, detected) of faces whose landmarks are still to come
+        two_steps = hasattr(teacher, "detect") and hasattr(teacher, "landmarks")
+        steps = teacher if two_steps else _OneByOne(teacher)
 
-        def predict():
+        def predict(batch):
+            """The landmarks of ``batch`` ``[(index, frame, detected)]`` into ``found``."""
             points = steps.landmarks([d[0] for _, _, d in batch], [d[1] for _, _, d in batch])
             for (index, frame, _), pts in zip(batch, points):
                 if pts is None:
@@ -386,10 +388,14 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
                 image = frame if n == 1 else cv2.resize(frame, None, fx=1 / n, fy=1 / n,
                                                         interpolation=cv2.INTER_AREA)
                 found[index] = (image, (pts + 0.5) / n - 0.5, n)
-            batch.clear()
 
-        # decoded in a thread of their own (OpenCV releases the GIL), beside the teacher
-        with ReadAhead(v, settings.max_frames) as frames:
+        # decoded in a thread of their own (OpenCV releases the GIL), beside the teacher; a
+        # two-step teacher's batches predicted in another while it detects the next (dlib's
+        # detector releases the GIL too), one batch at a time; any other teacher in turn
+        batch, pending = [], None
+        with ReadAhead(v, settings.max_frames) as frames, \
+                ThreadPoolExecutor(1, thread_name_prefix="glaam-landmarks") if two_steps \
+                else contextlib.nullcontext() as pool:
             for index, _, frame, _ in frames:
                 read += 1
                 if index % stride:
@@ -399,9 +405,14 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
                 if detected is not None:
                     batch.append((index, frame, detected))
                 if len(batch) == LABEL_BATCH:
-                    predict()
+                    if pending is not None:
+                        pending.result()
+                    pending = pool.submit(predict, batch) if pool else predict(batch)
+                    batch = []
+            if pending is not None:
+                pending.result()
         if batch:
-            predict()
+            predict(batch)
     return read, labelled, found
 
 
