@@ -7,8 +7,8 @@ cascade levels of 500 trees of depth 4, each leaf a shape increment of 68
 points: 99 MB that dlib decodes number by number in about 0.6 s, holding
 Python's interpreter lock, on every start of a process.  Read here once
 (:func:`read_dlib_predictor`), kept in the user data folder's ``cache/`` as
-one ``.npz`` of plain arrays (:func:`load_cascade`), it loads in about
-0.05 s; :meth:`TreeCascade.predict` runs the same cascade as dlib's
+plain arrays (:func:`load_cascade`), it loads in milliseconds (the leaves
+memory-mapped); :meth:`TreeCascade.predict` runs the same cascade as dlib's
 ``shape_predictor.__call__`` in NumPy (the same feature pixels, splits and
 leaves, the same points: about 3 ms a face against dlib's 2), rounded to
 whole pixels as dlib rounds them (``rounded=False`` keeps the fraction).
@@ -48,7 +48,7 @@ from glaam.io.paths import user_dir
 
 _ARRAYS = ("initial", "anchors", "deltas", "split_pixels", "thresholds", "leaves")
 #: in the cache file's name: a cache of other arrays (another layout of them) is not read
-_LAYOUT = 1
+_LAYOUT = 2
 
 
 def _decode_ints(data, pos, out):
@@ -206,6 +206,8 @@ class TreeCascade:
 
     def __post_init__(self):
         levels, trees, splits, _ = self.split_pixels.shape
+        if self.leaves.shape[:2] != (levels, trees) or self.leaves.shape[-1] != 2 * len(self.initial):
+            raise GlaamError("a tree cascade whose leaves do not match its trees")
         depth = int(np.log2(splits + 1))
         if 2 ** depth != splits + 1 or self.leaves.shape[2] != splits + 1 or splits > 16:
             raise GlaamError("a tree cascade needs full trees of depth 4 or less")
@@ -300,34 +302,43 @@ class TreeCascade:
         return np.floor(points + 0.5) if rounded else points
 
 
-def _cache_path(path: Path) -> Path:
-    """The cache file for predictor ``path``: named by its size and a hash of its first and last MiB."""
+def _cache_paths(path: Path) -> tuple[Path, Path]:
+    """The cache files for predictor ``path`` (named by its size and a hash of its first and last
+    MiB): an ``.npz`` of the small arrays and an ``.npy`` of the leaves, which is memory-mapped (the
+    pages of the leaves a face reaches are read as it reaches them: 65 MB would take 0.1 s)."""
     h = hashlib.sha256()
     size = path.stat().st_size
     with open(path, "rb") as f:
         h.update(f.read(1 << 20))
         f.seek(max(0, size - (1 << 20)))
         h.update(f.read())
-    return user_dir() / "cache" / f"{path.stem}-{size}-{h.hexdigest()[:16]}-{_LAYOUT}.npz"
+    base = user_dir() / "cache" / f"{path.stem}-{size}-{h.hexdigest()[:16]}-{_LAYOUT}"
+    return base.with_suffix(".npz"), base.parent / f"{base.name}-leaves.npy"
 
 
 def load_cascade(path) -> TreeCascade:
     """The :class:`TreeCascade` of dlib predictor file ``path``, from the cache, or read and cached.
 
     Raises :class:`GlaamError` when the file cannot be read as a predictor
-    (or, without a cache, numba is not installed).  A cache that cannot be written is skipped; one that cannot be read is
-    made again.
+    (or, without a cache, numba is not installed).  A cache that cannot be
+    written is skipped; one that cannot be read is made again.
     """
     path = Path(path)
-    cache = _cache_path(path)
-    if cache.is_file():
+    small, leaves = _cache_paths(path)
+    if small.is_file() and leaves.is_file():
         with contextlib.suppress(OSError, ValueError, KeyError, GlaamError):
-            with np.load(cache, allow_pickle=False) as z:
-                return TreeCascade(**{k: z[k] for k in _ARRAYS})
+            with np.load(small, allow_pickle=False) as z:
+                arrays = {k: z[k] for k in _ARRAYS if k != "leaves"}
+            return TreeCascade(**arrays, leaves=np.load(leaves, mmap_mode="r", allow_pickle=False))
     arrays = read_dlib_predictor(path)
     with contextlib.suppress(OSError, GlaamError):
-        with atomic_path(cache) as tmp:
-            np.savez(tmp, **arrays)
+        with atomic_path(leaves) as tmp:
+            np.save(tmp, arrays["leaves"])
+        with atomic_path(small) as tmp:  # written last: with it, the cache is whole
+            np.savez(tmp, **{k: v for k, v in arrays.items() if k != "leaves"})
+        for old in small.parent.glob(f"{path.stem}-*.np[yz]"):  # other versions' caches of this file
+            if old not in (small, leaves):
+                old.unlink(missing_ok=True)
     return TreeCascade(**arrays)
 
 
