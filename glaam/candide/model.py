@@ -116,7 +116,7 @@ class CandideModel:
         """All shape units: ``(n, 3, n_shape_units)``."""
         return _basis(self.wireframe.shape_units, self.n_vertices)
 
-    @property
+    @cached_property
     def shape_unit_keys(self) -> tuple[str, ...]:
         return tuple(unit_key(u.name) for u in self.wireframe.shape_units)
 

@@ -197,7 +197,8 @@ class DlibTeacher:
 
     Besides the :data:`Teacher` call it labels in two steps, which
     :func:`label_video` uses to predict several faces at once (the cascade
-    runs them through each level together: a third faster than one by one):
+    runs them through each level together: about a quarter faster than one by one, and in a
+    thread of its own beside the detector):
     :meth:`detect` (in frame order: each frame is searched around the last
     face) and :meth:`landmarks`.
 

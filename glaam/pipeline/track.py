@@ -71,7 +71,7 @@ def resolve_model(model: ActiveModel | str | os.PathLike | None, mode: str | Non
 
 def person_model(video, generic: ActiveModel, candide: CandideModel, backend: str | None = None,
                  settings: BootstrapSettings | TeacherSettings | None = None,
-                 log: Callable[[str], None] = _stderr, source=None):
+                 log: Callable[[str], None] = _stderr, source=None, layout: NormalisedLayout | None = None):
     """A person-specific model learnt from ``video`` with ``generic``, on a training backend.
 
     ``settings`` chooses the route: :class:`~glaam.person.teacher.TeacherSettings`
@@ -81,13 +81,14 @@ def person_model(video, generic: ActiveModel, candide: CandideModel, backend: st
     bootstraps from the generic model's own fits.  ``backend`` names the
     backend (``"gl"``, ``"cpu"``, ``None`` for the default); ``log``
     receives the progress lines; ``source``: ``video`` already open
-    (:class:`~glaam.io.video.VideoSource`), which the teacher labels from.
+    (:class:`~glaam.io.video.VideoSource`), which the teacher labels from;
+    ``layout``: ``candide``'s, made already (it takes tens of milliseconds).
     Returns ``(model, report)``.  Raises
     :class:`GlaamError` for an unreadable video, and
     :class:`~glaam.errors.TooFewFitsError` when the video holds too few usable frames.
     """
     generic.require_action_units(candide, "the generic model")
-    warp = make_backend(backend, NormalisedLayout(candide))
+    warp = make_backend(backend, layout or NormalisedLayout(candide))
     try:
         if isinstance(settings, TeacherSettings):
             return teach_person_model(candide, generic, warp, video, settings, progress=log, source=source)
@@ -184,7 +185,7 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
             if adapt:
                 trainer = backend.name if isinstance(backend, WarpBackend) else backend
                 active = _adapted(video, active, candide, trainer, out, adapt_frames, max_frames, teacher, log,
-                                  source)
+                                  source, warp.layout)
             tracker = Tracker(candide, active, warp, detector=detector, settings=settings, finder=finder)
             if out is None:
                 return track_video(tracker, source, max_frames=max_frames, keep_frames=keep_frames,
@@ -259,7 +260,7 @@ def _cached_person(path: Path, key: dict) -> ActiveModel | None:
 
 
 def _adapted(video, generic: ActiveModel, candide: CandideModel, backend, out: Path | None, adapt_frames: int,
-             max_frames: int | None, teacher: bool | None, log, source=None) -> ActiveModel:
+             max_frames: int | None, teacher: bool | None, log, source=None, layout=None) -> ActiveModel:
     adapt_frames = ADAPT_FRAMES if adapt_frames is None else adapt_frames
     frames = min(adapt_frames, max_frames or adapt_frames)
     if frames < 3:
@@ -270,7 +271,7 @@ def _adapted(video, generic: ActiveModel, candide: CandideModel, backend, out: P
         log(f"{out / 'model.npz'}: the person model made from this video and generic model before, reused")
         return cached
     try:
-        person, report = person_model(video, generic, candide, backend, settings, log, source)
+        person, report = person_model(video, generic, candide, backend, settings, log, source, layout)
     except TooFewFitsError as exc:
         log(f"warning: cannot adapt the model to this video ({exc}); tracking with the generic model")
         return generic
