@@ -241,8 +241,8 @@ class TreeCascade:
         """The landmarks of the face in ``boxes[i]`` of ``grays[i]``, for every ``i`` at once.
 
         The faces go through each level together, so NumPy's per-call cost
-        is paid once per level rather than once per face (about 1 ms a face
-        in batches of 16, 3 ms one by one).  The arithmetic follows dlib's:
+        is paid once per level rather than once per face (2.4-3.1 ms a face
+        in batches of eight, 3.7 ms one by one).  The arithmetic follows dlib's:
         the similarity in ``float64``, cast to ``float32``; feature pixels
         placed in ``float32`` on the current shape, mapped into the box in
         ``float64`` and rounded half up; the shape accumulated leaf after

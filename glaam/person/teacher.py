@@ -261,7 +261,8 @@ class DlibTeacher:
         return None if box is None else (gray, box)
 
     def landmarks(self, grays, boxes) -> np.ndarray:
-        """The landmarks ``(n, 68, 2)`` of the faces :meth:`detect` found (its gray frames and boxes)."""
+        """The landmarks ``(n, 68, 2)`` ``float64`` (frame pixels ``(x, y)``, rounded as dlib rounds
+        them) of the faces :meth:`detect` found: its gray frames and boxes."""
         if self.cascade is not None:
             return self.cascade.predict_many(grays, boxes)
         rects = [self._dlib.rectangle(*(int(round(v)) for v in box)) for box in boxes]

@@ -85,9 +85,7 @@ def kernel_for(frames: int | None) -> str:
     """The search for a video of ``frames`` frames (``None``: unknown or unbounded, e.g. Table 1's
     timed frames): ``GLAAM_KERNEL`` where set, else compiled where numba is installed and the
     video is long enough to pay for loading it (:data:`COMPILED_FROM_FRAMES`)."""
-    if os.environ.get("GLAAM_KERNEL", "").strip():
-        return default_kernel()
-    if frames is not None and frames < COMPILED_FROM_FRAMES:
+    if frames is not None and frames < COMPILED_FROM_FRAMES and not os.environ.get("GLAAM_KERNEL", "").strip():
         return "numpy"
     return default_kernel()
 

@@ -24,8 +24,8 @@ def make_backend(name: str | None, layout: NormalisedLayout) -> WarpBackend:
 
     Training warps 241 perturbed copies per face in a batch; on Mesa llvmpipe
     that is ~3x slower than the CPU's single remap (133 s against 46 s for all
-    of 300-W mirrored, measured); tracking on the shared clips gives the same
-    accuracy on both (docs/speed.md) and is faster on the CPU there.
+    of 300-W mirrored, measured); tracking the shared clips, the two
+    backends' lip r are 0.002 apart on the median clip (docs/expressions.md), and the CPU is faster there.
     """
     if name not in (None, *BACKENDS):
         raise GlaamError(f"unknown backend {name!r}; choose one of {', '.join(BACKENDS)}")
