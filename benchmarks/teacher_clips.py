@@ -2,7 +2,7 @@
 
     python benchmarks/teacher_clips.py [--mode gray|rgb] [--model GENERIC.npz] [--clip NAME]...
                                        [--frames N] [--candidates N] [--components K]
-                                       [--max-fit-error E] [--refine] [--out DIR]
+                                       [--max-fit-error E] [--refine] [--step S] [--out DIR]
 
 For each clip of ``../shared/data/video`` (names as ``glaam eval --clips``;
 ``--clip`` takes names or shell patterns), in this process:
@@ -59,6 +59,8 @@ def main(argv=None) -> int:
     p.add_argument("--refine", action="store_true")
     p.add_argument("--au-scale", type=float, default=None)
     p.add_argument("--ridge", type=float, default=0.0)
+    p.add_argument("--step", type=float, default=TeacherSettings.perturbation_step,
+                   help="the perturbation step (0: the generic model's)")
     p.add_argument("--track-restarts", action="store_true", help="the final track searches again from "
                    "each fit with the mouth moved (glaam.person.bootstrap.MOUTH_RESTARTS)")
     p.add_argument("--out")
@@ -68,7 +70,7 @@ def main(argv=None) -> int:
     model = load_default_model()
     settings = TeacherSettings(frames=args.frames, candidates=args.candidates, components=args.components,
                                max_fit_error=args.max_fit_error, refine=args.refine,
-                               action_unit_scale=args.au_scale, ridge=args.ridge)
+                               action_unit_scale=args.au_scale, perturbation_step=args.step or None, ridge=args.ridge)
     clips = [c for c in discover_clips(DATA) if not args.clip or any(fnmatch.fnmatchcase(c[0], g) for g in args.clip)]
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="teacher-clips-"))
     train_backend = make_backend(None, NormalisedLayout(model))

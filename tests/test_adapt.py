@@ -268,6 +268,28 @@ def test_a_neighbouring_frames_fit_starts_the_same_fit_in_fewer_iterations(candi
     assert warm.iterations < cold.iterations
 
 
+def test_the_fits_jacobian_is_the_residuals_derivative(candide):
+    """The cost's analytic Jacobian (pose, log scale, action units, shape units) against central
+    differences of its residuals: a wrong column would stall the solver without failing it."""
+    from glaam.adapt.fit import N_POSE, _Problem
+
+    rng = np.random.default_rng(11)
+    p = np.array([0.12, -0.3, 0.2, 300.0, 200.0, 120.0, 0.4, -0.3, 0.2, 0.35, -0.4, 0.3])
+    pts = synthetic_points(candide, p, None) + rng.normal(0, 2.0, (68, 2))
+    problem = _Problem(candide, corr.TABLE, pts, FitOptions(), 120.0, np.arange(candide.n_shape_units))
+    theta = np.concatenate([p[:N_POSE], rng.normal(0, 0.2, problem.n_def)])
+    theta[5] = np.log(p[5])
+    r, _, J = problem.residuals(theta)
+    h = 1e-6
+    numeric = np.column_stack([(problem.residuals(theta + h * e, jacobian=False)[0]
+                                - problem.residuals(theta - h * e, jacobian=False)[0]) / (2 * h)
+                               for e in np.eye(theta.size)])
+    # central differences err by h^2 times the third derivative plus |r| eps / h of rounding:
+    # well under 1e-5 of the largest entry here
+    np.testing.assert_allclose(J, numeric, atol=1e-5 * np.abs(J).max())
+    assert J.shape == (r.size, theta.size)
+
+
 def test_synthetic_round_trip_default_priors(candide):
     """With the default (regularising) priors the pose is still close."""
     rng = np.random.default_rng(7)

@@ -43,6 +43,20 @@ def test_yields_what_reading_in_turn_yields(shared_dir):
         assert ms >= 0
 
 
+def test_every_nth_frame_read_ahead(shared_dir):
+    """``every``: the reader yields the frames of a full pass whose index is a multiple of it."""
+    clip = shared_dir / "data" / "video" / "grid" / "bbaf2n.mpg"
+    with open_video(clip) as v:
+        in_turn = [(i, f) for i, _, f in v if i < 30]
+    with open_video(clip) as v, ReadAhead(v, max_frames=30, every=4) as frames:
+        ahead = [(i, f) for i, _, f, _ in frames]
+    assert [i for i, _ in ahead] == list(range(0, 30, 4))
+    for i, f in ahead:
+        np.testing.assert_array_equal(f, in_turn[i][1])
+    with ReadAhead(_Source(10), every=3) as frames:  # any iterable source: filtered by index
+        assert [i for i, _, _, _ in frames] == [0, 3, 6, 9]
+
+
 def test_stays_a_few_frames_ahead_only():
     source = _Source(1000)
     with ReadAhead(source, depth=3) as frames:

@@ -62,6 +62,28 @@ def test_second_iteration_starts_again(tmp_path):
     assert first == again == [0, 1, 2]
 
 
+def test_every_nth_frame_is_the_frames_of_a_full_pass(tmp_path):
+    """``frames(every)``: the frames whose index is a multiple of ``every``, the same pixels as a
+    full pass gives them (those between decoded, not converted), and ``frames_read`` counts all."""
+    path = _write_video(tmp_path / "six.avi", _frames(6))
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i, f in enumerate(_frames(6)):
+        cv2.imwrite(os.fspath(folder / f"f{i}.png"), f)
+    for source in (path, folder):
+        with open_video(source) as src:
+            full = list(src)
+            assert src.frames_read == 6
+            third = list(src.frames(3))
+            assert src.frames_read == 6
+        assert [i for i, _, _ in third] == [0, 3]
+        for (i, t, frame) in third:
+            assert t == full[i][1]
+            np.testing.assert_array_equal(frame, full[i][2])
+    with pytest.raises(ValueError, match="every"):
+        list(open_video(path).frames(0))
+
+
 def _counting_captures(monkeypatch):
     from glaam.io import video as video_module
 

@@ -39,6 +39,8 @@ Convention (inputs and outputs):
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,7 +48,7 @@ import numpy as np
 from glaam.adapt import correspondence as corr
 from glaam.adapt.landmarks import read_landmarks
 from glaam.candide.model import CandideModel
-from glaam.candide.pose import N_POSE, pose_points, rotation_matrix
+from glaam.candide.pose import N_POSE, pose_points, rotation_entries
 from glaam.errors import GlaamError
 from glaam.io.images import load_image
 
@@ -120,26 +122,23 @@ def _f(x) -> float | None:
     return round(x, 6) if np.isfinite(x) else None
 
 
-def _elementary(a: float, axis: int) -> tuple[np.ndarray, np.ndarray]:
-    """Rotation about ``axis`` by ``a`` and its derivative, both ``(3, 3)``."""
-    c, s = np.cos(a), np.sin(a)
-    i, j = [(1, 2), (0, 2), (0, 1)][axis]
-    R = np.eye(3)
-    D = np.zeros((3, 3))
-    sign = -1.0 if axis == 1 else 1.0  # Ry has +sin above the diagonal
-    R[i, i] = R[j, j] = c
-    R[i, j], R[j, i] = -sign * s, sign * s
-    D[i, i] = D[j, j] = -s
-    D[i, j], D[j, i] = -sign * c, sign * c
+def _image_rows(theta) -> tuple[np.ndarray, np.ndarray]:
+    """The first two rows of ``R = Rz Ry Rx`` (:func:`~glaam.candide.pose.rotation_matrix`), ``(2, 3)``,
+    and theirs of ``dR/drx``, ``dR/dry``, ``dR/drz`` stacked ``(6, 3)`` (row ``2a + i``: row ``i``
+    of the derivative by angle ``a``): the image plane's, all a projection needs.  Python floats:
+    a dozen NumPy calls on 3x3 arrays cost more than the products."""
+    rx, ry, rz = (float(v) for v in theta[:3])
+    cx, cy, cz, sx, sy, sz = math.cos(rx), math.cos(ry), math.cos(rz), math.sin(rx), math.sin(ry), math.sin(rz)
+    R = np.array(rotation_entries(rx, ry, rz)[:6]).reshape(2, 3)
+    D = np.array([
+        (0.0, cz * sy * cx + sz * sx, -cz * sy * sx + sz * cx),  # d/drx
+        (0.0, sz * sy * cx - cz * sx, -sz * sy * sx - cz * cx),
+        (-cz * sy, cz * cy * sx, cz * cy * cx),  # d/dry
+        (-sz * sy, sz * cy * sx, sz * cy * cx),
+        (-sz * cy, -sz * sy * sx - cz * cx, -sz * sy * cx + cz * sx),  # d/drz
+        (cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx),
+    ])
     return R, D
-
-
-def _rotation_and_derivatives(angles) -> tuple[np.ndarray, list[np.ndarray]]:
-    """``R = Rz Ry Rx`` (as :func:`rotation_matrix`) and ``dR/d(rx, ry, rz)``."""
-    Rx, Dx = _elementary(angles[0], 0)
-    Ry, Dy = _elementary(angles[1], 1)
-    Rz, Dz = _elementary(angles[2], 2)
-    return Rz @ Ry @ Rx, [Rz @ Ry @ Dx, Rz @ Dy @ Rx, Dz @ Ry @ Rx]
 
 
 def similarity_init(model_xy: np.ndarray, image_xy: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -186,33 +185,40 @@ class _Problem:
         prior[N_POSE:N_POSE + self.k] = 1.0 / opts.sigma_au
         prior[N_POSE + self.k:] = 1.0 / opts.sigma_su
         self.prior = prior
+        m, n = len(self.P0), N_POSE + self.n_def
+        # the same arrays laid out for residuals(): G = P0 + (B_flat @ theta_def).reshape(m, 3), and
+        # R's image rows times every basis column at once
+        self._B_flat = self.B.reshape(3 * m, self.n_def)
+        self._B_rows = np.ascontiguousarray(self.B.transpose(1, 0, 2).reshape(3, m * self.n_def))
+        self._sw_rows = np.repeat(self.sw, 2)[:, None]
+        self._prior_rows = np.diag(prior)
+        self._m, self._n = m, n
 
     def residuals(self, theta, jacobian=True):
-        if jacobian:
-            R, dR = _rotation_and_derivatives(theta[:3])
-        else:
-            R = rotation_matrix(theta[:3])
-        s = np.exp(theta[5])
-        G = self.P0 + self.B @ theta[N_POSE:]
-        h = G @ R.T
-        uv = np.column_stack([theta[3] + s * h[:, 0], theta[4] - s * h[:, 1]])
-        r_pt = ((uv - self.target) * self.sw[:, None]).ravel()
-        r = np.concatenate([r_pt, self.prior * theta])
+        """``(r, uv)``, and with ``jacobian`` ``(r, uv, J)``: the weighted point residuals (x, y per
+        point) then the prior's, the projected points ``(m, 2)``, and ``dr / dtheta``."""
+        R, D = _image_rows(theta)
+        s = math.exp(theta[5])
+        m = self._m
+        G = self.P0 + (self._B_flat @ theta[N_POSE:]).reshape(m, 3)
+        h = G @ R.T  # (m, 2)
+        uv = np.empty((m, 2))
+        uv[:, 0] = theta[3] + s * h[:, 0]
+        uv[:, 1] = theta[4] - s * h[:, 1]
+        r = np.concatenate([((uv - self.target) * self.sw[:, None]).ravel(), self.prior * theta])
         if not jacobian:
             return r, uv
-        m = len(G)
-        n = theta.size
-        J = np.zeros((2 * m, n))
-        for a in range(3):
-            ha = G @ dR[a].T
-            J[0::2, a], J[1::2, a] = s * ha[:, 0], -s * ha[:, 1]
-        J[0::2, 3] = 1.0
-        J[1::2, 4] = 1.0
-        J[0::2, 5], J[1::2, 5] = s * h[:, 0], -s * h[:, 1]
-        RB = np.einsum("ij,mjn->min", R, self.B)
-        J[0::2, N_POSE:], J[1::2, N_POSE:] = s * RB[:, 0, :], -s * RB[:, 1, :]
-        J *= np.repeat(self.sw, 2)[:, None]
-        return r, uv, np.vstack([J, np.diag(self.prior)])
+        J = np.empty((2 * m + self._n, self._n))
+        Jp = J[: 2 * m].reshape(m, 2, self._n)  # row 2i: point i's x, row 2i + 1: its y
+        hd = G @ D.T  # (m, 6): dh/d(rx, ry, rz), x and y
+        Jp[:, 0, :3], Jp[:, 1, :3] = s * hd[:, 0::2], -s * hd[:, 1::2]
+        Jp[:, 0, 3], Jp[:, 1, 3], Jp[:, 0, 4], Jp[:, 1, 4] = 1.0, 0.0, 0.0, 1.0
+        Jp[:, 0, 5], Jp[:, 1, 5] = s * h[:, 0], -s * h[:, 1]
+        RB = (R @ self._B_rows).reshape(2, m, self.n_def)
+        Jp[:, 0, N_POSE:], Jp[:, 1, N_POSE:] = s * RB[0], -s * RB[1]
+        J[: 2 * m] *= self._sw_rows
+        J[2 * m:] = self._prior_rows
+        return r, uv, J
 
 
 def _levenberg_marquardt(problem: _Problem, theta, free, max_iter, tolerance=1e-8):
@@ -221,13 +227,15 @@ def _levenberg_marquardt(problem: _Problem, theta, free, max_iter, tolerance=1e-
     cost = r @ r
     mu = 1e-3
     it = 0
+    every = bool(free.all())
     for it in range(1, max_iter + 1):
-        Jf = J[:, free]
+        Jf = J if every else J[:, free]
         H = Jf.T @ Jf
         g = Jf.T @ r
+        damping = np.diag(H) + 1e-9
         improved = False
         for _ in range(12):
-            Hd = H + mu * np.diag(np.diag(H) + 1e-9)
+            Hd = H + np.diag(mu * damping)
             try:
                 step = -np.linalg.solve(Hd, g)
             except np.linalg.LinAlgError:

@@ -29,6 +29,9 @@ _END = object()
 class ReadAhead:
     """The first ``max_frames`` frames of ``source`` (``None``: all), decoded ``depth`` ahead in a thread.
 
+    ``every``: only every ``every``-th of them (indexes multiples of it), as
+    :func:`~glaam.io.video.first_frames` gives them.
+
     ``prepare(frame)``, when given, also runs in the thread, and its result is
     yielded in the frame's place; an error in it arrives as a decoding error does.
 
@@ -43,11 +46,12 @@ class ReadAhead:
     """
 
     def __init__(self, source, max_frames: int | None = None, depth: int = 4,
-                 prepare: Callable | None = None):
+                 prepare: Callable | None = None, every: int = 1):
         if depth < 1:
             raise ValueError(f"depth must be >= 1, got {depth}")
         self._source = source
         self._max_frames = max_frames
+        self._every = every
         self._prepare = prepare
         self._queue: queue.Queue = queue.Queue(maxsize=depth)
         self._stop = threading.Event()
@@ -66,7 +70,7 @@ class ReadAhead:
 
     def _read(self) -> None:
         try:
-            for index, timestamp, frame in first_frames(self._source, self._max_frames):
+            for index, timestamp, frame in first_frames(self._source, self._max_frames, self._every):
                 ms = self._source.last_decode_ms
                 if self._prepare is not None:
                     t0 = time.perf_counter()

@@ -44,9 +44,15 @@ DEFAULT_FPS = 25.0
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
 
 
-def first_frames(source, max_frames: int | None = None):
-    """``source``'s ``(index, timestamp, frame)`` items, the first ``max_frames`` only (``None``: all)."""
-    for item in source:
+def first_frames(source, max_frames: int | None = None, every: int = 1):
+    """``source``'s ``(index, timestamp, frame)`` items, the first ``max_frames`` only (``None``: all).
+
+    ``every``: only the frames whose index is a multiple of it (a
+    :class:`VideoSource` decodes the others without converting them).
+    """
+    items = source.frames(every) if hasattr(source, "frames") else \
+        (item for item in source if item[0] % every == 0)
+    for item in items:
         if max_frames is not None and item[0] >= max_frames:
             return
         yield item
@@ -166,6 +172,8 @@ class VideoSource:
     def __init__(self, path, fps: float | None = None):
         self.path = Path(path)
         self.last_decode_ms = 0.0
+        #: frames decoded so far by the current (or last) pass, those skipped by ``every`` included
+        self.frames_read = 0
         self._cap = None
         self._closed = False
         self._first = None  # (frame, ms) read while validating, yielded first
@@ -257,15 +265,29 @@ class VideoSource:
 
     # -- iteration -------------------------------------------------------
     def __iter__(self):
-        return self._iter_folder() if self.is_folder else self._iter_file()
+        return self.frames()
+
+    def frames(self, every: int = 1):
+        """``(index, timestamp, frame)`` of every frame whose index is a multiple of ``every``.
+
+        The frames between are decoded but not converted (a video's decoder
+        must go through them; an image folder's files are not read).
+        """
+        if every < 1:
+            raise ValueError(f"every must be >= 1, got {every}")
+        self.frames_read = 0
+        return self._iter_folder(every) if self.is_folder else self._iter_file(every)
 
     def _take_first(self):
         first, self._first = self._first, None
         return first
 
-    def _iter_folder(self):
+    def _iter_folder(self, every: int):
         first = self._take_first()
         for index, p in enumerate(self._images):
+            self.frames_read = index + 1
+            if index % every:
+                continue
             if index == 0 and first is not None:
                 frame, ms = first
             else:
@@ -294,7 +316,7 @@ class VideoSource:
             cap.release()
         return None, None
 
-    def _iter_file(self):
+    def _iter_file(self, every: int):
         cap, self._cap = self._cap, None
         first = self._take_first()
         if first is None:
@@ -311,6 +333,12 @@ class VideoSource:
                 if first is not None:
                     frame, ms = first
                     first = None
+                elif index % every:
+                    if not cap.grab():  # decoded, not converted
+                        break
+                    index += 1
+                    self.frames_read = index
+                    continue
                 else:
                     t0 = time.perf_counter()
                     ok, frame = cap.read()
@@ -319,6 +347,7 @@ class VideoSource:
                         break
                     frame = _to_bgr(frame)
                 self.last_decode_ms = ms
+                self.frames_read = index + 1
                 yield index, index / self.fps, frame
                 index += 1
         finally:

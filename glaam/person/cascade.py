@@ -49,6 +49,9 @@ from glaam.io.paths import user_dir
 _ARRAYS = ("initial", "anchors", "deltas", "split_pixels", "thresholds", "leaves")
 #: in the cache file's name: a cache of other arrays (another layout of them) is not read
 _LAYOUT = 2
+#: leaf rows (faces times trees) gathered and summed at a time: about 200 KB, which stay in a
+#: core's cache between the gather and the sum
+CHUNK_ROWS = 400
 
 
 def _decode_ints(data, pos, out):
@@ -211,17 +214,13 @@ class TreeCascade:
         depth = int(np.log2(splits + 1))
         if 2 ** depth != splits + 1 or self.leaves.shape[2] != splits + 1 or splits > 16:
             raise GlaamError("a tree cascade needs full trees of depth 4 or less")
-        # the leaf each pattern of split outcomes reaches (bit i: split i goes to its left child)
-        codes = np.arange(2 ** splits)
-        node = np.zeros_like(codes)
-        for _ in range(depth):
-            node = 2 * node + np.where((codes >> node) & 1, 1, 2)
         derived = {
-            "_leaf_of": (node - splits).astype(np.intp),
-            "_bits": (1 << np.arange(splits)).astype(np.int32),
+            "_depth": depth,
             "_rows": np.arange(trees) * (splits + 1),  # each tree's first leaf in a level's leaf rows
-            "_first": self.split_pixels[..., 0].astype(np.intp),
-            "_second": self.split_pixels[..., 1].astype(np.intp),
+            "_nodes": np.arange(trees) * splits,  # each tree's root among a level's splits
+            "_first": self.split_pixels[..., 0].reshape(levels, -1).astype(np.intp),
+            "_second": self.split_pixels[..., 1].reshape(levels, -1).astype(np.intp),
+            "_threshold": self.thresholds.reshape(levels, -1),
             "_leaf_rows": self.leaves.reshape(levels, -1, self.leaves.shape[-1]),
             "_dx": np.ascontiguousarray(self.deltas[..., 0]),
             "_dy": np.ascontiguousarray(self.deltas[..., 1]),
@@ -241,8 +240,11 @@ class TreeCascade:
         """The landmarks of the face in ``boxes[i]`` of ``grays[i]``, for every ``i`` at once.
 
         The faces go through each level together, so NumPy's per-call cost
-        is paid once per level rather than once per face (2.4-3.1 ms a face
-        in batches of eight, 3.7 ms one by one).  The arithmetic follows dlib's:
+        is paid once per level rather than once per face (2.3 ms a face in
+        batches of eight, 4.9 one by one: ``benchmarks/teacher_steps.py``).
+        Each tree is walked along its path only (four splits of fifteen), and
+        the leaves are summed a few hundred rows at a time, in the order dlib
+        adds them.  The arithmetic follows dlib's:
         the similarity in ``float64``, cast to ``float32``; feature pixels
         placed in ``float32`` on the current shape, mapped into the box in
         ``float64`` and rounded half up; the shape accumulated leaf after
@@ -276,7 +278,10 @@ class TreeCascade:
         ref_norm = float((ref * ref).sum())
         shape = np.repeat(self.initial[None], n, axis=0)  # (n, points, 2) float32
         trees, dims = len(self._rows), self.leaves.shape[-1]
-        rows = np.empty((n, trees + 1, dims), np.float32)  # the shape, then the leaves reached
+        splits = 2 ** self._depth - 1
+        chunk = min(trees, max(1, CHUNK_ROWS // n))
+        rows = np.empty((n, chunk + 1, dims), np.float32)  # the shape so far, then a chunk's leaves
+        pixel_of = (np.arange(n) * self._dx.shape[1])[:, None]  # each face's first feature pixel
         for level in range(len(self.leaves)):
             # the similarity taking the mean shape to each current one, least squares (as complex a z + b)
             cur = shape.astype(np.float64)
@@ -292,12 +297,22 @@ class TreeCascade:
                 h, w = gray.shape
                 inside = (ix[k] >= 0) & (ix[k] < w) & (iy[k] >= 0) & (iy[k] < h)
                 values[k, inside] = gray[iy[k, inside], ix[k, inside]]
-            goes_left = values[:, self._first[level]] - values[:, self._second[level]] > self.thresholds[level]
-            leaf = self._leaf_of[goes_left @ self._bits]  # (n, trees)
-            rows[:, 0] = shape.reshape(n, dims)
-            np.take(self._leaf_rows[level], self._rows + leaf, axis=0, out=rows[:, 1:])
-            # summed along the rows, the shape first: NumPy adds row after row, as dlib does
-            shape = rows.sum(axis=1).reshape(n, -1, 2)
+            # each tree walked from its root: a split's pixel difference above its threshold goes left
+            flat, first, second, threshold = values.reshape(-1), self._first[level], self._second[level], \
+                self._threshold[level]
+            node = np.zeros((n, trees), np.intp)
+            for _ in range(self._depth):
+                at = self._nodes + node
+                left = flat[pixel_of + first[at]] - flat[pixel_of + second[at]] > threshold[at]
+                node = 2 * node + 2 - left
+            reached = self._rows + (node - splits)  # (n, trees) rows of the level's leaves
+            # the leaves added to the shape one after another, as dlib adds them, a chunk of trees at
+            # a time: the chunk's rows stay in the processor's cache between the gather and the sum
+            for start in range(0, trees, chunk):
+                stop = min(trees, start + chunk)
+                rows[:, 0] = shape.reshape(n, dims)
+                np.take(self._leaf_rows[level], reached[:, start:stop], axis=0, out=rows[:, 1:stop - start + 1])
+                shape = rows[:, :stop - start + 1].sum(axis=1).reshape(n, -1, 2)
         points = shape.astype(np.float64) * scale + origin
         return np.floor(points + 0.5) if rounded else points
 

@@ -105,8 +105,9 @@ class TeacherSettings:
     retraining on its well-converged frames with the teacher's;
     ``max_frames``: only the first frames of the video;
     ``action_unit_scale``: the perturbation steps of the action units, as a
-    multiple of the pose's (:class:`~glaam.training.perturbation.PerturbationProtocol`;
-    ``None``: the generic model's); ``ridge``: of the update matrix
+    multiple of the pose's (:class:`~glaam.activemodel.protocol.PerturbationProtocol`;
+    ``None``: the generic model's); ``perturbation_step``: the protocol's step
+    (``None``: the generic model's: 0.01 over the same +-0.1); ``ridge``: of the update matrix
     (:func:`~glaam.training.perturbation.update_matrix`).
 
     The defaults, measured on the shared clips (docs/expressions.md,
@@ -116,7 +117,11 @@ class TeacherSettings:
     against 9); 120 frames, a refinement round, larger action-unit steps or
     a ridge changed no count by more than one clip either way, and the
     refinement doubles the time; 40 of 100 frames cost a third less but
-    lost lip r on cap12 (0.97 to 0.89) and GRID lwbsza (under 0.85).
+    lost lip r on cap12 (0.97 to 0.89) and GRID lwbsza (under 0.85).  Steps
+    of 0.02 (ten a side) estimate each slope from half the warps of the
+    generic protocol's 0.01, over the same range, and gave the same counts
+    and mean lip r (0.872 against 0.870) in half the training time; 0.05
+    (four a side) lost skyreels_1's lip r (0.76) and a brow count.
     """
 
     frames: int = 60
@@ -129,6 +134,7 @@ class TeacherSettings:
     refine_keep: int = 30
     max_frames: int | None = None
     action_unit_scale: float | None = None
+    perturbation_step: float | None = 0.02
     ridge: float = 0.0
 
 
@@ -188,16 +194,22 @@ class DlibTeacher:
 
     The detector runs on the frame shrunk to at most ``detect_side`` pixels
     a side; once a face was found, the next frame is first searched only
-    around it (a crop ``search`` times the face box, shrunk so the face is
-    about 100 pixels wide: the detector's 80-pixel window with room to
-    grow), which costs a few milliseconds instead of tens.  The predictor
+    around it, which costs two milliseconds instead of tens: a crop
+    ``search`` times the face box (1.6 leaves 0.3 box widths each side for
+    the face to move between labelled frames; a face that moved farther is
+    searched for on the whole frame), shrunk so the face is ``near_side``
+    pixels wide (90: the detector's 80-pixel window and one step of its
+    image pyramid, 6/5, within reach either way).  Its boxes lie as close
+    to the whole frame's search as those of a crop twice the box with the
+    face at 100 pixels, in half the time (median 0.07-0.09 box widths apart
+    on three clips: ``benchmarks/teacher_steps.py``).  The predictor
     runs on the full-resolution gray frame, as the arrays of
     :mod:`glaam.person.cascade` (the same points without dlib's 0.6 s of
     loading) where they can be had, else as dlib's own ``shape_predictor``.
 
     Besides the :data:`Teacher` call it labels in two steps, which
     :func:`label_video` uses to predict several faces at once (the cascade
-    runs them through each level together: about a quarter faster than one by one, and in a
+    runs them through each level together, in half the time of one by one, and in a
     thread of its own beside the detector):
     :meth:`detect` (in frame order: each frame is searched around the last
     face) and :meth:`landmarks`.
@@ -206,7 +218,7 @@ class DlibTeacher:
     ``float64`` ``(68, 2)`` frame pixels, or ``None`` without a face.
     """
 
-    def __init__(self, predictor_path=None, detect_side: int = 480, search: float = 2.0):
+    def __init__(self, predictor_path=None, detect_side: int = 480, search: float = 1.6, near_side: float = 90.0):
         import dlib
 
         predictor_path = predictor_path or default_predictor_path()
@@ -219,6 +231,7 @@ class DlibTeacher:
         self.predictor = dlib.shape_predictor(str(predictor_path)) if self.cascade is None else None
         self.detect_side = detect_side
         self.search = search
+        self.near_side = near_side
         self.reset()
 
     def reset(self) -> None:
@@ -244,7 +257,7 @@ class DlibTeacher:
         c, d = int(min(w, cx + side / 2)), int(min(h, cy + side / 2))
         if c - a < 40 or d - b < 40:
             return None
-        k = min(1.0, 100.0 / max(x1 - x0, 1.0))
+        k = min(1.0, self.near_side / max(x1 - x0, 1.0))
         return self._detect(np.ascontiguousarray(gray[b:d, a:c]), (a, b), k)
 
     def detect(self, frame: np.ndarray):
@@ -368,7 +381,7 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
 
     eyes = model.standard_shape[[53, 20], :2]  # CANDIDE-3 outer eye corners (model units)
     iod_model = float(np.linalg.norm(eyes[0] - eyes[1]))
-    found, read, labelled = {}, 0, 0
+    found, labelled = {}, 0
     with contextlib.nullcontext(video) if isinstance(video, VideoSource) else open_video(video) as v:
         total = v.n_frames or settings.candidates
         if settings.max_frames is not None:
@@ -395,13 +408,10 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
         # two-step teacher's batches predicted in another while it detects the next (dlib's
         # detector releases the GIL too), one batch at a time; any other teacher in turn
         batch, pending = [], None
-        with ReadAhead(v, settings.max_frames) as frames, \
+        with ReadAhead(v, settings.max_frames, every=stride) as frames, \
                 ThreadPoolExecutor(1, thread_name_prefix="glaam-landmarks") if two_steps \
                 else contextlib.nullcontext() as pool:
             for index, _, frame, _ in frames:
-                read += 1
-                if index % stride:
-                    continue
                 labelled += 1
                 detected = steps.detect(frame)
                 if detected is not None:
@@ -415,6 +425,7 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
                 pending.result()
         if batch:
             predict(batch)
+        read = v.frames_read if settings.max_frames is None else min(v.frames_read, settings.max_frames)
     return read, labelled, found
 
 
@@ -480,6 +491,8 @@ def teach_person_model(model: CandideModel, generic: ActiveModel, backend: WarpB
     protocol = generic.protocol
     if settings.action_unit_scale is not None:
         protocol = dataclasses.replace(protocol, action_unit_scale=settings.action_unit_scale)
+    if settings.perturbation_step is not None:
+        protocol = dataclasses.replace(protocol, step=settings.perturbation_step)
     t0 = time.perf_counter()
     report = TeacherReport()
     if teacher is None:
