@@ -59,6 +59,9 @@ class Projector:
         terms[0, :, :3], terms[0, :, 3], terms[1:, :, :3] = base, 1.0, basis
         self._C = np.ascontiguousarray(terms.transpose(2, 0, 1).reshape(4 * (1 + k), m), dtype)
         self._C.flags.writeable = False
+        # the product as points x terms times terms x 2: BLAS's kernels for a two-column result
+        # are faster than for a two-row one (1280 points in float32: 11 against 25 us, OpenBLAS 0.3.29)
+        self._CT = np.ascontiguousarray(self._C.T)
         self._w = np.ones(1 + k, dtype)  # [1, a_1..a_k], refilled per call
         self.n_points, self.dtype = m, np.dtype(dtype)
 
@@ -74,7 +77,7 @@ class Projector:
         M = np.array([[s * r[0], s * r[1], s * r[2], tx],
                       [-s * r[3], -s * r[4], -s * r[5], ty]], self.dtype)  # image y points down
         self._w[1:] = p[6:]
-        return np.multiply.outer(M, self._w).reshape(2, -1) @ self._C
+        return np.ascontiguousarray((self._CT @ np.multiply.outer(M, self._w).reshape(2, -1).T).T)
 
     def __call__(self, p: np.ndarray) -> np.ndarray:
         return self.rows(p).T
