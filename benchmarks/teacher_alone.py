@@ -69,7 +69,12 @@ def teacher_track(video: Path, keypoints, teacher):
 
 def main(argv=None) -> int:
     from glaam.eval.clips import discover_clips, table
-    from glaam.eval.reference import evaluate, load_keypoints, load_reference, pooled_summary
+    from glaam.eval.reference import (
+        evaluate,
+        load_keypoints,
+        load_reference,
+        pooled_summary,
+    )
     from glaam.person.teacher import DlibTeacher
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])

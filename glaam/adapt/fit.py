@@ -40,7 +40,6 @@ Convention (inputs and outputs):
 from __future__ import annotations
 
 import math
-
 from dataclasses import dataclass
 
 import numpy as np
