@@ -54,8 +54,7 @@ def teacher_track(video: Path, keypoints, teacher):
     with open_video(video) as v:
         for index, _, frame in v:
             t = time.perf_counter()
-            detected = teacher.detect(frame)
-            points = None if detected is None else teacher.landmarks([detected[0]], [detected[1]])[0]
+            points = teacher(frame)
             seconds += time.perf_counter() - t
             row = np.full((n_vertices, 2), np.nan)
             if points is not None:

@@ -57,7 +57,11 @@ def main(argv=None) -> int:
     print("|---|---:|---:|---:|---:|---:|---:|")
     for name, stride in CLIPS:
         frames = gray_frames(VIDEO / name, stride, args.frames)
-        whole = [teacher._detect(g, k=min(1.0, teacher.detect_side / max(g.shape))) for g in frames]
+        whole = []  # each frame searched whole: the teacher without a last face
+        for g in frames:
+            teacher.reset()
+            found = teacher.detect(g)
+            whole.append(None if found is None else found[1])
         for search, side in settings:
             teacher.search, teacher.near_side = search, side
             teacher.reset()
