@@ -50,7 +50,7 @@ def first_frames(source, max_frames: int | None = None, every: int = 1):
     ``every``: only the frames whose index is a multiple of it (a
     :class:`VideoSource` decodes the others without converting them).
     """
-    items = source.frames(every) if hasattr(source, "frames") else \
+    items = source.frames(every) if isinstance(source, VideoSource) else \
         (item for item in source if item[0] % every == 0)
     for item in items:
         if max_frames is not None and item[0] >= max_frames:
