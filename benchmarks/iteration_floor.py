@@ -125,7 +125,7 @@ def time_column(model, active, backend_name: str, frame: np.ndarray, p: np.ndarr
         floats = small.astype(np.float32)
         rng = np.random.default_rng(0)
         coefficients = rng.normal(size=(2, 4 * (1 + model.n_action_units))).astype(np.float32)
-        points = rng.normal(size=(coefficients.shape[1], xy.shape[1])).astype(np.float32)
+        points = rng.normal(size=(xy.shape[1], coefficients.shape[1])).astype(np.float32)  # points as rows
         j = sampled[0].reshape(-1)
         if backend_name == "cpu":
             def sample():
@@ -134,7 +134,7 @@ def time_column(model, active, backend_name: str, frame: np.ndarray, p: np.ndarr
             def sample():  # moderngl's write, dispatch and read, and two small NumPy steps
                 return backend.sample_at(xy)
         library = {
-            "positions": median_us(lambda: coefficients @ points, repeat),
+            "positions": median_us(lambda: np.ascontiguousarray((points @ coefficients.T).T), repeat),
             "sampling": median_us(sample, repeat),
             "matrix product": median_us(lambda: residual.matrix @ j, repeat),
             "conversion": 0.0 if gray else median_us(lambda: to_mode(small, "rgb"), repeat),
