@@ -47,12 +47,12 @@ def main(argv=None) -> int:
     p.add_argument("--frames", type=int, default=150)
     p.add_argument("--setting", action="append", help="SEARCH:SIDE, e.g. 2.0:100 (repeatable)")
     args = p.parse_args(argv)
-    defaults = DlibTeacher.__init__.__defaults__
     settings = [tuple(float(v) for v in s.split(":")) for s in args.setting or ()] or \
         [(2.0, 100.0), (1.6, 100.0), (1.6, 90.0), (1.4, 90.0)]
     teacher = DlibTeacher()
+    default = (teacher.search, teacher.near_side)  # the settings glaam labels with
     faces = []  # cap12's gray frames and the default setting's boxes, for the landmarks
-    print(f"defaults: search {defaults[2]}, near_side {defaults[3]}")
+    print(f"defaults: search {default[0]}, near_side {default[1]}")
     print("| clip | search | near side | ms | found | box offset median | p90 |")
     print("|---|---:|---:|---:|---:|---:|---:|")
     for name, stride in CLIPS:
@@ -75,7 +75,7 @@ def main(argv=None) -> int:
             print(f"| {name} | {search} | {side:.0f} | {1e3 * np.median(times):.2f} | "
                   f"{sum(b is not None for b in boxes)}/{len(frames)} | {np.median(offsets):.3f} | "
                   f"{np.percentile(offsets, 90):.3f} |")
-            if name == CLIPS[0][0] and (search, side) == defaults[2:4]:
+            if name == CLIPS[0][0] and (search, side) == default:
                 faces = [(g, b) for g, b in zip(frames, boxes) if b is not None]
     if teacher.cascade is None or not faces:
         print("\nlandmarks: not timed (dlib's own predictor: no cache and no numba)")

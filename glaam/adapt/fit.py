@@ -121,14 +121,19 @@ def _f(x) -> float | None:
     return round(x, 6) if np.isfinite(x) else None
 
 
-def _image_rows(theta) -> tuple[np.ndarray, np.ndarray]:
+def _image_rows(theta, derivatives: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
     """The first two rows of ``R = Rz Ry Rx`` (:func:`~glaam.candide.pose.rotation_matrix`), ``(2, 3)``,
-    and theirs of ``dR/drx``, ``dR/dry``, ``dR/drz`` stacked ``(6, 3)`` (row ``2a + i``: row ``i``
-    of the derivative by angle ``a``): the image plane's, all a projection needs.  Python floats:
-    a dozen NumPy calls on 3x3 arrays cost more than the products."""
+    and with ``derivatives`` theirs of ``dR/drx``, ``dR/dry``, ``dR/drz`` stacked ``(6, 3)`` (row
+    ``2a + i``: row ``i`` of the derivative by angle ``a``; else None): the image plane's, all a
+    projection needs.  Python floats: a dozen NumPy calls on 3x3 arrays cost more than the products.
+
+    Convention: ``theta`` ``(3 + ...,)``, its first three ``rx, ry, rz`` radians.
+    """
     rx, ry, rz = (float(v) for v in theta[:3])
-    cx, cy, cz, sx, sy, sz = math.cos(rx), math.cos(ry), math.cos(rz), math.sin(rx), math.sin(ry), math.sin(rz)
     R = np.array(rotation_entries(rx, ry, rz)[:6]).reshape(2, 3)
+    if not derivatives:
+        return R, None
+    cx, cy, cz, sx, sy, sz = math.cos(rx), math.cos(ry), math.cos(rz), math.sin(rx), math.sin(ry), math.sin(rz)
     D = np.array([
         (0.0, cz * sy * cx + sz * sx, -cz * sy * sx + sz * cx),  # d/drx
         (0.0, sz * sy * cx - cz * sx, -sz * sy * sx - cz * cx),
@@ -196,7 +201,7 @@ class _Problem:
     def residuals(self, theta, jacobian=True):
         """``(r, uv)``, and with ``jacobian`` ``(r, uv, J)``: the weighted point residuals (x, y per
         point) then the prior's, the projected points ``(m, 2)``, and ``dr / dtheta``."""
-        R, D = _image_rows(theta)
+        R, D = _image_rows(theta, jacobian)
         s = math.exp(theta[5])
         m = self._m
         G = self.P0 + (self._B_flat @ theta[N_POSE:]).reshape(m, 3)
