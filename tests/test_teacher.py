@@ -9,8 +9,10 @@ so the labels are exact and the tests need neither dlib nor ../shared.
 from __future__ import annotations
 
 import importlib.util
+import itertools
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -278,7 +280,7 @@ def test_dlib_teacher_labels_in_batches_as_one_by_one(candide):
                     "(pip install 'glaam[teacher]')")
 def test_dlib_teacher_without_the_cascade_labels_with_dlibs_predictor(candide, monkeypatch):
     """Where the cascade cannot be had (no numba and no cache), dlib's own predictor labels: the
-    same points, so the person model does not depend on which one ran."""
+    same points to dlib's whole pixels, so the person model does not depend on which one ran."""
     if not GRID_CLIP.is_file():
         pytest.skip(f"{GRID_CLIP} not found (../shared/data/video is absent)")
     settings = tm.TeacherSettings(candidates=20, max_frames=20)
@@ -290,6 +292,36 @@ def test_dlib_teacher_without_the_cascade_labels_with_dlibs_predictor(candide, m
     assert plain.cascade is None and plain.predictor is not None
     _, _, theirs = tm.label_video(GRID_CLIP, plain, settings, candide)
     assert sorted(ours) == sorted(theirs) == list(range(20))
-    same = sum(np.array_equal(ours[i][1], theirs[i][1]) for i in ours)
+    # the cascade keeps the fractions of a pixel that dlib rounds away
+    assert all(np.array_equal(theirs[i][1], np.round(theirs[i][1])) for i in theirs)
+    if with_cascade.cascade is not None:
+        assert not all(np.array_equal(ours[i][1], np.round(ours[i][1])) for i in ours)
+    same = sum(np.array_equal(np.floor(ours[i][1] + 0.5), theirs[i][1]) for i in ours)
     assert same >= 19  # a feature pixel within a rounding error of a pixel's edge may flip a split
     assert max(np.abs(ours[i][1] - theirs[i][1]).max() for i in ours) <= 2.0
+
+
+@pytest.mark.skipif(not tm.teacher_available(), reason="dlib and its 68-point predictor are not installed "
+                    "(pip install 'glaam[teacher]')")
+def test_dlib_teacher_labels_a_small_face_as_a_large_one():
+    """A GRID clip's frames at half size put the face under the detector's 80-pixel window; the
+    teacher enlarges it back to its working scale, so its points agree with the full-size
+    frames' (mean over the 68 points, median over 20 frames) to 0.015 inter-ocular distances:
+    about twice what they measure (0.008), and under the 0.026 of the boxes that the
+    upsampled search alone gives at that size (``benchmarks/teacher_scale.py``)."""
+    if not GRID_CLIP.is_file():
+        pytest.skip(f"{GRID_CLIP} not found (../shared/data/video is absent)")
+    from glaam.io.video import open_video
+
+    with open_video(GRID_CLIP) as v:
+        frames = [f for _, _, f in itertools.islice(v.frames(), 20)]
+    full, half = tm.DlibTeacher(), tm.DlibTeacher()
+    errors = []
+    for frame in frames:
+        small = cv2.resize(frame, (frame.shape[1] // 2, frame.shape[0] // 2), interpolation=cv2.INTER_AREA)
+        ref, pts = full(frame), half(small)
+        assert ref is not None and pts is not None
+        pts = (pts + 0.5) * 2.0 - 0.5  # pixel centres back to full size
+        errors.append(np.linalg.norm(pts - ref, axis=1).mean() / np.linalg.norm(ref[45] - ref[36]))
+    assert np.median(errors) < 0.015
+    assert half.box[2] - half.box[0] < tm.DETECTOR_WINDOW  # the face is under the window indeed

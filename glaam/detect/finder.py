@@ -19,7 +19,9 @@ three Haar cascades, which cost more per pixel), which finds faces from
 ``min_face``) are looked for around the skin-colour candidates (the paper's
 colour model, as a prior): each candidate's surroundings are checked at the
 scale that makes the candidate a window wide, which costs a small crop
-each.  :meth:`FaceFinder.confirm` is that crop check for a given box, and is
+each.  A frame smaller than ``work_side`` where neither finds a face is
+searched once more enlarged (at most to ``work_side``), for faces down to
+``min_face`` that show no skin colour.  :meth:`FaceFinder.confirm` is that crop check for a given box, and is
 how the tracker re-confirms the face it follows.
 
 Convention:
@@ -56,6 +58,10 @@ except ImportError:  # pragma: no cover - depends on the environment
 #: it needs several neighbouring detections (scales, shifts) to fire.
 #: ... and the crop extends this many box widths around the box's centre.
 CONFIRM_CROP = 1.35
+#: A box near a pass's least window is measured again in a crop scaled to this many windows:
+#: the face inside, at most a pyramid step narrower than its box, is then found a level or
+#: more above the least.
+REMEASURE_WINDOWS = 1.5
 #: Skin-colour candidates checked for faces too small for the whole-frame pass.
 MAX_SKIN_CHECKS = 3
 HAAR_FRONTAL = "haarcascade_frontalface_alt2.xml"
@@ -151,6 +157,7 @@ def hog_detector():
 class _Dlib:
     window = 80
     confirm_windows = 1.1
+    pyramid_step = 1.2  # dlib's image pyramid: 6/5
     #: the whole-frame pass's longer side: ~8 ms at 360 x 288 on one core of
     #: the development machine, growing with the area
     work_side = 480
@@ -168,6 +175,7 @@ class _Dlib:
 class _Haar:
     window = 24
     confirm_windows = 2.0
+    pyramid_step = 1.15  # detectMultiScale's scaleFactor below
     #: three cascades cost ~5x dlib's time per pixel (measured on the shared
     #: clips' frames); the 24-pixel window still finds faces from 7.5 % of the
     #: longer side at 320
@@ -189,7 +197,7 @@ class _Haar:
     def __call__(self, gray: np.ndarray) -> np.ndarray:
         """Convention: ``gray`` ``uint8`` ``(H, W)``; boxes ``(n, 4)`` ``(x, y, w, h)`` in its pixels, merged."""
         frontal, profile = self._cascades
-        kw = {"scaleFactor": 1.15, "minNeighbors": HAAR_NEIGHBOURS, "minSize": (self.window, self.window)}
+        kw = {"scaleFactor": self.pyramid_step, "minNeighbors": HAAR_NEIGHBOURS, "minSize": (self.window, self.window)}
         boxes = [np.asarray(frontal.detectMultiScale(gray, **kw), float).reshape(-1, 4)]
         if profile is not None:
             boxes.append(np.asarray(profile.detectMultiScale(gray, **kw), float).reshape(-1, 4))
@@ -268,14 +276,32 @@ class FaceFinder:
         factor = min(1.0, self.work_side / max(h, w))
         boxes = [self._box(b) for b in self._run(gray, factor)]
         smallest = self._detect.window / factor  # the whole-frame pass finds faces from this width up
+        passes = [smallest] * len(boxes)  # the least face each box's pass could find
         if smallest > self.min_face and np.asarray(frame).ndim == 3:
             for cand in skin_candidates(frame, min_size=int(self.min_face))[:MAX_SKIN_CHECKS]:
                 cw = max(cand.size)
                 if cw >= smallest or any(b.matches(FaceBox(*cand.box, "skin")) for b in boxes):
                     continue
-                boxes += self._crop(gray, cand.center, cw)
+                found = self._crop(gray, cand.center, cw)
+                boxes += found
+                passes += [cw / self._detect.confirm_windows] * len(found)
+        if not boxes and smallest > self.min_face and max(h, w) < self.work_side:
+            # a frame under the working size, without skin colour around its face (gray video,
+            # odd light): enlarged up to that size, which costs no more than a larger frame's pass
+            factor = min(self.work_side / max(h, w), self._detect.window / self.min_face)
+            boxes = [self._box(b) for b in self._run(gray, factor)]
+            passes = [self._detect.window / factor] * len(boxes)
+        # a face up to a pyramid step under a pass's least window is found at that window, its box
+        # too wide (a 62-pixel face boxed 73 wide): measured again in a crop that enlarges it well past
+        boxes = [self._remeasured(gray, b) if b.w < least * self._detect.pyramid_step else b
+                 for b, least in zip(boxes, passes)]
         boxes = [b for b in boxes if self.min_face * 0.8 <= b.w <= self.max_face * 1.25]
         return prominent(_unique(boxes), gray.shape)
+
+    def _remeasured(self, gray: np.ndarray, box: FaceBox) -> FaceBox:
+        """``box`` as the detector finds it in a crop that makes it :data:`REMEASURE_WINDOWS` windows wide."""
+        found = [b for b in self._crop(gray, box.center, box.w, REMEASURE_WINDOWS) if b.matches(box)]
+        return max(found, key=lambda b: b.w) if found else box
 
     def confirm(self, frame: np.ndarray, box: FaceBox) -> FaceBox | None:
         """The detector's box of the face in ``box`` (checked in a crop around it), or None.
@@ -285,8 +311,9 @@ class FaceFinder:
         found = [b for b in self._crop(frame, box.center, box.w) if b.matches(box)]
         return max(found, key=lambda b: b.w) if found else None
 
-    def _crop(self, frame: np.ndarray, center, width: float) -> list[FaceBox]:
-        """Faces found in the crop of ``CONFIRM_CROP`` widths around ``center``, scaled to the detector.
+    def _crop(self, frame: np.ndarray, center, width: float, windows: float | None = None) -> list[FaceBox]:
+        """Faces found in the crop of ``CONFIRM_CROP`` widths around ``center``, scaled so that
+        ``width`` is ``windows`` detector windows (default the detector's ``confirm_windows``).
 
         Convention: ``frame`` BGR or gray ``uint8`` (only the crop is converted).
         """
@@ -296,7 +323,7 @@ class FaceFinder:
         x1, y1 = int(min(w, center[0] + half + 1)), int(min(h, center[1] + half + 1))
         if x1 - x0 < 4 or y1 - y0 < 4:
             return []
-        factor = self._detect.confirm_windows * self._detect.window / max(width, 1.0)
+        factor = (windows or self._detect.confirm_windows) * self._detect.window / max(width, 1.0)
         found = self._run(np.ascontiguousarray(_gray(frame[y0:y1, x0:x1])), factor)
         return [self._box(b + [x0, y0, 0, 0]) for b in found]
 

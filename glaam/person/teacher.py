@@ -189,6 +189,10 @@ def teacher_available() -> bool:
     return importlib.util.find_spec("dlib") is not None and default_predictor_path() is not None
 
 
+#: the side of dlib's HOG detector window, pixels: the least face it finds without upsampling
+DETECTOR_WINDOW = 80
+
+
 class DlibTeacher:
     """dlib's HOG face detector and 68-point shape predictor as a :data:`Teacher`.
 
@@ -197,15 +201,22 @@ class DlibTeacher:
     around it, which costs two milliseconds instead of tens: a crop
     ``search`` times the face box (1.6 leaves 0.3 box widths each side for
     the face to move between labelled frames; a face that moved farther is
-    searched for on the whole frame), shrunk so the face is ``near_side``
+    searched for on the whole frame), scaled so the face is ``near_side``
     pixels wide (90: the detector's 80-pixel window and one step of its
     image pyramid, 6/5, within reach either way).  Its boxes lie as close
     to the whole frame's search as those of a crop twice the box with the
     face at 100 pixels, in half the time (median 0.07-0.09 box widths apart
-    on three clips: ``benchmarks/teacher_steps.py``).  The predictor
+    on three clips: ``benchmarks/teacher_steps.py``).  A face found on the
+    whole frame is searched for again that way on the same frame, so every
+    box comes from the detector at one scale of the face: a small face is
+    enlarged to it.  The detector's boxes come in the sizes of its
+    pyramid's levels, and those of a face under 80 pixels, which only the
+    upsampled search finds, lay up to a fifth of a box off the face
+    (``benchmarks/teacher_scale.py``).  The predictor
     runs on the full-resolution gray frame, as the arrays of
     :mod:`glaam.person.cascade` (the same points without dlib's 0.6 s of
-    loading) where they can be had, else as dlib's own ``shape_predictor``.
+    loading, and with their fractions of a pixel) where they can be had,
+    else as dlib's own ``shape_predictor`` (whole pixels).
 
     Besides the :data:`Teacher` call it labels in two steps, which
     :func:`label_video` uses to predict several faces at once (the cascade
@@ -239,8 +250,9 @@ class DlibTeacher:
         self.box: tuple[float, float, float, float] | None = None  # last face (x0, y0, x1, y1)
 
     def _detect(self, gray: np.ndarray, offset=(0.0, 0.0), k: float = 1.0, upsample: int = 0):
-        """The largest face box in ``gray`` shrunk by ``k``, in the frame of ``gray`` moved by ``offset``."""
-        small = gray if k == 1.0 else cv2.resize(gray, None, fx=k, fy=k, interpolation=cv2.INTER_AREA)
+        """The largest face box in ``gray`` scaled by ``k``, in the frame of ``gray`` moved by ``offset``."""
+        small = gray if k == 1.0 else cv2.resize(gray, None, fx=k, fy=k,
+                                                 interpolation=cv2.INTER_AREA if k < 1.0 else cv2.INTER_LINEAR)
         rects = self.detector(small, upsample)
         if not len(rects):
             return None
@@ -255,9 +267,9 @@ class DlibTeacher:
         h, w = gray.shape
         a, b = int(max(0, cx - side / 2)), int(max(0, cy - side / 2))
         c, d = int(min(w, cx + side / 2)), int(min(h, cy + side / 2))
-        if c - a < 40 or d - b < 40:
+        k = self.near_side / max(x1 - x0, 1.0)
+        if min(c - a, d - b) * k < DETECTOR_WINDOW:  # cut off by the frame's edge
             return None
-        k = min(1.0, self.near_side / max(x1 - x0, 1.0))
         return self._detect(np.ascontiguousarray(gray[b:d, a:c]), (a, b), k)
 
     def detect(self, frame: np.ndarray):
@@ -269,15 +281,19 @@ class DlibTeacher:
         box = self._near(gray) if self.box is not None else None
         if box is None:
             k = min(1.0, self.detect_side / max(gray.shape))
-            box = self._detect(gray, k=k) or self._detect(gray, k=k, upsample=1)
+            self.box = self._detect(gray, k=k) or self._detect(gray, k=k, upsample=1)
+            if self.box is not None:
+                box = self._near(gray) or self.box  # the box at the face's standard scale
         self.box = box
         return None if box is None else (gray, box)
 
     def landmarks(self, grays, boxes) -> np.ndarray:
-        """The landmarks ``(n, 68, 2)`` ``float64`` (frame pixels ``(x, y)``, rounded as dlib rounds
-        them) of the faces :meth:`detect` found: its gray frames and boxes."""
+        """The landmarks ``(n, 68, 2)`` ``float64`` (frame pixels ``(x, y)``) of the faces
+        :meth:`detect` found: its gray frames and boxes."""
         if self.cascade is not None:
-            return self.cascade.predict_many(grays, boxes)
+            # dlib rounds its points to whole pixels, 0.29 px of error (RMS, each axis) on top of
+            # the prediction's, 0.015 eye distances on a face 50 px wide: the labels keep the fractions
+            return self.cascade.predict_many(grays, boxes, rounded=False)
         rects = [self._dlib.rectangle(*(int(round(v)) for v in box)) for box in boxes]
         return np.array([[[p.x, p.y] for p in self.predictor(g, r).parts()] for g, r in zip(grays, rects)],
                         dtype=np.float64).reshape(len(rects), 68, 2)
