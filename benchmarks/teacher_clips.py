@@ -2,7 +2,8 @@
 
     python benchmarks/teacher_clips.py [--mode gray|rgb] [--model GENERIC.npz] [--clip NAME]...
                                        [--frames N] [--candidates N] [--components K]
-                                       [--max-fit-error E] [--refine] [--step S] [--out DIR]
+                                       [--max-fit-error E] [--refine] [--step S] [--near-side PX]
+                                       [--out DIR]
 
 For each clip of ``../shared/data/video`` (names as ``glaam eval --clips``;
 ``--clip`` takes names or shell patterns), in this process:
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import fnmatch
+import inspect
 import sys
 import tempfile
 import time
@@ -63,6 +65,8 @@ def main(argv=None) -> int:
                    help="the perturbation step (0: the generic model's)")
     p.add_argument("--track-restarts", action="store_true", help="the final track searches again from "
                    "each fit with the mouth moved (glaam.person.bootstrap.MOUTH_RESTARTS)")
+    p.add_argument("--near-side", type=float, default=inspect.signature(DlibTeacher).parameters["near_side"].default,
+                   help="the teacher's face width in its search crops (DlibTeacher's near_side)")
     p.add_argument("--out")
     args = p.parse_args(argv)
 
@@ -76,7 +80,7 @@ def main(argv=None) -> int:
     train_backend = make_backend(None, NormalisedLayout(model))
     track_backend = make_backend(None, NormalisedLayout(model))
     t = time.perf_counter()
-    teacher = DlibTeacher()
+    teacher = DlibTeacher(near_side=args.near_side)
     print(f"teacher loaded in {time.perf_counter() - t:.2f} s", file=sys.stderr)
     rows, evals, totals = [], [], [0.0, 0.0, 0.0]
     for name, video, ref in clips:
