@@ -109,6 +109,26 @@ def test_a_small_frames_face_is_boxed_as_at_full_size(shared_dir, clip):
 
 
 @pytest.mark.parametrize("method", METHODS)
+def test_a_face_filling_a_portrait_frame(shared_dir, method):
+    """A phone's close-up: an expressive clip's face enlarged to 900 pixels wide in a 1080 x 1920
+    portrait frame, found like the face of the clip itself (the same box, scaled, to within
+    a step of the detector's image pyramid)."""
+    frame = _frame(shared_dir, "expressive/vexpress_emo_talk_kara.mp4")
+    finder = FaceFinder(method)
+    face = finder.find(frame)[0]
+    f = 900.0 / face.w
+    big = cv2.resize(frame, None, fx=f, fy=f, interpolation=cv2.INTER_LINEAR)
+    x0, y0 = int(face.center[0] * f) - 540, max(0, int(face.center[1] * f) - 960)
+    canvas = np.zeros((1920, 1080, 3), np.uint8)
+    crop = big[y0:y0 + 1920, x0:x0 + 1080]
+    canvas[:crop.shape[0], :crop.shape[1]] = crop
+    boxes = finder.find(canvas)
+    assert boxes, "no face found"
+    step = finder._detect.pyramid_step
+    assert 900 / step < boxes[0].w < 900 * step, boxes[0]
+
+
+@pytest.mark.parametrize("method", METHODS)
 def test_small_faces_in_a_large_frame(shared_dir, method):
     """A face 60 pixels wide in a 1920 x 1080 frame: below the whole-frame pass, found through the skin prior."""
     frame = _frame(shared_dir, "grid/bbaf2n.mpg")

@@ -229,12 +229,13 @@ class FaceFinder:
     method
         ``"dlib"``, ``"haar"`` or ``None`` (dlib when it is installed, else Haar).
     min_face, max_face
-        Face widths looked for, frame pixels.
+        Face widths looked for, frame pixels (``max_face`` ``None``: up to the frame's longer
+        side, a face filling a phone's close-up).
     work_side
         Longer side of the frame in the whole-frame pass (``None``: the detector's own).
     """
 
-    def __init__(self, method: str | None = None, min_face: float = 40.0, max_face: float = 600.0,
+    def __init__(self, method: str | None = None, min_face: float = 40.0, max_face: float | None = None,
                  work_side: int | None = None):
         if method is None:
             method = "dlib" if dlib is not None else "haar"
@@ -250,7 +251,8 @@ class FaceFinder:
         else:
             raise GlaamError(f"unknown face detector {method!r}; choose dlib or haar")
         self.method = method
-        self.min_face, self.max_face = float(min_face), float(max_face)
+        self.min_face = float(min_face)
+        self.max_face = None if max_face is None else float(max_face)
         self.work_side = int(work_side or self._detect.work_side)
 
     def _run(self, gray: np.ndarray, factor: float) -> np.ndarray:
@@ -295,7 +297,8 @@ class FaceFinder:
         # too wide (a 62-pixel face boxed 73 wide): measured again in a crop that enlarges it well past
         boxes = [self._remeasured(gray, b) if b.w < least * self._detect.pyramid_step else b
                  for b, least in zip(boxes, passes)]
-        boxes = [b for b in boxes if self.min_face * 0.8 <= b.w <= self.max_face * 1.25]
+        largest = max(h, w) if self.max_face is None else self.max_face
+        boxes = [b for b in boxes if self.min_face * 0.8 <= b.w <= largest * 1.25]
         return prominent(_unique(boxes), gray.shape)
 
     def _remeasured(self, gray: np.ndarray, box: FaceBox) -> FaceBox:
