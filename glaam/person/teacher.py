@@ -69,7 +69,7 @@ import numpy as np
 from glaam.activemodel import ActiveModel
 from glaam.adapt.fit import FitOptions, fit_landmarks
 from glaam.candide.model import CandideModel
-from glaam.detect.finder import hog_detector
+from glaam.detect.finder import FaceFinder, hog_detector
 from glaam.errors import GlaamError, TooFewFitsError
 from glaam.io.reader import ReadAhead
 from glaam.io.video import VideoSource, open_video
@@ -196,9 +196,12 @@ DETECTOR_WINDOW = 80
 class DlibTeacher:
     """dlib's HOG face detector and 68-point shape predictor as a :data:`Teacher`.
 
-    The detector runs on the frame shrunk to at most ``detect_side`` pixels
-    a side; once a face was found, the next frame is first searched only
-    around it, which costs two milliseconds instead of tens: a crop
+    The face is found on the whole frame by the tracker's face finder
+    (:class:`~glaam.detect.finder.FaceFinder` with dlib's detector: the frame
+    shrunk to 480 pixels, the skin-colour prior for faces too small for
+    that, a small frame enlarged); once a face was found, the next frame is
+    first searched only around it, which costs two milliseconds instead of
+    tens: a crop
     ``search`` times the face box (1.6 leaves 0.3 box widths each side for
     the face to move between labelled frames; a face that moved farther is
     searched for on the whole frame), scaled so the face is ``near_side``
@@ -210,9 +213,8 @@ class DlibTeacher:
     whole frame is searched for again that way on the same frame, so every
     box comes from the detector at one scale of the face: a small face is
     enlarged to it.  The detector's boxes come in the sizes of its
-    pyramid's levels, and those of a face under 80 pixels, which only the
-    upsampled search finds, lay up to a fifth of a box off the face
-    (``benchmarks/teacher_scale.py``).  The predictor
+    pyramid's levels, and a face under its 80-pixel window is boxed at that
+    window, up to a fifth too wide (``benchmarks/teacher_scale.py``).  The predictor
     runs on the full-resolution gray frame, as the arrays of
     :mod:`glaam.person.cascade` (the same points without dlib's 0.6 s of
     loading, and with their fractions of a pixel) where they can be had,
@@ -229,7 +231,7 @@ class DlibTeacher:
     ``float64`` ``(68, 2)`` frame pixels, or ``None`` without a face.
     """
 
-    def __init__(self, predictor_path=None, detect_side: int = 480, search: float = 1.6, near_side: float = 90.0):
+    def __init__(self, predictor_path=None, search: float = 1.6, near_side: float = 90.0):
         import dlib
 
         predictor_path = predictor_path or default_predictor_path()
@@ -238,9 +240,9 @@ class DlibTeacher:
                              "(pip install 'glaam[teacher]': face_recognition_models ships it)")
         self._dlib = dlib
         self.detector = hog_detector()  # the face finder's too: building one takes 0.3-0.8 s
+        self.finder = FaceFinder("dlib")
         self.cascade = cascade_for(predictor_path)
         self.predictor = dlib.shape_predictor(str(predictor_path)) if self.cascade is None else None
-        self.detect_side = detect_side
         self.search = search
         self.near_side = near_side
         self.reset()
@@ -249,11 +251,11 @@ class DlibTeacher:
         """Forget the last face (a new video)."""
         self.box: tuple[float, float, float, float] | None = None  # last face (x0, y0, x1, y1)
 
-    def _detect(self, gray: np.ndarray, offset=(0.0, 0.0), k: float = 1.0, upsample: int = 0):
+    def _detect(self, gray: np.ndarray, offset=(0.0, 0.0), k: float = 1.0):
         """The largest face box in ``gray`` scaled by ``k``, in the frame of ``gray`` moved by ``offset``."""
         small = gray if k == 1.0 else cv2.resize(gray, None, fx=k, fy=k,
                                                  interpolation=cv2.INTER_AREA if k < 1.0 else cv2.INTER_LINEAR)
-        rects = self.detector(small, upsample)
+        rects = self.detector(small, 0)
         if not len(rects):
             return None
         r = max(rects, key=lambda r: r.area())
@@ -280,8 +282,8 @@ class DlibTeacher:
         gray = frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
         box = self._near(gray) if self.box is not None else None
         if box is None:
-            k = min(1.0, self.detect_side / max(gray.shape))
-            self.box = self._detect(gray, k=k) or self._detect(gray, k=k, upsample=1)
+            faces = self.finder.find(frame)
+            self.box = (faces[0].x, faces[0].y, faces[0].x + faces[0].w, faces[0].y + faces[0].h) if faces else None
             if self.box is not None:
                 box = self._near(gray) or self.box  # the box at the face's standard scale
         self.box = box
