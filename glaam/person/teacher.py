@@ -111,17 +111,16 @@ class TeacherSettings:
     (:func:`~glaam.training.perturbation.update_matrix`).
 
     The defaults, measured on the shared clips (docs/expressions.md,
-    benchmarks/teacher_clips.py): 16 eigentextures met the median-error
-    and lost-frame targets on more clips than 0, 3 or 8 at the same lip r
-    (the mean texture alone: brow r >= 0.6 on 6 of the 12 expressive clips,
-    against 9); 120 frames, a refinement round, larger action-unit steps or
-    a ridge changed no count by more than one clip either way, and the
-    refinement doubles the time; 40 of 100 frames cost a third less but
-    lost lip r on cap12 (0.97 to 0.89) and GRID lwbsza (under 0.85).  Steps
-    of 0.02 (ten a side) estimate each slope from half the warps of the
-    generic protocol's 0.01, over the same range, and gave the same counts
-    and mean lip r (0.872 against 0.870) in half the training time; 0.05
-    (four a side) lost skyreels_1's lip r (0.76) and a brow count.
+    benchmarks/teacher_clips.py), where a count moves by one clip with the
+    labels' noise alone: the mean texture alone halves the expressive
+    clips' brow count (brow r >= 0.6 on 5 of 12 against 10), 3
+    eigentextures lose two lip counts, 120 frames two brow counts; 8
+    eigentextures, a variance fraction, 40 of 100 frames, a refinement
+    round (twice the time), larger action-unit steps or a ridge change no
+    count by more than one.  Steps of 0.02 (ten a side) estimate each slope
+    from half the warps of the generic protocol's 0.01 over the same range,
+    with the same counts (lip r mean 0.867 against 0.855); 0.05 (four a
+    side) the same counts too, at 0.857.
     """
 
     frames: int = 60
