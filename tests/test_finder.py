@@ -102,7 +102,7 @@ def test_a_small_frames_face_is_boxed_as_at_full_size(shared_dir, clip):
     boxes = finder.find(small)
     assert boxes, "no face found"
     b, w = boxes[0], full.w / 2
-    step = finder._detect.pyramid_step
+    step = finder.pyramid_step
     assert 1 / step < b.w / w < step, (b.w, w)
     assert np.hypot(b.center[0] - (full.center[0] + 0.5) / 2 + 0.5,
                     b.center[1] - (full.center[1] + 0.5) / 2 + 0.5) < TrackerSettings().agree_offset * w
@@ -124,7 +124,7 @@ def test_a_face_filling_a_portrait_frame(shared_dir, method):
     canvas[:crop.shape[0], :crop.shape[1]] = crop
     boxes = finder.find(canvas)
     assert boxes, "no face found"
-    step = finder._detect.pyramid_step
+    step = finder.pyramid_step
     assert 900 / step < boxes[0].w < 900 * step, boxes[0]
 
 

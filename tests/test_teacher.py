@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from glaam.cli import main
+from glaam.detect.finder import DLIB_WINDOW
 from glaam.errors import GlaamError
 from glaam.person import teacher as tm
 from glaam.pipeline import track as pipeline_track
@@ -324,7 +325,7 @@ def test_dlib_teacher_finds_a_small_face_in_a_large_frame():
     teacher = tm.DlibTeacher()
     pts = teacher(canvas)
     assert pts is not None, "no face found"
-    assert teacher.box[2] - teacher.box[0] < 1.5 * tm.DETECTOR_WINDOW
+    assert teacher.box[2] - teacher.box[0] < 1.5 * DLIB_WINDOW
     back = (pts - (x0, y0) + 0.5) / (small.shape[1] / frame.shape[1]) - 0.5
     error = np.linalg.norm(back - ref, axis=1).mean() / np.linalg.norm(ref[45] - ref[36])
     assert error < 0.02, error
@@ -353,4 +354,4 @@ def test_dlib_teacher_labels_a_small_face_as_a_large_one():
         pts = (pts + 0.5) * 2.0 - 0.5  # pixel centres back to full size
         errors.append(np.linalg.norm(pts - ref, axis=1).mean() / np.linalg.norm(ref[45] - ref[36]))
     assert np.median(errors) < 0.015
-    assert half.box[2] - half.box[0] < tm.DETECTOR_WINDOW  # the face is under the window indeed
+    assert half.box[2] - half.box[0] < DLIB_WINDOW  # the face is under the window indeed

@@ -21,8 +21,11 @@ colour model, as a prior): each candidate's surroundings are checked at the
 scale that makes the candidate a window wide, which costs a small crop
 each.  A frame smaller than ``work_side`` where neither finds a face is
 searched once more enlarged (at most to ``work_side``), for faces down to
-``min_face`` that show no skin colour.  :meth:`FaceFinder.confirm` is that crop check for a given box, and is
-how the tracker re-confirms the face it follows.
+``min_face`` that show no skin colour.  A face found at a pass's least
+window is boxed at that window, however much narrower it is, so such a box
+is measured again in a crop that enlarges it.  :meth:`FaceFinder.confirm`
+is that crop check for a given box, and is how the tracker re-confirms the
+face it follows.
 
 Convention:
     Frames are OpenCV BGR ``uint8`` ``(H, W, 3)`` or gray ``(H, W)``.  Boxes
@@ -154,8 +157,12 @@ def hog_detector():
     return detector
 
 
+#: dlib's HOG detector window, pixels: the least face it finds in an image
+DLIB_WINDOW = 80
+
+
 class _Dlib:
-    window = 80
+    window = DLIB_WINDOW
     confirm_windows = 1.1
     pyramid_step = 1.2  # dlib's image pyramid: 6/5
     #: the whole-frame pass's longer side: ~8 ms at 360 x 288 on one core of
@@ -254,6 +261,16 @@ class FaceFinder:
         self.min_face = float(min_face)
         self.max_face = None if max_face is None else float(max_face)
         self.work_side = int(work_side or self._detect.work_side)
+
+    @property
+    def window(self) -> int:
+        """The detector's window, pixels: the least face it finds in the image it is given."""
+        return self._detect.window
+
+    @property
+    def pyramid_step(self) -> float:
+        """The ratio of one scale of the detector's image pyramid to the next: its boxes' sizes step by it."""
+        return self._detect.pyramid_step
 
     def _run(self, gray: np.ndarray, factor: float) -> np.ndarray:
         """Detector boxes in ``gray``'s pixels, run on it resized by ``factor``.

@@ -69,7 +69,7 @@ import numpy as np
 from glaam.activemodel import ActiveModel
 from glaam.adapt.fit import FitOptions, fit_landmarks
 from glaam.candide.model import CandideModel
-from glaam.detect.finder import FaceFinder, hog_detector
+from glaam.detect.finder import DLIB_WINDOW, FaceFinder, hog_detector
 from glaam.errors import GlaamError, TooFewFitsError
 from glaam.io.reader import ReadAhead
 from glaam.io.video import VideoSource, open_video
@@ -188,10 +188,6 @@ def teacher_available() -> bool:
     return importlib.util.find_spec("dlib") is not None and default_predictor_path() is not None
 
 
-#: the side of dlib's HOG detector window, pixels: the least face it finds without upsampling
-DETECTOR_WINDOW = 80
-
-
 class DlibTeacher:
     """dlib's HOG face detector and 68-point shape predictor as a :data:`Teacher`.
 
@@ -200,10 +196,9 @@ class DlibTeacher:
     shrunk to 480 pixels, the skin-colour prior for faces too small for
     that, a small frame enlarged); once a face was found, the next frame is
     first searched only around it, which costs two milliseconds instead of
-    tens: a crop
-    ``search`` times the face box (1.6 leaves 0.3 box widths each side for
-    the face to move between labelled frames; a face that moved farther is
-    searched for on the whole frame), scaled so the face is ``near_side``
+    tens: a crop ``search`` times the face box (1.6 leaves 0.3 box widths
+    each side for the face to move between labelled frames; a face that
+    moved farther is searched for on the whole frame), scaled so the face is ``near_side``
     pixels wide (90: the detector's 80-pixel window and one step of its
     image pyramid, 6/5, within reach either way).  Its boxes lie as close
     to the whole frame's search as those of a crop twice the box with the
@@ -213,8 +208,8 @@ class DlibTeacher:
     box comes from the detector at one scale of the face: a small face is
     enlarged to it.  The detector's boxes come in the sizes of its
     pyramid's levels, and a face under its 80-pixel window is boxed at that
-    window, up to a fifth too wide (``benchmarks/teacher_scale.py``).  The predictor
-    runs on the full-resolution gray frame, as the arrays of
+    window, up to a fifth too wide (``benchmarks/teacher_scale.py``).  The
+    predictor runs on the full-resolution gray frame, as the arrays of
     :mod:`glaam.person.cascade` (the same points without dlib's 0.6 s of
     loading, and with their fractions of a pixel) where they can be had,
     else as dlib's own ``shape_predictor`` (whole pixels).
@@ -269,7 +264,7 @@ class DlibTeacher:
         a, b = int(max(0, cx - side / 2)), int(max(0, cy - side / 2))
         c, d = int(min(w, cx + side / 2)), int(min(h, cy + side / 2))
         k = self.near_side / max(x1 - x0, 1.0)
-        if min(c - a, d - b) * k < DETECTOR_WINDOW:  # cut off by the frame's edge
+        if min(c - a, d - b) * k < DLIB_WINDOW:  # cut off by the frame's edge
             return None
         return self._detect(np.ascontiguousarray(gray[b:d, a:c]), (a, b), k)
 
