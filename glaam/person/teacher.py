@@ -257,6 +257,11 @@ class DlibTeacher:
                 offset[0] + (r.right() + 1) / k, offset[1] + (r.bottom() + 1) / k)
 
     def _near(self, gray: np.ndarray):
+        """The face box in the crop ``search`` times :attr:`box` around it, the face scaled to
+        ``near_side`` pixels, or ``None`` (no face there, or the crop cut off by the frame's edge).
+
+        Convention: ``gray`` ``uint8`` ``(H, W)``; boxes ``(x0, y0, x1, y1)`` in its pixels.
+        """
         x0, y0, x1, y1 = self.box
         side = self.search * max(x1 - x0, y1 - y0)
         cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
@@ -269,16 +274,20 @@ class DlibTeacher:
         return self._detect(np.ascontiguousarray(gray[b:d, a:c]), (a, b), k)
 
     def detect(self, frame: np.ndarray):
-        """``(gray frame, face box (x0, y0, x1, y1))`` of the largest face, or ``None``.
+        """``(gray frame, face box (x0, y0, x1, y1))`` of the most prominent face, or ``None``.
 
         Stateful: searches around the last frame's face first, so call it in frame order.
+
+        Convention: ``frame`` BGR (or gray) ``uint8``; the box in its pixels, ``x1 - x0`` the
+        width (dlib's right and bottom edges plus one).
         """
         gray = frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
         box = self._near(gray) if self.box is not None else None
         if box is None:
             faces = self.finder.find(frame)
-            self.box = (faces[0].x, faces[0].y, faces[0].x + faces[0].w, faces[0].y + faces[0].h) if faces else None
-            if self.box is not None:
+            if faces:
+                f = faces[0]
+                self.box = (f.x, f.y, f.x + f.w, f.y + f.h)
                 box = self._near(gray) or self.box  # the box at the face's standard scale
         self.box = box
         return None if box is None else (gray, box)
