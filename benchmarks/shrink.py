@@ -10,8 +10,9 @@ anchored at the block's corner followed by every ``n``-th pixel
 (:func:`glaam.warp.window.box_means`: what ``shrink`` returns, bit for bit),
 ``cv2.resize`` with ``INTER_AREA`` on a ``uint16`` copy rounded as the box filter
 rounds (:func:`~glaam.warp.window.area_means`; ``shrink``'s path for even
-``n``), and plain ``cv2.resize`` on the ``uint8`` crop (fast, but rounded
-differently: the last column).  Medians in µs.  The default crop is a face
+``n``), and plain ``cv2.resize`` on the ``uint8`` crop (``shrink``'s path for
+odd ``n``, where it rounds as the box filter does; for even ``n`` it rounds
+ties differently: the last column).  Medians in µs.  The default crop is a face
 of about 140 pixels per model unit at ``n = 3`` (the synthetic Table 1
 sequence).
 """

@@ -18,7 +18,7 @@ def test_shrink_is_the_block_mean(shape, n):
     assert np.abs(out.astype(int) - ref.astype(int)).max() <= 1  # rounding only
 
 
-@pytest.mark.parametrize("n", [2, 3, 4, 6, 8])
+@pytest.mark.parametrize("n", [2, 3, 4, 5, 6, 7, 8, 9])
 @pytest.mark.parametrize("channels", [1, 3])
 def test_shrink_has_the_box_filters_bits(n, channels):
     """Every n takes the box filter's rounding, whichever path computes it (the tracks must not change)."""

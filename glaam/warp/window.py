@@ -40,13 +40,17 @@ def shrink(image: np.ndarray, n: int) -> np.ndarray:
     Rounded as OpenCV's box filter rounds them (:func:`box_rounding`):
     the result is the box filter anchored at the block's corner, then every
     ``n``-th pixel.  Incomplete blocks at the right and bottom edges are
-    dropped.  For odd ``n`` that is how it is computed.  For even ``n`` the
-    box filter is the slower path (a 320x230 crop at ``n = 2``: about 3x
-    slower in gray, 4x in BGR; ``benchmarks/shrink.py``), so the means
-    come from ``cv2.resize`` with ``INTER_AREA`` on a ``uint16`` copy
-    (:func:`area_means`), rounded alike: the same bits, so tracks and trained models do not change.  Plain
-    ``cv2.resize`` on the ``uint8`` crop is faster still but rounds to
-    nearest, and the bootstrap is sensitive to that (its frame choice
+    dropped.  The box filter itself is the slowest way to get them (it
+    computes every pixel's mean, then keeps one in ``n^2``;
+    ``benchmarks/shrink.py``).  For odd ``n`` a mean of ``n^2`` integers is
+    never half-way between two, so ``cv2.resize`` with ``INTER_AREA`` on the
+    ``uint8`` crop rounds it as the box filter does (checked once per
+    ``n`` up to 7, faces up to about 540 pixels wide: :func:`area_rounds_as_box`):
+    a 320x230 crop at ``n = 3`` in 43 against 78 µs (gray).  For even ``n`` it rounds ties differently, so the
+    means come from ``cv2.resize`` on a ``uint16`` copy (:func:`area_means`),
+    rounded as the box filter rounds.  Either way the bits are the box
+    filter's, so tracks and trained models do not depend on the path; the
+    bootstrap is sensitive to a change of rounding (its frame choice
     changes, and with it the person model: ``benchmarks/real_clips.py
     --bootstrap``).
 
@@ -57,6 +61,8 @@ def shrink(image: np.ndarray, n: int) -> np.ndarray:
     if n == 1:
         return image
     h, w = (image.shape[0] // n) * n, (image.shape[1] // n) * n
+    if n % 2 == 1 and n <= 7 and area_rounds_as_box(n):
+        return cv2.resize(image[:h, :w], (w // n, h // n), interpolation=cv2.INTER_AREA)
     if n % 2 == 0 and n <= 16 and box_rounding(n) is not None:
         return area_means(image[:h, :w], n)
     return box_means(image[:h, :w], n)
@@ -87,6 +93,28 @@ def area_means(image: np.ndarray, n: int) -> np.ndarray:
     return cv2.convertScaleAbs(sums, alpha=1.0 / N, beta=box_rounding(n))
 
 
+def _every_sum_probe(n: int) -> np.ndarray:
+    """A ``uint8`` image ``(n, n (255 n^2 + 1))`` whose ``n x n`` blocks have the sums ``0 .. 255 n^2``, in order."""
+    N = n * n
+    sums = np.arange(255 * N + 1)
+    rank = np.arange(N).reshape(n, n)  # block pixel k gets the extra 1 when k < s mod N
+    blocks = sums[:, None, None] // N + (rank[None] < (sums % N)[:, None, None])
+    return np.ascontiguousarray(blocks.transpose(1, 0, 2).reshape(n, -1), np.uint8)
+
+
+@lru_cache(maxsize=None)
+def area_rounds_as_box(n: int) -> bool:
+    """Whether ``cv2.resize`` with ``INTER_AREA`` by ``1 / n`` gives :func:`box_means`'s bits for every
+    block sum (in gray and in BGR, as this OpenCV computes them)."""
+    probe = _every_sum_probe(n)
+    for image in (probe, np.ascontiguousarray(np.dstack([probe, probe[:, ::-1], probe]))):
+        h, w = image.shape[:2]
+        area = cv2.resize(image, (w // n, h // n), interpolation=cv2.INTER_AREA)
+        if not np.array_equal(area, box_means(image, n)):
+            return False
+    return True
+
+
 @lru_cache(maxsize=None)
 def box_rounding(n: int) -> float | None:
     """The offset ``b`` with ``round(s / n^2 + b) == box filter's mean`` for every ``uint8`` block sum ``s``.
@@ -101,10 +129,7 @@ def box_rounding(n: int) -> float | None:
     """
     N = n * n
     sums = np.arange(255 * N + 1)
-    rank = np.arange(N).reshape(n, n)  # block pixel k gets the extra 1 when k < s mod N
-    blocks = sums[:, None, None] // N + (rank[None] < (sums % N)[:, None, None])
-    probe = np.ascontiguousarray(blocks.transpose(1, 0, 2).reshape(n, -1), np.uint8)
-    box = box_means(probe, n)[0].astype(np.int64)
+    box = box_means(_every_sum_probe(n), n)[0].astype(np.int64)
     for c in range(N):
         if np.array_equal(box, (sums + c) // N):
             return (c + 0.5) / N - 0.5
