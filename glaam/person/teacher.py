@@ -88,6 +88,24 @@ EYE_CORNERS = (36, 45)
 #: The landmark fit's stopping tolerance on the teacher's labels (:attr:`FitOptions.tolerance`).
 FIT_TOLERANCE = 1e-6
 
+#: The least contrast (standard deviation of the gray values in the detector's box) the shape
+#: predictor is given: a face below it is stretched to it first.  dlib's predictor was trained
+#: on 300-W, where 49 faces in 50 have at least this contrast and half have 48 or more
+#: (``benchmarks/teacher_conditions.py`` measures them): so a face that video holds at its own
+#: contrast, however low, within the training faces' range is labelled as it is.  The
+#: predictor's trees split on differences of two pixels against fixed thresholds, so a face
+#: darker or flatter than that walks other branches: on frames darkened to 0.4 times their
+#: values its points move by 0.017-0.036 inter-ocular distances, 0.008-0.012 with the face
+#: stretched to this contrast.
+PREDICTOR_CONTRAST = 25.0
+
+#: The roll (degrees: the eye line's angle) beyond which a face is labelled again turned upright:
+#: nine in ten of the 300-W faces the predictor was trained on are rolled by less than 14
+#: degrees (``benchmarks/teacher_conditions.py``), and on a face rolled further its points
+#: drift (frames turned by 20 degrees: 0.012-0.032 inter-ocular distances from the upright
+#: frames' points, 0.008-0.013 labelled upright; by 30 degrees: 0.015-0.092, 0.007-0.015).
+MAX_ROLL = 15.0
+
 
 @dataclass(frozen=True)
 class TeacherSettings:
@@ -225,7 +243,8 @@ class DlibTeacher:
     ``float64`` ``(68, 2)`` frame pixels, or ``None`` without a face.
     """
 
-    def __init__(self, predictor_path=None, search: float = 1.6, near_side: float = 90.0):
+    def __init__(self, predictor_path=None, search: float = 1.6, near_side: float = 90.0,
+                 contrast: float | None = PREDICTOR_CONTRAST, max_roll: float | None = MAX_ROLL):
         import dlib
 
         predictor_path = predictor_path or default_predictor_path()
@@ -239,6 +258,8 @@ class DlibTeacher:
         self.predictor = dlib.shape_predictor(str(predictor_path)) if self.cascade is None else None
         self.search = search
         self.near_side = near_side
+        self.contrast = contrast
+        self.max_roll = max_roll
         self.reset()
 
     def reset(self) -> None:
@@ -294,18 +315,101 @@ class DlibTeacher:
 
     def landmarks(self, grays, boxes) -> np.ndarray:
         """The landmarks ``(n, 68, 2)`` ``float64`` (frame pixels ``(x, y)``) of the faces
-        :meth:`detect` found: its gray frames and boxes."""
+        :meth:`detect` found: its gray frames and boxes.
+
+        With :attr:`contrast` set, a face whose box holds less contrast is
+        read from a crop around it stretched to that contrast (:func:`face_crop`).
+        With :attr:`max_roll` set, a face whose points are rolled by more is
+        labelled again in a crop turned upright about it (:meth:`_upright`).
+        """
+        points = self._predict(grays, boxes)
+        if self.max_roll is not None:
+            rolled = [i for i, pts in enumerate(points) if abs(eye_roll(pts)) > self.max_roll]
+            if rolled:
+                upright = [self._upright(grays[i], points[i]) for i in rolled]
+                found = [(i, u) for i, u in zip(rolled, upright) if u is not None]
+                if found:
+                    again = self._predict([u[0] for _, u in found], [u[1] for _, u in found])
+                    for (i, (_, _, back)), pts in zip(found, again):
+                        points[i] = pts @ back[:, :2].T + back[:, 2]
+        return points
+
+    def _predict(self, grays, boxes) -> np.ndarray:
+        """The predictor's points ``(n, 68, 2)`` in ``grays[i]``'s pixels for the face in ``boxes[i]``."""
+        boxes = [tuple(int(round(v)) for v in box) for box in boxes]  # as dlib's rectangle holds them
+        offsets = np.zeros((len(boxes), 1, 2))
+        if self.contrast is not None:
+            grays, boxes = list(grays), list(boxes)
+            for i, (g, b) in enumerate(zip(grays, boxes)):
+                crop = face_crop(g, b, self.contrast)
+                if crop is not None:
+                    grays[i], offsets[i, 0], boxes[i] = crop
         if self.cascade is not None:
             # dlib rounds its points to whole pixels, 0.29 px of error (RMS, each axis) on top of
             # the prediction's, 0.015 eye distances on a face 50 px wide: the labels keep the fractions
-            return self.cascade.predict_many(grays, boxes, rounded=False)
-        rects = [self._dlib.rectangle(*(int(round(v)) for v in box)) for box in boxes]
+            return self.cascade.predict_many(grays, boxes, rounded=False) + offsets
+        rects = [self._dlib.rectangle(*box) for box in boxes]
         return np.array([[[p.x, p.y] for p in self.predictor(g, r).parts()] for g, r in zip(grays, rects)],
-                        dtype=np.float64).reshape(len(rects), 68, 2)
+                        dtype=np.float64).reshape(len(rects), 68, 2) + offsets
+
+    def _upright(self, gray: np.ndarray, points: np.ndarray):
+        """``(crop, box, back)``: the face of ``points`` in a crop of ``gray`` turned so its eye
+        line is level, the detector's box of it there, and the ``(2, 3)`` affine map from the
+        crop's pixels back to ``gray``'s; ``None`` when the detector finds no face in the crop.
+
+        The crop is square, twice the points' extent each way from their centre, and keeps the
+        frame's resolution; the detector sees it scaled so the face is :attr:`near_side` wide.
+        """
+        centre = points.mean(axis=0)
+        half = float(np.ptp(points, axis=0).max())
+        h, w = gray.shape
+        a, b = int(max(0, centre[0] - half)), int(max(0, centre[1] - half))
+        c, d = int(min(w, centre[0] + half + 1)), int(min(h, centre[1] + half + 1))
+        turn = cv2.getRotationMatrix2D((float(centre[0] - a), float(centre[1] - b)), -eye_roll(points), 1.0)
+        crop = cv2.warpAffine(gray[b:d, a:c], turn, (c - a, d - b), flags=cv2.INTER_LINEAR,
+                              borderMode=cv2.BORDER_REPLICATE)
+        width = float(np.linalg.norm(points[16] - points[0]))  # the jaw's ends: about the detector's box
+        box = self._detect(crop, k=self.near_side / max(width, 1.0))
+        if box is None:
+            return None
+        back = cv2.invertAffineTransform(turn)
+        back[:, 2] += (a, b)
+        return crop, box, back
 
     def __call__(self, frame: np.ndarray) -> np.ndarray | None:
         found = self.detect(frame)
         return None if found is None else self.landmarks([found[0]], [found[1]])[0]
+
+
+def eye_roll(points: np.ndarray) -> float:
+    """The roll of iBUG-68 ``points`` ``(68, 2)``: the angle of the line from the subject's right
+    outer eye corner to the left one, degrees, positive when it turns counter-clockwise on the
+    screen (image y down), as ``cv2.getRotationMatrix2D`` takes angles."""
+    dx, dy = points[EYE_CORNERS[1]] - points[EYE_CORNERS[0]]
+    return -math.degrees(math.atan2(dy, dx))
+
+
+def face_crop(gray: np.ndarray, box, contrast: float, margin: float = 0.5):
+    """``(crop, (x, y) of its corner, box in the crop)`` of a face whose box holds less than
+    ``contrast`` (the standard deviation of its gray values), else ``None``: ``gray`` around
+    ``box`` with ``margin`` box widths each side, its values mapped by ``v -> k (v - m) + 128``
+    (``m`` the box's mean, saturating: the predictor reads differences of pixels only, and
+    centred at mid-gray the fewest saturate) so that the box holds ``contrast``.
+
+    Convention: ``gray`` ``uint8`` ``(H, W)``; ``box`` ``(x0, y0, x1, y1)`` whole pixels
+    (``x1 - x0`` the width); the crop ``uint8``, the box in its pixels.
+    """
+    x0, y0, x1, y1 = box
+    h, w = gray.shape[:2]
+    face = gray[max(0, y0):max(min(h, y1), 1), max(0, x0):max(min(w, x1), 1)]
+    mean, std = (float(v[0, 0]) for v in cv2.meanStdDev(face))
+    if std >= contrast:
+        return None
+    k = contrast / max(std, 1.0)
+    pad = int(math.ceil(margin * max(x1 - x0, y1 - y0)))
+    a, b, c, d = max(0, x0 - pad), max(0, y0 - pad), min(w, x1 + pad), min(h, y1 + pad)
+    crop = cv2.convertScaleAbs(gray[b:d, a:c], alpha=k, beta=128.0 - k * mean)
+    return crop, (a, b), (x0 - a, y0 - b, x1 - a, y1 - b)
 
 
 class _OneByOne:
