@@ -596,6 +596,29 @@ def _astronaut(sequences, n):
     return seq, frames
 
 
+def test_a_face_rolled_beyond_the_first_starts_is_found_from_the_wide_ones(candide, trained, sequences):
+    """A frame turned by 40 degrees about the face, the detector's box upright over it: the starts
+    rolled by up to 15 degrees settle elsewhere, the wide ones (30) reach the face."""
+    from glaam.detect.detectors import params_box
+
+    active, _ = trained
+    seq, frames = _astronaut(sequences, 31)
+    p = np.array(seq.params[30], float)
+    turn = cv2.getRotationMatrix2D((float(p[3]), float(p[4])), 40.0, 1.0)
+    frame = cv2.warpAffine(frames[30], turn, frames[30].shape[1::-1], flags=cv2.INTER_LINEAR,
+                           borderMode=cv2.BORDER_REPLICATE)
+    finder = _StubFinder(confirm=True)
+    finder.find = lambda f: [params_box(p, "dlib")]
+    found = {}
+    for wide in (TrackerSettings().wide_rolls, ()):
+        tracker = Tracker(candide, active, CpuWarp(NormalisedLayout(candide)), finder=finder,
+                          settings=TrackerSettings(wide_rolls=wide))
+        found[wide] = tracker.process(frame, 0, 0.0)
+    with_wide, without = found[TrackerSettings().wide_rolls], found[()]
+    assert with_wide.success and abs(with_wide.params[2] - (p[2] + np.radians(40.0))) < 0.02
+    assert not without.success
+
+
 def test_verification_at_the_interval_drops_an_unconfirmed_track(candide, trained, sequences):
     """The finder re-confirms a kept track every verify_interval frames; a track it does not confirm is lost."""
     active, _ = trained

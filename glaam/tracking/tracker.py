@@ -108,6 +108,10 @@ class TrackerSettings:
     #: perturbations of up to 0.1 radians (6 degrees), and a start 15 degrees off a rolled
     #: face can settle in another minimum
     init_rolls: tuple[float, ...] = (0.0, -0.26, 0.26)
+    #: rolls tried from a box only when none of ``init_rolls``' starts gives a fit: a face
+    #: held or filmed 20-35 degrees off upright, which dlib's upright detector still boxes,
+    #: lies outside their reach (``benchmarks/altered_clips.py --alter rolled:20``)
+    wide_rolls: tuple[float, ...] = (-0.52, 0.52)
     #: start each frame from a constant-velocity prediction (all parameters)
     #: of the last two frames.  Predicting the action units too matters on
     #: speech, where the mouth moves as much between frames as the head
@@ -508,19 +512,29 @@ class Tracker:
         self.search.bounds = self._au_bounds if within_range else None
         try:
             for starts, box in zip(faces, boxes):
-                best = None
-                for p0 in [q for s in starts for q in ([s] if any(s is a for a in as_is) else
-                                                       [self._scaled(s, f) for f in self.settings.init_scales])]:
-                    cand = self._fit(image, p0, stats)
-                    if self.plausible(cand[0], cand[1].error, frame_bgr.shape) and self._face_like(cand[1]) and \
-                            (box is None or self._agrees(box, params_box(cand[0], box.method))) and \
-                            (best is None or cand[1].error < best[1].error):
-                        best = cand
+                best = self._best_start(image, frame_bgr.shape, starts, as_is, box, stats)
+                if best is None and box is not None and self.settings.wide_rolls:
+                    wide = [self._rolled(box_start(self.model, box), r) for r in self.settings.wide_rolls]
+                    best = self._best_start(image, frame_bgr.shape, wide, [], box, stats)
                 if best is not None and self._detected(frame_bgr, best[0], box, stats):
                     return best
             return None
         finally:
             self.search.bounds = None
+
+    def _best_start(self, image: np.ndarray, frame_shape, starts: list, as_is: list, box: FaceBox | None,
+                    stats: dict):
+        """The lowest-error fit from ``starts`` (each at every ``init_scales``, but those in ``as_is``)
+        that is plausible, face-like and on ``box`` (when given); or None."""
+        best = None
+        for p0 in [q for s in starts for q in ([s] if any(s is a for a in as_is) else
+                                               [self._scaled(s, f) for f in self.settings.init_scales])]:
+            cand = self._fit(image, p0, stats)
+            if self.plausible(cand[0], cand[1].error, frame_shape) and self._face_like(cand[1]) and \
+                    (box is None or self._agrees(box, params_box(cand[0], box.method))) and \
+                    (best is None or cand[1].error < best[1].error):
+                best = cand
+        return best
 
     def _detected(self, frame_bgr: np.ndarray, p: np.ndarray, box: FaceBox | None, stats: dict) -> bool:
         """Whether the fit ``p`` lies on the face the detector found (``box``), or on one it confirms.
