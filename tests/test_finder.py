@@ -202,3 +202,32 @@ def test_the_hog_detector_is_saved_once_and_loads_with_the_same_detections(tmp_p
         assert hog_detector().num_detectors == built.num_detectors
     finally:
         hog_detector.cache_clear()
+
+
+def test_the_shared_detector_runs_one_call_at_a_time():
+    """dlib's HOG detector corrupts memory when two threads run it at once: every call through
+    hog_detector()'s wrapper holds one process-wide lock."""
+    import threading
+    import time
+
+    from glaam.detect.finder import _OneAtATime
+
+    inside, most = [0], [0]
+    count = threading.Lock()
+
+    def detector(image, upsample):
+        with count:
+            inside[0] += 1
+            most[0] = max(most[0], inside[0])
+        time.sleep(0.002)
+        with count:
+            inside[0] -= 1
+        return []
+
+    wrapped = _OneAtATime(detector)
+    threads = [threading.Thread(target=lambda: [wrapped(None, 0) for _ in range(20)]) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert most[0] == 1

@@ -39,6 +39,7 @@ from __future__ import annotations
 import functools
 import math
 import os
+import threading
 from dataclasses import dataclass
 
 import cv2
@@ -128,10 +129,35 @@ def _gray(frame: np.ndarray) -> np.ndarray:
     return img if img.ndim == 2 else cv2.cvtColor(img[..., :3], cv2.COLOR_BGR2GRAY)
 
 
+class _OneAtATime:
+    """A dlib detector whose calls take :data:`_DLIB_DETECTING` first: dlib's HOG detector
+    corrupts memory when two threads run it at once (the teacher detects in one thread while it
+    labels upright faces in another)."""
+
+    def __init__(self, detector):
+        self._detector = detector
+
+    def __call__(self, image, upsample: int = 0):
+        with _DLIB_DETECTING:
+            return self._detector(image, upsample)
+
+    def run(self, *args):
+        """dlib's ``run``: ``(rects, scores, detector indexes)``."""
+        with _DLIB_DETECTING:
+            return self._detector.run(*args)
+
+    @property
+    def num_detectors(self) -> int:
+        return self._detector.num_detectors
+
+
+_DLIB_DETECTING = threading.Lock()
+
+
 @functools.lru_cache(maxsize=None)
 def hog_detector():
     """dlib's HOG frontal face detector, made once per process and shared (the face
-    finder's and the landmark teacher's).
+    finder's and the landmark teacher's), its calls one at a time (:class:`_OneAtATime`).
 
     dlib builds it from a compressed description in 0.3-0.9 s; saved once in
     the user data folder's ``cache/`` (:func:`glaam.io.paths.user_dir`, one
@@ -145,7 +171,7 @@ def hog_detector():
         try:
             detector = dlib.fhog_object_detector(str(path))
             if detector.num_detectors > 0:
-                return detector
+                return _OneAtATime(detector)
         except (RuntimeError, UnicodeError):  # a damaged file, or a name dlib cannot take: made again
             pass
     detector = dlib.get_frontal_face_detector()
@@ -154,7 +180,7 @@ def hog_detector():
             detector.save(str(tmp))
     except (OutputError, RuntimeError, UnicodeError):
         pass
-    return detector
+    return _OneAtATime(detector)
 
 
 #: dlib's HOG detector window, pixels: the least face it finds in an image

@@ -252,7 +252,7 @@ class DlibTeacher:
             raise GlaamError("dlib's 68-point shape predictor is not installed "
                              "(pip install 'glaam[teacher]': face_recognition_models ships it)")
         self._dlib = dlib
-        self.detector = hog_detector()  # the face finder's too: building one takes 0.3-0.8 s
+        self.detector = hog_detector()
         self.finder = FaceFinder("dlib")
         self.cascade = cascade_for(predictor_path)
         self.predictor = dlib.shape_predictor(str(predictor_path)) if self.cascade is None else None
