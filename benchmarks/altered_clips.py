@@ -3,8 +3,8 @@
 Usage: ``.venv/bin/python benchmarks/altered_clips.py --out DIR [--alter KIND:VALUE] [--clip GLOB]...``
 
 What a user's video has that the shared clips may not: a smaller face, a
-dark or flat picture, sensor noise, heavy compression, a camera held at an
-angle.  Each shared clip (``glaam eval --clips`` names; default: the GRID
+dark, bright, blurred or flat picture, sensor noise, heavy compression, a
+camera held at an angle.  Each shared clip (``glaam eval --clips`` names; default: the GRID
 clips, cap12 and three expressive ones) is altered into
 ``DIR/videos/<clip>.mp4`` (``mp4v``); ``glaam track`` runs on it with no
 options (the person model and all) into ``DIR/tracks/<clip>``; its
@@ -19,6 +19,8 @@ scores them against the clip's references (``DIR/eval.md``,
   compression: the control for the others);
 - ``smaller:F``: frames shrunk by ``F`` (``cv2.INTER_AREA``, even sides);
 - ``darker:F``: every value times ``F`` (an underexposed camera);
+- ``brighter:F``: every value times ``F >= 1``, saturating at 255 (an overexposed one);
+- ``blurrier:S``: a Gaussian blur of ``S`` pixels (out of focus);
 - ``flatter:F``: contrast times ``F`` about the frame's mean (haze, a flat picture);
 - ``noisier:S``: Gaussian noise of ``S`` grey levels, seeded by the frame's index;
 - ``blockier:Q``: each frame JPEG-compressed at quality ``Q`` (1-100);
@@ -80,6 +82,14 @@ def alteration(kind: str, value: float, size: tuple[int, int]) -> Alteration:
         if not 0.0 < value <= 1.0:
             raise GlaamError("darker:F needs 0 < F <= 1")
         return Alteration(size, lambda i, f: cv2.convertScaleAbs(f, alpha=value), same)
+    if kind == "brighter":
+        if value < 1.0:
+            raise GlaamError("brighter:F needs F >= 1")
+        return Alteration(size, lambda i, f: cv2.convertScaleAbs(f, alpha=value), same)
+    if kind == "blurrier":
+        if value <= 0.0:
+            raise GlaamError("blurrier:S needs S > 0")
+        return Alteration(size, lambda i, f: cv2.GaussianBlur(f, (0, 0), value), same)
     if kind == "flatter":
         if not 0.0 < value <= 1.0:
             raise GlaamError("flatter:F needs 0 < F <= 1")
@@ -109,7 +119,7 @@ def alteration(kind: str, value: float, size: tuple[int, int]) -> Alteration:
         undo = cv2.invertAffineTransform(turn)
         return Alteration(size, lambda i, f: cv2.warpAffine(f, turn, (w, h), flags=cv2.INTER_LINEAR),
                           lambda pts: pts @ undo[:, :2].T + undo[:, 2])
-    raise GlaamError(f"unknown alteration {kind!r} (copy, smaller, darker, flatter, noisier, blockier, rolled)")
+    raise GlaamError(f"unknown alteration {kind!r} (copy, smaller, darker, brighter, blurrier, flatter, noisier, blockier, rolled)")
 
 
 def parse_alter(text: str) -> tuple[str, float]:
