@@ -24,7 +24,9 @@ scores them against the clip's references (``DIR/eval.md``,
 - ``flatter:F``: contrast times ``F`` about the frame's mean (haze, a flat picture);
 - ``noisier:S``: Gaussian noise of ``S`` grey levels, seeded by the frame's index;
 - ``blockier:Q``: each frame JPEG-compressed at quality ``Q`` (1-100);
-- ``rolled:D``: frames turned ``D`` degrees about their centre (the corners black).
+- ``rolled:D``: frames turned ``D`` degrees about their centre (the corners black);
+- ``mirrored``: frames flipped left to right (a front camera's picture), each vertex's point
+  taken back from its mirror partner's.
 
 Exit status 2 with one line when the data is missing or ``--alter`` is malformed.
 """
@@ -114,22 +116,33 @@ def alteration(kind: str, value: float, size: tuple[int, int]) -> Alteration:
             ok, data = cv2.imencode(".jpg", f, [cv2.IMWRITE_JPEG_QUALITY, int(value)])
             return cv2.imdecode(data, cv2.IMREAD_COLOR)
         return Alteration(size, blockier, same)
+    if kind == "mirrored":
+        from glaam.candide import load_default_model
+        from glaam.training.faces import mirror_partners
+
+        partners = mirror_partners(load_default_model())  # vertex i of the mirrored face sits where i's partner is
+
+        def unmirror(pts):
+            back = pts[partners].copy()
+            back[:, 0] = w - 1 - back[:, 0]
+            return back
+        return Alteration(size, lambda i, f: np.ascontiguousarray(f[:, ::-1]), unmirror)
     if kind == "rolled":
         turn = cv2.getRotationMatrix2D(((w - 1) / 2, (h - 1) / 2), value, 1.0)  # frame pixels, y down
         undo = cv2.invertAffineTransform(turn)
         return Alteration(size, lambda i, f: cv2.warpAffine(f, turn, (w, h), flags=cv2.INTER_LINEAR),
                           lambda pts: pts @ undo[:, :2].T + undo[:, 2])
-    raise GlaamError(f"unknown alteration {kind!r} (copy, smaller, darker, brighter, blurrier, flatter, noisier, blockier, rolled)")
+    raise GlaamError(f"unknown alteration {kind!r} (copy, smaller, darker, brighter, blurrier, flatter, noisier, blockier, rolled, mirrored)")
 
 
 def parse_alter(text: str) -> tuple[str, float]:
     kind, _, value = text.partition(":")
-    if kind == "copy" and not value:
+    if kind in ("copy", "mirrored") and not value:
         return kind, 0.0
     try:
         return kind, float(value)
     except ValueError:
-        raise GlaamError(f"--alter must be KIND:VALUE (or copy), got {text!r}") from None
+        raise GlaamError(f"--alter must be KIND:VALUE (or copy, mirrored), got {text!r}") from None
 
 
 def alter_video(src: Path, dst: Path, kind: str, value: float) -> Alteration:
