@@ -1,6 +1,6 @@
 """The default command on altered copies of the shared clips, scored against the clips' own references.
 
-Usage: ``.venv/bin/python benchmarks/altered_clips.py --out DIR [--alter KIND:VALUE] [--clip GLOB]...``
+Usage: ``.venv/bin/python benchmarks/altered_clips.py --out DIR [--alter KIND:VALUE]... [--clip GLOB]...``
 
 What a user's video has that the shared clips may not: a smaller face, a
 dark, bright, blurred or flat picture, sensor noise, heavy compression, a
@@ -13,7 +13,7 @@ landmarks are taken back to the clip's own pixels into
 scores them against the clip's references (``DIR/eval.md``,
 ``DIR/eval.json``), as ``glaam eval --clips`` scores the clips themselves.
 
-``--alter`` (default ``smaller:0.5``):
+``--alter`` (repeatable: applied in the order given; default ``smaller:0.5``):
 
 - ``copy``: the frames as they are, only written again (``mp4v`` adds its own
   compression: the control for the others);
@@ -145,14 +145,34 @@ def parse_alter(text: str) -> tuple[str, float]:
         raise GlaamError(f"--alter must be KIND:VALUE (or copy, mirrored), got {text!r}") from None
 
 
-def alter_video(src: Path, dst: Path, kind: str, value: float) -> Alteration:
-    """Write ``src`` altered to ``dst``; returns the alteration (for its ``back``)."""
+def chained(alterations, size: tuple[int, int]) -> Alteration:
+    """The alterations ``[(kind, value)]`` one after the other on frames of ``size``."""
+    steps = []
+    for kind, value in alterations:
+        steps.append(alteration(kind, value, size))
+        size = steps[-1].size
+
+    def frame(i, f):
+        for step in steps:
+            f = step.frame(i, f)
+        return f
+
+    def back(pts):
+        for step in reversed(steps):
+            pts = step.back(pts)
+        return pts
+    return Alteration(size, frame, back)
+
+
+def alter_video(src: Path, dst: Path, alterations) -> Alteration:
+    """Write ``src`` altered by ``alterations`` ``[(kind, value)]`` (in order) to ``dst``; returns
+    the alteration (for its ``back``)."""
     cap = cv2.VideoCapture(str(src))
     fps = cap.get(cv2.CAP_PROP_FPS) or 25.0
     ok, frame = cap.read()
     if not ok:
         raise GlaamError(f"cannot read {src}")
-    alter = alteration(kind, value, (frame.shape[1], frame.shape[0]))
+    alter = chained(alterations, (frame.shape[1], frame.shape[0]))
     with atomic_path(dst) as tmp:
         out = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, alter.size)
         index = 0
@@ -188,13 +208,14 @@ def landmarks_back(src: Path, dst: Path, back: Callable[[np.ndarray], np.ndarray
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--alter", default="smaller:0.5", help="KIND:VALUE (default smaller:0.5)")
+    p.add_argument("--alter", action="append", help="KIND:VALUE (repeatable, applied in order; "
+                   "default smaller:0.5)")
     p.add_argument("--clip", action="append", help="a glob of clip names (repeatable)")
     p.add_argument("--data", type=Path, default=DATA, help="the shared video folder")
     args = p.parse_args(argv)
     try:
-        kind, value = parse_alter(args.alter)
-        alteration(kind, value, (2, 2))  # a malformed --alter: its error before any work
+        alterations = [parse_alter(a) for a in args.alter or ["smaller:0.5"]]
+        chained(alterations, (2, 2))  # a malformed --alter: its error before any work
         globs = args.clip or list(CLIPS)
         clips = [(n, v) for n, v, _ in discover_clips(args.data) if any(fnmatch.fnmatchcase(n, g) for g in globs)]
         if not clips:
@@ -202,7 +223,7 @@ def main(argv=None) -> int:
         for name, video in clips:
             altered = args.out / "videos" / f"{name}.mp4"
             altered.parent.mkdir(parents=True, exist_ok=True)
-            alter = alter_video(video, altered, kind, value)
+            alter = alter_video(video, altered, alterations)
             track = args.out / "tracks" / name
             if track.exists():
                 shutil.rmtree(track)
