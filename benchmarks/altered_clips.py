@@ -4,14 +4,16 @@ Usage: ``.venv/bin/python benchmarks/altered_clips.py --out DIR [--alter KIND:VA
 
 What a user's video has that the shared clips may not: a smaller face, a
 dark, bright, blurred or flat picture, sensor noise, heavy compression, a
-camera held at an angle.  Each shared clip (``glaam eval --clips`` names; default: the GRID
-clips, cap12 and three expressive ones) is altered into
-``DIR/videos/<clip>.mp4`` (``mp4v``); ``glaam track`` runs on it with no
+camera held at an angle, fewer frames a second.  Each shared clip (``glaam
+eval --clips`` names; default: the GRID clips, cap12 and three expressive
+ones) is altered into ``DIR/data/<clip>.mp4`` (``mp4v``), its reference
+beside it in ``DIR/data/reference/`` (the rows of the frames kept, numbered
+as the altered clip numbers them); ``glaam track`` runs on it with no
 options (the person model and all) into ``DIR/tracks/<clip>``; its
 landmarks are taken back to the clip's own pixels into
-``DIR/<clip>/landmarks.csv``, and ``glaam eval --clips --reuse --out DIR``
-scores them against the clip's references (``DIR/eval.md``,
-``DIR/eval.json``), as ``glaam eval --clips`` scores the clips themselves.
+``DIR/<clip>/landmarks.csv``, and ``glaam eval --clips --reuse --data
+DIR/data --out DIR`` scores them (``DIR/eval.md``, ``DIR/eval.json``), as
+``glaam eval --clips`` scores the clips themselves.
 
 ``--alter`` (repeatable: applied in the order given; default ``smaller:0.5``):
 
@@ -26,7 +28,9 @@ scores them against the clip's references (``DIR/eval.md``,
 - ``blockier:Q``: each frame JPEG-compressed at quality ``Q`` (1-100);
 - ``rolled:D``: frames turned ``D`` degrees about their centre (the corners black);
 - ``mirrored``: frames flipped left to right (a front camera's picture), each vertex's point
-  taken back from its mirror partner's.
+  taken back from its mirror partner's;
+- ``faster:K``: every ``K``-th frame only, at the clip's rate (the face moves ``K`` times as far
+  from frame to frame).
 
 Exit status 2 with one line when the data is missing or ``--alter`` is malformed.
 """
@@ -60,11 +64,13 @@ CLIPS = ("grid_*", "cap12_edit", "expressive_vexpress_emo_talk_kara", "expressiv
 
 @dataclass
 class Alteration:
-    """``frame(index, bgr) -> bgr`` and ``back(points (n, 2)) -> points`` in the clip's own pixels."""
+    """``frame(index, bgr) -> bgr`` and ``back(points (n, 2)) -> points`` in the clip's own pixels;
+    of the clip's frames every ``every``-th is kept."""
 
     size: tuple[int, int]
     frame: Callable[[int, np.ndarray], np.ndarray]
     back: Callable[[np.ndarray], np.ndarray]
+    every: int = 1
 
 
 def alteration(kind: str, value: float, size: tuple[int, int]) -> Alteration:
@@ -73,6 +79,10 @@ def alteration(kind: str, value: float, size: tuple[int, int]) -> Alteration:
     same = lambda pts: pts  # noqa: E731
     if kind == "copy":
         return Alteration(size, lambda i, f: f, same)
+    if kind == "faster":
+        if value < 2 or not float(value).is_integer():
+            raise GlaamError("faster:K needs a whole K >= 2")
+        return Alteration(size, lambda i, f: f, same, every=int(value))
     if kind == "smaller":
         if not 0.0 < value < 1.0:
             raise GlaamError("smaller:F needs 0 < F < 1")
@@ -132,7 +142,7 @@ def alteration(kind: str, value: float, size: tuple[int, int]) -> Alteration:
         undo = cv2.invertAffineTransform(turn)
         return Alteration(size, lambda i, f: cv2.warpAffine(f, turn, (w, h), flags=cv2.INTER_LINEAR),
                           lambda pts: pts @ undo[:, :2].T + undo[:, 2])
-    raise GlaamError(f"unknown alteration {kind!r} (copy, smaller, darker, brighter, blurrier, flatter, noisier, blockier, rolled, mirrored)")
+    raise GlaamError(f"unknown alteration {kind!r} (copy, smaller, darker, brighter, blurrier, flatter, noisier, blockier, rolled, mirrored, faster)")
 
 
 def parse_alter(text: str) -> tuple[str, float]:
@@ -161,7 +171,7 @@ def chained(alterations, size: tuple[int, int]) -> Alteration:
         for step in reversed(steps):
             pts = step.back(pts)
         return pts
-    return Alteration(size, frame, back)
+    return Alteration(size, frame, back, int(np.prod([step.every for step in steps])))
 
 
 def alter_video(src: Path, dst: Path, alterations) -> Alteration:
@@ -177,12 +187,27 @@ def alter_video(src: Path, dst: Path, alterations) -> Alteration:
         out = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, alter.size)
         index = 0
         while ok:
-            out.write(alter.frame(index, frame))
+            if index % alter.every == 0:
+                out.write(alter.frame(index, frame))
             ok, frame = cap.read()
             index += 1
         out.release()
     cap.release()
     return alter
+
+
+def reference_kept(src: Path, dst: Path, every: int) -> None:
+    """``src``'s reference rows for the frames an alteration keeping every ``every``-th frame
+    kept, numbered as the altered video numbers them."""
+    with open(src, newline="") as f:
+        rows = list(csv.reader(f))
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(dst) as tmp, open(tmp, "w", newline="") as f:
+        out = csv.writer(f)
+        out.writerow(rows[0])
+        for row in rows[1:]:
+            if int(row[0]) % every == 0:
+                out.writerow([str(int(row[0]) // every)] + row[1:])
 
 
 def landmarks_back(src: Path, dst: Path, back: Callable[[np.ndarray], np.ndarray]) -> None:
@@ -217,13 +242,17 @@ def main(argv=None) -> int:
         alterations = [parse_alter(a) for a in args.alter or ["smaller:0.5"]]
         chained(alterations, (2, 2))  # a malformed --alter: its error before any work
         globs = args.clip or list(CLIPS)
-        clips = [(n, v) for n, v, _ in discover_clips(args.data) if any(fnmatch.fnmatchcase(n, g) for g in globs)]
+        clips = [c for c in discover_clips(args.data) if any(fnmatch.fnmatchcase(c[0], g) for g in globs)]
         if not clips:
             raise GlaamError(f"no shared clip matches {' '.join(globs)}")
-        for name, video in clips:
-            altered = args.out / "videos" / f"{name}.mp4"
-            altered.parent.mkdir(parents=True, exist_ok=True)
+        # the altered clips and their references as a data folder of their own, for glaam eval
+        data = args.out / "data"
+        (data / "reference").mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(args.data / "reference" / "keypoints.csv", data / "reference" / "keypoints.csv")
+        for name, video, reference in clips:
+            altered = data / f"{name}.mp4"
             alter = alter_video(video, altered, alterations)
+            reference_kept(reference, data / "reference" / f"{name}.csv", alter.every)
             track = args.out / "tracks" / name
             if track.exists():
                 shutil.rmtree(track)
@@ -234,9 +263,9 @@ def main(argv=None) -> int:
                 continue
             landmarks_back(track / "landmarks.csv", args.out / name / "landmarks.csv", alter.back)
             print(f"{name}: {run.stderr.strip().splitlines()[-1]}", file=sys.stderr, flush=True)
-        names = [a for n, _ in clips for a in ("--clip", n)]
+        names = [a for n, _, _ in clips for a in ("--clip", n)]
         return subprocess.run([sys.executable, "-m", "glaam", "eval", "--clips", "--reuse", "--out", str(args.out),
-                               "--data", str(args.data), *names]).returncode
+                               "--data", str(data), *names]).returncode
     except GlaamError as e:
         print(f"altered_clips.py: {e}", file=sys.stderr)
         return 2
