@@ -437,3 +437,19 @@ def test_eye_roll_turns_as_opencv_turns():
     assert tm.eye_roll(pts) == pytest.approx(0.0)
     turn = cv2.getRotationMatrix2D((130.0, 200.0), 20.0, 1.0)
     assert tm.eye_roll(pts @ turn[:, :2].T + turn[:, 2]) == pytest.approx(20.0)
+
+
+def test_the_teacher_learns_from_the_whole_video_by_default(monkeypatch):
+    """The teacher labels a fixed number of frames, so by default it spreads them over the
+    whole video; the bootstrap, which tracks its frames a dozen times, takes the first
+    ADAPT_FRAMES; --adapt-frames and --max-frames cap either."""
+    monkeypatch.setattr(pipeline_track, "teacher_available", lambda: True)
+    whole = pipeline_track.person_settings()
+    assert isinstance(whole, tm.TeacherSettings) and whole.max_frames is None
+    assert pipeline_track.person_settings(max_frames=300).max_frames == 300
+    assert pipeline_track.person_settings(120, max_frames=300).max_frames == 120
+    bootstrap = pipeline_track.person_settings(teacher=False)
+    assert not isinstance(bootstrap, tm.TeacherSettings) and bootstrap.max_frames == pipeline_track.ADAPT_FRAMES
+    assert pipeline_track.person_settings(teacher=False, max_frames=40).max_frames == 40
+    with pytest.raises(GlaamError, match="adapt-frames"):
+        pipeline_track.person_settings(2)

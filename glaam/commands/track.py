@@ -37,8 +37,9 @@ def add_track_options(p) -> None:
                         "few good fits, track with --model.  Default: adapt unless --model is a person "
                         "model")
     p.add_argument("--adapt-frames", type=int, default=None, metavar="N",
-                   help="when adapting: learn from the first N frames only (default: a minute of "
-                        "video at 25 fps; the bootstrap tracks them about 12 times)")
+                   help="when adapting: learn from the first N frames only (default: the whole video "
+                        "with the teacher; a minute of video at 25 fps for the bootstrap, which tracks "
+                        "them about 12 times)")
     p.add_argument("--teacher", action=argparse.BooleanOptionalAction, default=None,
                    help="when adapting: learn from frames dlib's landmark teacher labelled (glaam[teacher]; "
                         "the default where it is installed), or with --no-teacher from the generic model's "

@@ -35,7 +35,7 @@ from glaam.eval.synthetic import evaluate_synthetic
 from glaam.fap.animate import write_animation
 from glaam.io.atomic import atomic_path, atomic_write_text
 from glaam.io.paths import shared_dir
-from glaam.pipeline.track import ADAPT_FRAMES, person_model, person_settings, track
+from glaam.pipeline.track import person_model, person_settings, track
 from glaam.synth.sequence import DEFAULT_ADAPTATION, load_face_image, load_sequence, synthesize, write_sequence
 from glaam.training.faces import collect_faces
 from glaam.training.trainer import train_active_model
@@ -166,7 +166,7 @@ def real_clip(model: CandideModel, out: Path, clip: Path, faces: Path, backend, 
         active.save(default_model_path("gray"))  # what `glaam track` uses without --model
     log(f"[demo] {generic}: generic model from {report.faces_used} 300-W faces (mirrored), "
         f"{report.seconds:.1f} s; the default model is {default_model_path('gray')}")
-    settings = person_settings(ADAPT_FRAMES)  # as glaam track learns it: the teacher where installed
+    settings = person_settings()  # as glaam track learns it: the teacher where installed
     person, report = person_model(clip, active, model, trainer.name, settings, log=log)
     person_path = out / "models" / "cap12-gray.npz"
     person.save(person_path)

@@ -37,7 +37,11 @@ from glaam.warp.base import WarpBackend
 
 #: Frames the person bootstrap uses by default: a minute at 25 fps.  It tracks
 #: them about 12 times (3 rounds, 9 mouth placements), so an hour-long video
-#: would otherwise take 12 times its tracking time to adapt.
+#: would otherwise take 12 times its tracking time to adapt.  The landmark
+#: teacher labels a fixed number of frames whatever the video's length, so by
+#: default it spreads them over the whole video: a person model learnt from the
+#: first quarter of a clip alone loses the frames whose pose or expression the
+#: rest holds (skyreels_2: half its frames; jocker: a quarter).
 ADAPT_FRAMES = 1500
 
 
@@ -97,16 +101,26 @@ def person_model(video, generic: ActiveModel, candide: CandideModel, backend: st
         warp.close()
 
 
-def person_settings(frames: int, teacher: bool | None = None) -> BootstrapSettings | TeacherSettings:
-    """How ``glaam track`` learns a person model from the first ``frames`` frames: with the
-    landmark teacher where it is installed (``teacher=None``) or asked for, else by bootstrap.
+def person_settings(adapt_frames: int | None = None, teacher: bool | None = None,
+                    max_frames: int | None = None) -> BootstrapSettings | TeacherSettings:
+    """How ``glaam track`` learns a person model: with the landmark teacher where it is
+    installed (``teacher=None``) or asked for, else by bootstrap; from the first
+    ``adapt_frames`` frames, or by default the whole video for the teacher and
+    :data:`ADAPT_FRAMES` for the bootstrap, and at most the ``max_frames`` tracked.
 
-    Raises :class:`GlaamError` when the teacher is asked for and not installed.
+    Raises :class:`GlaamError` when the teacher is asked for and not installed, and for fewer
+    than 3 frames.
     """
     if teacher and not teacher_available():
         raise GlaamError("the landmark teacher is not installed: pip install 'glaam[teacher]'")
     if teacher is None:
         teacher = teacher_available()
+    if adapt_frames is None and not teacher:
+        adapt_frames = ADAPT_FRAMES
+    limits = [n for n in (adapt_frames, max_frames) if n is not None]
+    frames = min(limits) if limits else None
+    if frames is not None and frames < 3:
+        raise GlaamError("--adapt needs --adapt-frames and --max-frames >= 3")
     return TeacherSettings(max_frames=frames) if teacher else BootstrapSettings(max_frames=frames)
 
 
@@ -130,9 +144,9 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
         (and ``overlay.mp4`` with ``overlay``) into this folder; ``None``
         writes nothing.
     adapt
-        First bootstrap a person-specific model from the first
-        ``adapt_frames`` frames (default :data:`ADAPT_FRAMES`) with ``model``
-        as the generic one, saved as ``out/model.npz`` and reused by the next
+        First learn a person-specific model from the first ``adapt_frames``
+        frames (default: the whole video with the teacher, :data:`ADAPT_FRAMES`
+        by bootstrap; :func:`person_settings`) with ``model`` as the generic one, saved as ``out/model.npz`` and reused by the next
         run on the same video and generic model; a video with too few good
         fits is tracked with ``model``, with a warning through ``log``.
         ``None`` (the default): adapt unless ``model`` is a person model
@@ -259,13 +273,10 @@ def _cached_person(path: Path, key: dict) -> ActiveModel | None:
     return cached if cached.training.get("cache") == key else None
 
 
-def _adapted(video, generic: ActiveModel, candide: CandideModel, backend, out: Path | None, adapt_frames: int,
-             max_frames: int | None, teacher: bool | None, log, source=None, layout=None) -> ActiveModel:
-    adapt_frames = ADAPT_FRAMES if adapt_frames is None else adapt_frames
-    frames = min(adapt_frames, max_frames or adapt_frames)
-    if frames < 3:
-        raise GlaamError("--adapt needs --adapt-frames and --max-frames >= 3")
-    settings = person_settings(frames, teacher)
+def _adapted(video, generic: ActiveModel, candide: CandideModel, backend, out: Path | None,
+             adapt_frames: int | None, max_frames: int | None, teacher: bool | None, log, source=None,
+             layout=None) -> ActiveModel:
+    settings = person_settings(adapt_frames, teacher, max_frames)
     key = person_cache_key(video, generic, settings)
     if out is not None and (cached := _cached_person(out / "model.npz", key)) is not None:
         log(f"{out / 'model.npz'}: the person model made from this video and generic model before, reused")
