@@ -230,7 +230,10 @@ class DlibTeacher:
     predictor runs on the full-resolution gray frame, as the arrays of
     :mod:`glaam.person.cascade` (the same points without dlib's 0.6 s of
     loading, and with their fractions of a pixel) where they can be had,
-    else as dlib's own ``shape_predictor`` (whole pixels).
+    else as dlib's own ``shape_predictor`` (whole pixels).  A face with less
+    contrast than ``contrast`` is stretched to it first, and a face whose
+    points are rolled by more than ``max_roll`` degrees is labelled again
+    turned upright (:meth:`landmarks`; ``None`` leaves either out).
 
     Besides the :data:`Teacher` call it labels in two steps, which
     :func:`label_video` uses to predict several faces at once (the cascade
