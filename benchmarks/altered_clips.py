@@ -6,7 +6,8 @@ What a user's video has that the shared clips may not: a smaller face, a
 dark, bright, blurred or flat picture, sensor noise, heavy compression, a
 camera held at an angle, fewer frames a second.  Each shared clip (``glaam
 eval --clips`` names; default: the GRID clips, cap12 and three expressive
-ones) is altered into ``DIR/data/<clip>.mp4`` (``mp4v``), its reference
+ones) is altered into ``DIR/data/<clip>.mp4`` (``mp4v``; ``--codec lossless``:
+``<clip>.avi``, HuffYUV), its reference
 beside it in ``DIR/data/reference/`` (the rows of the frames kept, numbered
 as the altered clip numbers them); ``glaam track`` runs on it with no
 options (the person model and all) into ``DIR/tracks/<clip>``; its
@@ -174,9 +175,13 @@ def chained(alterations, size: tuple[int, int]) -> Alteration:
     return Alteration(size, frame, back, int(np.prod([step.every for step in steps])))
 
 
-def alter_video(src: Path, dst: Path, alterations) -> Alteration:
-    """Write ``src`` altered by ``alterations`` ``[(kind, value)]`` (in order) to ``dst``; returns
-    the alteration (for its ``back``)."""
+#: ``--codec``: the fourcc each altered copy is written with, and its file's suffix
+CODECS = {"mp4v": ("mp4v", ".mp4"), "lossless": ("HFYU", ".avi")}
+
+
+def alter_video(src: Path, dst: Path, alterations, fourcc: str = "mp4v") -> Alteration:
+    """Write ``src`` altered by ``alterations`` ``[(kind, value)]`` (in order) to ``dst`` with the
+    codec ``fourcc``; returns the alteration (for its ``back``)."""
     cap = cv2.VideoCapture(str(src))
     fps = cap.get(cv2.CAP_PROP_FPS) or 25.0
     ok, frame = cap.read()
@@ -184,7 +189,7 @@ def alter_video(src: Path, dst: Path, alterations) -> Alteration:
         raise GlaamError(f"cannot read {src}")
     alter = chained(alterations, (frame.shape[1], frame.shape[0]))
     with atomic_path(dst) as tmp:
-        out = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, alter.size)
+        out = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*fourcc), fps, alter.size)
         index = 0
         while ok:
             if index % alter.every == 0:
@@ -236,6 +241,8 @@ def main(argv=None) -> int:
     p.add_argument("--alter", action="append", help="KIND:VALUE (repeatable, applied in order; "
                    "default smaller:0.5)")
     p.add_argument("--clip", action="append", help="a glob of clip names (repeatable)")
+    p.add_argument("--codec", choices=tuple(CODECS), default="mp4v",
+                   help="mp4v (default: lossy, as most video is) or lossless (HuffYUV in .avi)")
     p.add_argument("--data", type=Path, default=DATA, help="the shared video folder")
     args = p.parse_args(argv)
     try:
@@ -250,8 +257,9 @@ def main(argv=None) -> int:
         (data / "reference").mkdir(parents=True, exist_ok=True)
         shutil.copyfile(args.data / "reference" / "keypoints.csv", data / "reference" / "keypoints.csv")
         for name, video, reference in clips:
-            altered = data / f"{name}.mp4"
-            alter = alter_video(video, altered, alterations)
+            fourcc, suffix = CODECS[args.codec]
+            altered = data / f"{name}{suffix}"
+            alter = alter_video(video, altered, alterations, fourcc)
             reference_kept(reference, data / "reference" / f"{name}.csv", alter.every)
             track = args.out / "tracks" / name
             if track.exists():
