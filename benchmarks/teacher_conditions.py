@@ -77,6 +77,7 @@ def box_contrast(gray: np.ndarray, box) -> float:
 
 
 def label(teacher: DlibTeacher, frames) -> list:
+    """``teacher``'s points ``(68, 2)`` (or ``None``) for each frame, in order, from a fresh start."""
     teacher.reset()
     return [teacher(f) for f in frames]
 

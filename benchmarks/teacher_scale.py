@@ -31,6 +31,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from glaam.errors import GlaamError  # noqa: E402
+from teacher_conditions import errors, label  # noqa: E402
 from glaam.eval.clips import discover_clips  # noqa: E402
 from glaam.io.video import open_video  # noqa: E402
 from glaam.person.teacher import DlibTeacher, teacher_available  # noqa: E402
@@ -39,23 +40,10 @@ DATA = REPO.parent / "shared" / "data" / "video"
 CLIPS = ("grid_bbaf2n", "cap12_edit", "expressive_vexpress_emo_talk_kara")
 
 
-def label(frames) -> list:
-    """A fresh teacher's points ``(68, 2)`` (or ``None``) for each frame, in order."""
-    teacher = DlibTeacher()
-    return [teacher(f) for f in frames]
-
-
-def errors(points, reference, factor: float) -> np.ndarray:
-    """Mean point distance in inter-ocular distances, frame by frame, where both found the face.
-
-    Convention: ``points`` in the pixels of frames ``factor`` times the reference's size."""
-    out = []
-    for p, r in zip(points, reference):
-        if p is None or r is None:
-            continue
-        p = (p + 0.5) / factor - 0.5  # pixel centres back to full resolution
-        out.append(np.linalg.norm(p - r, axis=1).mean() / np.linalg.norm(r[36] - r[45]))
-    return np.array(out)
+def back(factor: float):
+    """Points in the pixels of frames ``factor`` times the reference's size, taken back to its
+    pixels (pixel centres kept)."""
+    return lambda p: (p + 0.5) / factor - 0.5
 
 
 def main(argv=None) -> int:
@@ -81,16 +69,17 @@ def main(argv=None) -> int:
         for name in names:
             with open_video(clips[name]) as v:
                 frames = [f for _, _, f in islice(v.frames(), args.frames)]
-            reference = label(frames)
+            teacher = DlibTeacher()
+            reference = label(teacher, frames)
             width = np.median([np.ptp(r[:, 0]) for r in reference if r is not None])
             h, w = frames[0].shape[:2]
             for f in factors:
                 size = (round(w * f), round(h * f))
                 small = [cv2.resize(fr, size, interpolation=cv2.INTER_AREA) for fr in frames]
-                back = [cv2.resize(sm, (w, h), interpolation=cv2.INTER_LINEAR) for sm in small]
-                shrunk = label(small)
-                e_small = errors(shrunk, reference, size[0] / w)
-                e_back = errors(label(back), reference, 1.0)
+                enlarged = [cv2.resize(sm, (w, h), interpolation=cv2.INTER_LINEAR) for sm in small]
+                shrunk = label(teacher, small)
+                e_small = errors(shrunk, reference, back(size[0] / w))
+                e_back = errors(label(teacher, enlarged), reference, back(1.0))
                 found = sum(s is not None for s in shrunk)
                 print(f"| {name} | {width * size[0] / w:.0f} | {f:g} | {found}/{len(frames)} | "
                       f"{np.median(e_small):.4f} | {np.median(e_back):.4f} |", flush=True)
