@@ -360,8 +360,11 @@ class DlibTeacher:
         line is level, the detector's box of it there, and the ``(2, 3)`` affine map from the
         crop's pixels back to ``gray``'s; ``None`` when the detector finds no face in the crop.
 
-        The crop is square, twice the points' extent each way from their centre, and keeps the
-        frame's resolution; the detector sees it scaled so the face is :attr:`near_side` wide.
+        The crop reaches the points' extent each way from their centre (twice it across) and
+        keeps the frame's resolution; the detector sees it scaled so the face is
+        :attr:`near_side` wide.
+
+        Convention: ``gray`` ``uint8`` ``(H, W)``; ``points`` iBUG-68 ``(68, 2)`` in its pixels.
         """
         centre = points.mean(axis=0)
         half = float(np.ptp(points, axis=0).max())

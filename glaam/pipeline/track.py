@@ -146,8 +146,9 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
     adapt
         First learn a person-specific model from the first ``adapt_frames``
         frames (default: the whole video with the teacher, :data:`ADAPT_FRAMES`
-        by bootstrap; :func:`person_settings`) with ``model`` as the generic one, saved as ``out/model.npz`` and reused by the next
-        run on the same video and generic model; a video with too few good
+        by bootstrap; :func:`person_settings`) with ``model`` as the generic
+        one, saved as ``out/model.npz`` and reused by the next run on the
+        same video and generic model; a video with too few good
         fits is tracked with ``model``, with a warning through ``log``.
         ``None`` (the default): adapt unless ``model`` is a person model
         (:attr:`~glaam.activemodel.ActiveModel.is_person_model`).

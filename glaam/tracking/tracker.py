@@ -525,7 +525,11 @@ class Tracker:
     def _best_start(self, image: np.ndarray, frame_shape, starts: list, as_is: list, box: FaceBox | None,
                     stats: dict):
         """The lowest-error fit from ``starts`` (each at every ``init_scales``, but those in ``as_is``)
-        that is plausible, face-like and on ``box`` (when given); or None."""
+        that is plausible, face-like and on ``box`` (when given); or None.
+
+        Convention: ``image`` the windows' source (:class:`PreparedFrame`), ``frame_shape`` the
+        frame's; ``starts`` ``(6 + k,)`` each and ``box`` in its pixels; returns ``(p, SearchResult)``.
+        """
         best = None
         for p0 in [q for s in starts for q in ([s] if any(s is a for a in as_is) else
                                                [self._scaled(s, f) for f in self.settings.init_scales])]:
