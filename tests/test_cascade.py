@@ -150,3 +150,24 @@ def test_several_faces_at_once_are_each_face_alone(cascade):
         # the same float operations in the same order on each face's own rows
         np.testing.assert_allclose(both[k], alone, atol=1e-9)
         assert np.isfinite(alone).all()
+
+
+def test_face_pixels_read_each_faces_frame():
+    """The faces' cuts, read in one gather, give each frame's own values: on the cut, off the cut
+    but on the frame (read from the frame), and 0 off the frame, as dlib reads them."""
+    rng = np.random.default_rng(5)
+    grays = [rng.integers(0, 256, (h, w), dtype=np.uint8) for h, w in ((90, 120), (200, 160))]
+    corners = np.array([[40.0, 30.0, 70.0, 60.0], [-20.0, 150.0, 40.0, 210.0]])
+    pixels = cm._FacePixels(grays, corners)
+    ix = rng.integers(-30, 230, (2, 400))
+    iy = rng.integers(-30, 230, (2, 400))
+    values = pixels.read(ix, iy)
+    for k, gray in enumerate(grays):
+        h, w = gray.shape
+        on = (ix[k] >= 0) & (ix[k] < w) & (iy[k] >= 0) & (iy[k] < h)
+        expected = np.zeros(400, np.float32)
+        expected[on] = gray[iy[k, on], ix[k, on]]
+        np.testing.assert_array_equal(values[k], expected)
+    # both cases occur: positions on a face's cut and positions on its frame off the cut
+    u = ix[0] - pixels.origin[0, 0]
+    assert ((u >= 0) & (u < pixels.size[0, 0])).any() and ((u < 0) & (ix[0] >= 0)).any()

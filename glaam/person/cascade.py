@@ -240,8 +240,10 @@ class TreeCascade:
         """The landmarks of the face in ``boxes[i]`` of ``grays[i]``, for every ``i`` at once.
 
         The faces go through each level together, so NumPy's per-call cost
-        is paid once per level rather than once per face (2.3 ms a face in
-        batches of eight, 4.9 one by one: ``benchmarks/teacher_steps.py``).
+        is paid once per level rather than once per face (in batches of eight
+        a face takes under half the time it takes alone:
+        ``benchmarks/teacher_steps.py``), and every face's feature pixels are
+        read in one gather (:class:`_FacePixels`).
         Each tree is walked along its path only (four splits of fifteen), and
         the leaves are summed a few hundred rows at a time, in the order dlib
         adds them.  The arithmetic follows dlib's:
@@ -282,6 +284,7 @@ class TreeCascade:
         chunk = min(trees, max(1, CHUNK_ROWS // n))
         rows = np.empty((n, chunk + 1, dims), np.float32)  # the shape so far, then a chunk's leaves
         pixel_of = (np.arange(n) * self._dx.shape[1])[:, None]  # each face's first feature pixel
+        pixels = _FacePixels(grays, corners)
         for level in range(len(self.leaves)):
             # the similarity taking the mean shape to each current one, least squares (as complex a z + b)
             cur = shape.astype(np.float64)
@@ -292,11 +295,7 @@ class TreeCascade:
             x = (a * dx - b * dy + anchor[..., 0]).astype(np.float64) * scale[..., 0] + origin[..., 0]
             y = (b * dx + a * dy + anchor[..., 1]).astype(np.float64) * scale[..., 1] + origin[..., 1]
             ix, iy = np.floor(x + 0.5).astype(np.intp), np.floor(y + 0.5).astype(np.intp)
-            values = np.zeros(ix.shape, np.float32)
-            for k, gray in enumerate(grays):
-                h, w = gray.shape
-                inside = (ix[k] >= 0) & (ix[k] < w) & (iy[k] >= 0) & (iy[k] < h)
-                values[k, inside] = gray[iy[k, inside], ix[k, inside]]
+            values = pixels.read(ix, iy)
             # each tree walked from its root: a split's pixel difference above its threshold goes left
             flat, first, second, threshold = values.reshape(-1), self._first[level], self._second[level], \
                 self._threshold[level]
@@ -315,6 +314,57 @@ class TreeCascade:
                 shape = rows[:, :stop - start + 1].sum(axis=1).reshape(n, -1, 2)
         points = shape.astype(np.float64) * scale + origin
         return np.floor(points + 0.5) if rounded else points
+
+
+class _FacePixels:
+    """The gray values at whole-pixel positions of several faces' frames, read in one gather.
+
+    Each face's frame is cut to its box and :data:`FACE_MARGIN` box widths round it (the feature
+    pixels lie on the face), the cuts laid end to end in one buffer; a position off its cut is
+    read from the whole frame instead, and a position off the frame is 0, as dlib reads it.
+
+    Convention: ``grays`` ``uint8`` ``(H, W)`` each; ``corners`` ``(n, 4)`` boxes ``(left, top,
+    right, bottom)``; positions ``(n, m)`` integer columns and rows of each face's frame.
+    """
+
+    def __init__(self, grays, corners: np.ndarray):
+        self.grays = grays
+        cuts, origins, sizes, offsets, at = [], [], [], [], 0
+        for gray, (x0, y0, x1, y1) in zip(grays, corners):
+            h, w = gray.shape
+            pad = FACE_MARGIN * max(x1 - x0, y1 - y0)
+            a, b = int(min(max(0, x0 - pad), w)), int(min(max(0, y0 - pad), h))
+            c, d = int(max(min(w, x1 + pad + 1), a)), int(max(min(h, y1 + pad + 1), b))
+            cuts.append(gray[b:d, a:c].reshape(-1))
+            origins.append((a, b))
+            sizes.append((c - a, d - b))
+            offsets.append(at)
+            at += (c - a) * (d - b)
+        self.buffer = np.concatenate(cuts + [np.zeros(1, np.uint8)])  # the last element: 0 for positions off a cut
+        self.blank = at
+        self.origin = np.array(origins, np.intp)[:, :, None]  # (n, 2, 1)
+        self.size = np.array(sizes, np.intp)[:, :, None]
+        self.offset = np.array(offsets, np.intp)[:, None]
+
+    def read(self, ix: np.ndarray, iy: np.ndarray) -> np.ndarray:
+        """``float32`` values ``(n, m)`` at the columns ``ix`` and rows ``iy`` of each face's frame."""
+        u, v = ix - self.origin[:, 0], iy - self.origin[:, 1]
+        inside = (u >= 0) & (u < self.size[:, 0]) & (v >= 0) & (v < self.size[:, 1])
+        index = np.where(inside, self.offset + v * self.size[:, 0] + u, self.blank)
+        values = self.buffer[index].astype(np.float32)
+        if not inside.all():
+            for k in np.flatnonzero(~inside.all(axis=1)):
+                off = ~inside[k]
+                h, w = self.grays[k].shape
+                cx, cy = ix[k, off], iy[k, off]
+                on = (cx >= 0) & (cx < w) & (cy >= 0) & (cy < h)
+                values[k, np.flatnonzero(off)[on]] = self.grays[k][cy[on], cx[on]]
+        return values
+
+
+#: box widths round a face's box that :class:`_FacePixels` cuts from its frame: the mean
+#: shape's feature pixels reach a tenth of a box beyond it (below the chin)
+FACE_MARGIN = 0.5
 
 
 def _cache_paths(path: Path) -> tuple[Path, Path]:
