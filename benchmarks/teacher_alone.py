@@ -5,8 +5,8 @@ by ``glaam eval``'s metric against the MediaPipe references.
 
 What the person model is measured against: for each shared clip
 (``../shared/data/video``, names as ``glaam eval --clips``; ``--clip`` takes
-names or shell patterns), :class:`glaam.person.teacher.DlibTeacher` runs on
-every frame in order (each frame searched around the last face, the whole
+names or shell patterns), :class:`glaam.person.teacher.DlibTeacher` (its predictor
+once a face, without the mirrored second prediction) runs on every frame in order (each frame searched around the last face, the whole
 frame when that fails) and its iBUG-68 points stand in for the track's
 vertices: each reference keypoint is the iBUG point at the same place (the
 lids the mean of their two points), put at that keypoint's CANDIDE-3
@@ -81,7 +81,7 @@ def main(argv=None) -> int:
     p.add_argument("--json", help="write the per-clip summaries here")
     args = p.parse_args(argv)
     clips = [c for c in discover_clips(DATA) if not args.clip or any(fnmatch.fnmatchcase(c[0], g) for g in args.clip)]
-    teacher = DlibTeacher()
+    teacher = DlibTeacher(mirror=False)  # the predictor once a frame, as dlib runs it
     rows, evals, per_frame = [], [], []
     for name, video, ref in clips:
         keypoints = load_keypoints(Path(ref).parent / "keypoints.csv")

@@ -2,7 +2,7 @@
 
     python benchmarks/teacher_clips.py [--mode gray|rgb] [--model GENERIC.npz] [--clip NAME]...
                                        [--frames N] [--candidates N] [--components K]
-                                       [--max-fit-error E] [--refine] [--step S] [--near-side PX]
+                                       [--max-fit-error E] [--refine] [--step S] [--near-side PX] [--no-mirror]
                                        [--out DIR]
 
 For each clip of ``../shared/data/video`` (names as ``glaam eval --clips``;
@@ -67,6 +67,8 @@ def main(argv=None) -> int:
                    "each fit with the mouth moved (glaam.person.bootstrap.MOUTH_RESTARTS)")
     p.add_argument("--near-side", type=float, default=inspect.signature(DlibTeacher).parameters["near_side"].default,
                    help="the teacher's face width in its search crops (DlibTeacher's near_side)")
+    p.add_argument("--no-mirror", action="store_true", help="the teacher predicts each face once, without "
+                   "averaging its points with its mirror image's (DlibTeacher's mirror)")
     p.add_argument("--out")
     args = p.parse_args(argv)
 
@@ -80,7 +82,7 @@ def main(argv=None) -> int:
     train_backend = make_backend(None, NormalisedLayout(model))
     track_backend = make_backend(None, NormalisedLayout(model))
     t = time.perf_counter()
-    teacher = DlibTeacher(near_side=args.near_side)
+    teacher = DlibTeacher(near_side=args.near_side, mirror=not args.no_mirror)
     print(f"teacher loaded in {time.perf_counter() - t:.2f} s", file=sys.stderr)
     rows, evals, totals = [], [], [0.0, 0.0, 0.0]
     for name, video, ref in clips:

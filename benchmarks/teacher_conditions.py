@@ -16,9 +16,9 @@ Then, for each shared clip (default: ``expressive_vexpress_emo_talk_kara``,
 altered as ``benchmarks/altered_clips.py`` alters them (``darker:0.4``,
 ``flatter:0.5``, ``noisier:8``, ``rolled:20``, ``rolled:30``), once with
 dlib's predictor given the faces as they are (``DlibTeacher(contrast=None,
-max_roll=None)``) and once as glaam's teacher gives them (a face below
+max_roll=None, mirror=False)``) and once as glaam's teacher gives them (a face below
 ``PREDICTOR_CONTRAST`` stretched to it, one rolled beyond ``MAX_ROLL``
-labelled again upright).  Each altered frame's points, taken back to the
+labelled again upright, each averaged with its mirror image).  Each altered frame's points, taken back to the
 frame's pixels, are compared with the teacher's points on the frame as it
 is: the mean distance over the 68 points in inter-ocular distances (outer
 eye corners), the median over frames.  The reference is the teacher's own
@@ -115,7 +115,7 @@ def main(argv=None) -> int:
               f"roll of the eye line ({len(rolls)} faces), degrees, percentiles 50 / 75 / 90 / 95: "
               f"{' / '.join(f'{v:.1f}' for v in r)} (MAX_ROLL {MAX_ROLL:g})")
         print()
-        as_is, glaams = DlibTeacher(contrast=None, max_roll=None), DlibTeacher()
+        as_is, glaams = DlibTeacher(contrast=None, max_roll=None, mirror=False), DlibTeacher()
         print("| clip | face contrast (median, detector's box) | alteration | error, as it is | error, glaam's teacher |")
         print("|---|---:|---|---:|---:|")
         for name in names:

@@ -11,9 +11,9 @@ Prints the median milliseconds of a detection, the frames with a face, and the d
 box from the whole frame's box (dlib's detector on the frame shrunk to 480 pixels a side, which
 the teacher uses when it has no last face): the largest corner offset over the box's width,
 median and 90th percentile.  Then the landmarks of cap12's faces (the default setting's boxes),
-:meth:`glaam.person.cascade.TreeCascade.predict_many` in batches of
-:data:`~glaam.person.teacher.LABEL_BATCH` and one face at a time: milliseconds a face, the best of
-three passes.
+:meth:`glaam.person.teacher.DlibTeacher.landmarks` in batches of
+:data:`~glaam.person.teacher.LABEL_BATCH` and one face at a time, each face alone and with its
+mirror image (``DlibTeacher(mirror=...)``): milliseconds a face, the best of three passes.
 """
 
 from __future__ import annotations
@@ -81,18 +81,20 @@ def main(argv=None) -> int:
         print("\nlandmarks: not timed (dlib's own predictor: no cache and no numba)")
         return 0
     grays, boxes = [g for g, _ in faces], [b for _, b in faces]
-    batched, single = [], []
-    for _ in range(3):
-        t = time.perf_counter()
-        for k in range(0, len(grays), LABEL_BATCH):
-            teacher.landmarks(grays[k:k + LABEL_BATCH], boxes[k:k + LABEL_BATCH])
-        batched.append((time.perf_counter() - t) / len(grays))
-        t = time.perf_counter()
-        for g, b in faces:
-            teacher.landmarks([g], [b])
-        single.append((time.perf_counter() - t) / len(grays))
-    print(f"\nlandmarks of {len(grays)} faces of {CLIPS[0][0]}: {1e3 * min(batched):.2f} ms a face in batches of "
-          f"{LABEL_BATCH}, {1e3 * min(single):.2f} one by one")
+    for mirror in (False, True):
+        teacher.mirror = mirror
+        batched, single = [], []
+        for _ in range(3):
+            t = time.perf_counter()
+            for k in range(0, len(grays), LABEL_BATCH):
+                teacher.landmarks(grays[k:k + LABEL_BATCH], boxes[k:k + LABEL_BATCH])
+            batched.append((time.perf_counter() - t) / len(grays))
+            t = time.perf_counter()
+            for g, b in faces:
+                teacher.landmarks([g], [b])
+            single.append((time.perf_counter() - t) / len(grays))
+        print(f"\nlandmarks of {len(grays)} faces of {CLIPS[0][0]}{', each with its mirror image' if mirror else ''}: "
+              f"{1e3 * min(batched):.2f} ms a face in batches of {LABEL_BATCH}, {1e3 * min(single):.2f} one by one")
     return 0
 
 

@@ -19,6 +19,7 @@ import pytest
 from glaam.cli import main
 from glaam.detect.finder import DLIB_WINDOW
 from glaam.errors import GlaamError
+from glaam.io.video import open_video
 from glaam.person import teacher as tm
 from glaam.pipeline import track as pipeline_track
 from glaam.warp import CpuWarp, NormalisedLayout
@@ -285,11 +286,11 @@ def test_dlib_teacher_without_the_cascade_labels_with_dlibs_predictor(candide, m
     if not GRID_CLIP.is_file():
         pytest.skip(f"{GRID_CLIP} not found (../shared/data/video is absent)")
     settings = tm.TeacherSettings(candidates=20, max_frames=20)
-    with_cascade = tm.DlibTeacher()
+    with_cascade = tm.DlibTeacher(mirror=False)
     assert with_cascade.cascade is not None or importlib.util.find_spec("numba") is None
     _, _, ours = tm.label_video(GRID_CLIP, with_cascade, settings, candide)
     monkeypatch.setattr(tm, "cascade_for", lambda path: None)
-    plain = tm.DlibTeacher()
+    plain = tm.DlibTeacher(mirror=False)
     assert plain.cascade is None and plain.predictor is not None
     _, _, theirs = tm.label_video(GRID_CLIP, plain, settings, candide)
     assert sorted(ours) == sorted(theirs) == list(range(20))
@@ -453,3 +454,72 @@ def test_the_teacher_learns_from_the_whole_video_by_default(monkeypatch):
     assert pipeline_track.person_settings(teacher=False, max_frames=40).max_frames == 40
     with pytest.raises(GlaamError, match="adapt-frames"):
         pipeline_track.person_settings(2)
+
+
+def test_ibug_mirror_pairs_the_predictors_mean_shape():
+    """Each point's partner is the mean shape's nearest point to its mirror image, and the pairing
+    is its own inverse."""
+    partner = tm.IBUG_MIRROR
+    assert sorted(partner) == list(range(68)) and (partner[partner] == np.arange(68)).all()
+    if not tm.teacher_available():
+        pytest.skip("dlib's 68-point predictor is not installed (pip install 'glaam[teacher]')")
+    cascade = tm.DlibTeacher().cascade
+    if cascade is None:
+        pytest.skip("the cascade needs numba or its cache")
+    mean = cascade.initial.astype(float)
+    flipped = np.c_[1.0 - mean[:, 0], mean[:, 1]]
+    nearest = ((mean[:, None, :] - flipped[None]) ** 2).sum(axis=-1).argmin(axis=1)
+    np.testing.assert_array_equal(nearest, partner)
+
+
+def test_mirror_crop_maps_back_to_the_frame():
+    gray = np.arange(60 * 80, dtype=np.uint32).reshape(60, 80).astype(np.uint8)
+    crop, box, (u, v) = tm.mirror_crop(gray, (30, 20, 50, 40))
+    # the crop's pixel (x, y) is the frame's (u - x, v + y), and the box is the frame box's image
+    for x, y in [(0, 0), (5, 7), (crop.shape[1] - 1, crop.shape[0] - 1)]:
+        assert crop[y, x] == gray[int(v + y), int(u - x)]
+    assert (u - box[2], v + box[1], u - box[0], v + box[3]) == (30, 20, 50, 40)
+
+
+@pytest.mark.skipif(not tm.teacher_available(), reason="dlib and its 68-point predictor are not installed "
+                    "(pip install 'glaam[teacher]')")
+def test_mirrored_labels_are_the_mirror_images_of_the_labels():
+    """With ``mirror`` the teacher averages each face's points with those of its mirror image, so
+    a frame flipped left to right (its box flipped too) gets the flipped points; and the average
+    stays within the predictor's own noise (a hundredth of the eye distance) of one prediction."""
+    if not GRID_CLIP.is_file():
+        pytest.skip(f"{GRID_CLIP} not found (../shared/data/video is absent)")
+    teacher, single = tm.DlibTeacher(), tm.DlibTeacher(mirror=False)
+    assert teacher.mirror
+    with open_video(GRID_CLIP) as v:
+        frame = next(iter(v))[2]
+    gray, box = teacher.detect(frame)
+    box = tuple(int(round(b)) for b in box)
+    points = teacher.landmarks([gray], [box])[0]
+    w = gray.shape[1]
+    flipped = teacher.landmarks([np.ascontiguousarray(gray[:, ::-1])], [(w - 1 - box[2], box[1], w - 1 - box[0], box[3])])[0]
+    back = flipped[tm.IBUG_MIRROR]
+    back[:, 0] = w - 1 - back[:, 0]
+    np.testing.assert_allclose(back, points, atol=1e-6)
+    one = single.landmarks([gray], [box])[0]
+    iod = np.linalg.norm(one[45] - one[36])
+    moved = np.linalg.norm(points - one, axis=1).mean() / iod
+    assert 0 < moved < 0.02
+
+
+def test_the_teachers_options_key_the_cached_person_model(monkeypatch):
+    """Labels made with other teacher options are other labels: a cached person model made with
+    them is not reused."""
+    from glaam.person.bootstrap import BootstrapSettings
+    from glaam.pipeline import track as pt
+
+    before = tm.teacher_options()
+    assert "('mirror', True)" in before
+    init = tm.DlibTeacher.__init__
+    defaults = tuple(False if d is True else d for d in init.__defaults__)  # mirror off by default
+    monkeypatch.setattr(init, "__defaults__", defaults)
+    assert tm.teacher_options() != before and "('mirror', False)" in tm.teacher_options()
+    monkeypatch.setattr(pt, "file_fingerprint", lambda video: "video")
+    monkeypatch.setattr(pt, "model_fingerprint", lambda model: "generic")
+    assert pt.person_cache_key("v", None, tm.TeacherSettings())["teacher"] == tm.teacher_options()
+    assert "teacher" not in pt.person_cache_key("v", None, BootstrapSettings())

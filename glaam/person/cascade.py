@@ -221,7 +221,8 @@ class TreeCascade:
             "_first": self.split_pixels[..., 0].reshape(levels, -1).astype(np.intp),
             "_second": self.split_pixels[..., 1].reshape(levels, -1).astype(np.intp),
             "_threshold": self.thresholds.reshape(levels, -1),
-            "_leaf_rows": self.leaves.reshape(levels, -1, self.leaves.shape[-1]),
+            # a plain array over the same (memory-mapped) leaves: a memmap wraps every slice taken
+            "_leaf_rows": np.asarray(self.leaves).reshape(levels, -1, self.leaves.shape[-1]),
             "_dx": np.ascontiguousarray(self.deltas[..., 0]),
             "_dy": np.ascontiguousarray(self.deltas[..., 1]),
         }

@@ -56,6 +56,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import importlib.util
+import inspect
 import math
 import time
 from collections.abc import Callable
@@ -87,6 +88,14 @@ EYE_CORNERS = (36, 45)
 
 #: The landmark fit's stopping tolerance on the teacher's labels (:attr:`FitOptions.tolerance`).
 FIT_TOLERANCE = 1e-6
+
+#: Each iBUG-68 point's mirror partner: the point at the same place on the face's other side
+#: (the jaw's ends, brows, eyes, nostrils and mouth corners swap; the nose's ridge, the lips'
+#: middle points and the chin keep their places).
+IBUG_MIRROR = np.array(
+    list(range(16, -1, -1)) + list(range(26, 16, -1)) + [27, 28, 29, 30] + [35, 34, 33, 32, 31]
+    + [45, 44, 43, 42, 47, 46, 39, 38, 37, 36, 41, 40]
+    + [54, 53, 52, 51, 50, 49, 48, 59, 58, 57, 56, 55] + [64, 63, 62, 61, 60, 67, 66, 65])
 
 #: The least contrast (standard deviation of the gray values in the detector's box) the shape
 #: predictor is given: a face below it is stretched to it first.  dlib's predictor was trained
@@ -233,7 +242,16 @@ class DlibTeacher:
     else as dlib's own ``shape_predictor`` (whole pixels).  A face with less
     contrast than ``contrast`` is stretched to it first, and a face whose
     points are rolled by more than ``max_roll`` degrees is labelled again
-    turned upright (:meth:`landmarks`; ``None`` leaves either out).
+    turned upright (:meth:`landmarks`; ``None`` leaves either out).  With
+    ``mirror`` each face is predicted twice, as it is and flipped left to
+    right (:func:`mirror_crop`), and the flipped face's points, mapped back
+    and paired by :data:`IBUG_MIRROR`, averaged with the others: the
+    predictor's errors on a face and on its mirror image are partly
+    independent (they differ by about a hundredth of the eye distance), its
+    left-right bias cancels, and the labels of a frame flipped left to right
+    are the labels flipped.  It costs one more prediction a face; on the
+    shared clips the person models' median error fell on 21 of 25
+    (docs/expressions.md, "Mirrored labels").
 
     Besides the :data:`Teacher` call it labels in two steps, which
     :func:`label_video` uses to predict several faces at once (the cascade
@@ -247,7 +265,8 @@ class DlibTeacher:
     """
 
     def __init__(self, predictor_path=None, search: float = 1.6, near_side: float = 90.0,
-                 contrast: float | None = PREDICTOR_CONTRAST, max_roll: float | None = MAX_ROLL):
+                 contrast: float | None = PREDICTOR_CONTRAST, max_roll: float | None = MAX_ROLL,
+                 mirror: bool = True):
         import dlib
 
         predictor_path = predictor_path or default_predictor_path()
@@ -263,6 +282,7 @@ class DlibTeacher:
         self.near_side = near_side
         self.contrast = contrast
         self.max_roll = max_roll
+        self.mirror = mirror
         self.reset()
 
     def reset(self) -> None:
@@ -347,13 +367,27 @@ class DlibTeacher:
                 crop = face_crop(g, b, self.contrast)
                 if crop is not None:
                     grays[i], offsets[i, 0], boxes[i] = crop
+        if self.mirror:
+            # each face once as it is and once flipped left to right, its points mapped back
+            mirrored = [mirror_crop(g, b) for g, b in zip(grays, boxes)]
+            both = self._points(list(grays) + [m[0] for m in mirrored], list(boxes) + [m[1] for m in mirrored])
+            n = len(boxes)
+            back = both[n:][:, IBUG_MIRROR]
+            flip = np.array([m[2] for m in mirrored], float)[:, None, :]  # (n, 1, 2): (u, v) of each map
+            back[..., 0] = flip[..., 0] - back[..., 0]
+            back[..., 1] += flip[..., 1]
+            return (both[:n] + back) / 2 + offsets
+        return self._points(grays, boxes) + offsets
+
+    def _points(self, grays, boxes) -> np.ndarray:
+        """The shape predictor's points ``(n, 68, 2)`` for whole-pixel ``boxes`` of ``grays``."""
         if self.cascade is not None:
             # dlib rounds its points to whole pixels, 0.29 px of error (RMS, each axis) on top of
             # the prediction's, 0.015 eye distances on a face 50 px wide: the labels keep the fractions
-            return self.cascade.predict_many(grays, boxes, rounded=False) + offsets
+            return self.cascade.predict_many(grays, boxes, rounded=False)
         rects = [self._dlib.rectangle(*box) for box in boxes]
         return np.array([[[p.x, p.y] for p in self.predictor(g, r).parts()] for g, r in zip(grays, rects)],
-                        dtype=np.float64).reshape(len(rects), 68, 2) + offsets
+                        dtype=np.float64).reshape(len(rects), 68, 2)
 
     def _upright(self, gray: np.ndarray, points: np.ndarray):
         """``(crop, box, back)``: the face of ``points`` in a crop of ``gray`` turned so its eye
@@ -387,6 +421,15 @@ class DlibTeacher:
         return None if found is None else self.landmarks([found[0]], [found[1]])[0]
 
 
+def teacher_options() -> str:
+    """The default :class:`DlibTeacher`'s options (its constructor's defaults, the predictor's file
+    name), as text: labels made with other options are other labels (a cached person model's key)."""
+    params = inspect.signature(DlibTeacher.__init__).parameters.values()
+    options = {p.name: p.default for p in params if p.default is not inspect.Parameter.empty}
+    options["predictor_path"] = getattr(default_predictor_path(), "name", None)
+    return repr(sorted(options.items()))
+
+
 def eye_roll(points: np.ndarray) -> float:
     """The roll of iBUG-68 ``points`` ``(68, 2)``: the angle of the line from the subject's right
     outer eye corner to the left one, degrees, positive when it turns counter-clockwise on the
@@ -416,6 +459,26 @@ def face_crop(gray: np.ndarray, box, contrast: float, margin: float = 0.5):
     a, b, c, d = max(0, x0 - pad), max(0, y0 - pad), min(w, x1 + pad), min(h, y1 + pad)
     crop = cv2.convertScaleAbs(gray[b:d, a:c], alpha=k, beta=128.0 - k * mean)
     return crop, (a, b), (x0 - a, y0 - b, x1 - a, y1 - b)
+
+
+def mirror_crop(gray: np.ndarray, box, margin: float = 0.5):
+    """``(crop, box in it, (u, v))``: ``gray`` around ``box`` (``margin`` box widths each side)
+    flipped left to right, the box's mirror image in that crop, and the map back: a point
+    ``(x, y)`` of the crop is ``(u - x, v + y)`` in ``gray``.
+
+    The predictor's feature pixels lie within the mean shape's extent (the box, and a tenth of it
+    below), so the margin leaves each one on the same pixel as in the whole frame.
+
+    Convention: ``gray`` ``uint8`` ``(H, W)``; ``box`` ``(x0, y0, x1, y1)`` whole pixels, as
+    :meth:`DlibTeacher._predict` passes them to the predictor.
+    """
+    x0, y0, x1, y1 = box
+    h, w = gray.shape[:2]
+    pad = int(math.ceil(margin * max(x1 - x0, y1 - y0)))
+    a, b, c, d = max(0, x0 - pad), max(0, y0 - pad), min(w, x1 + pad), min(h, y1 + pad)
+    crop = cv2.flip(gray[b:d, a:c], 1)
+    last = c - a - 1  # the crop's last column: x -> last - x flips it
+    return crop, (last - (x1 - a), y0 - b, last - (x0 - a), y1 - b), (float(a + last), float(b))
 
 
 class _OneByOne:

@@ -28,7 +28,7 @@ from glaam.io.atomic import output_folder
 from glaam.io.video import open_video
 from glaam.outputs.files import TrackOutputs
 from glaam.person.bootstrap import BootstrapSettings, bootstrap_person_model
-from glaam.person.teacher import TeacherSettings, teach_person_model, teacher_available
+from glaam.person.teacher import TeacherSettings, teach_person_model, teacher_available, teacher_options
 from glaam.tracking import kernel
 from glaam.tracking.tracker import Tracker, TrackerSettings
 from glaam.tracking.video import TrackResult, track_info, track_video
@@ -259,9 +259,12 @@ def model_fingerprint(active: ActiveModel) -> str:
 
 def person_cache_key(video, generic: ActiveModel, settings) -> dict:
     """What a cached person model must have been made from to be reused: the video, the generic
-    model, the route and its settings, and this glaam."""
-    return {"video": file_fingerprint(video), "generic": model_fingerprint(generic),
-            "route": type(settings).__name__, "settings": repr(settings), "glaam": __version__}
+    model, the route and its settings (the teacher's options with them), and this glaam."""
+    key = {"video": file_fingerprint(video), "generic": model_fingerprint(generic),
+           "route": type(settings).__name__, "settings": repr(settings), "glaam": __version__}
+    if isinstance(settings, TeacherSettings):
+        key["teacher"] = teacher_options()
+    return key
 
 
 def _cached_person(path: Path, key: dict) -> ActiveModel | None:
