@@ -231,3 +231,30 @@ def test_the_shared_detector_runs_one_call_at_a_time():
     for t in threads:
         t.join()
     assert most[0] == 1
+
+
+@pytest.mark.skipif(finder_module.dlib is None, reason="dlib is not installed (pip install 'glaam[detector]')")
+def test_dlibs_boxes_tell_which_way_the_face_is_turned(shared_dir):
+    """dlib's sub-detectors tell a face turned to the viewer's right (expressive xportrait_driving's
+    third frame, yaw 0.45 in its track) from its mirror image, turned left, and from a frontal
+    face; the starts over the turned boxes are turned the same way, beside the frontal one."""
+    from glaam.candide.locate import load_default_model
+    from glaam.detect.detectors import VIEW_YAW, view_starts
+
+    turned = _frame(shared_dir, "expressive/xportrait_driving.mp4", 2)
+    finder = FaceFinder("dlib")
+    right, left = finder.find(turned)[0], finder.find(cv2.flip(turned, 1))[0]
+    front = finder.find(_frame(shared_dir, "grid/bbaf2n.mpg"))[0]
+    assert (right.view, left.view, front.view) == (finder_module.VIEW_RIGHT, finder_module.VIEW_LEFT,
+                                                  finder_module.VIEW_FRONT)
+    model = load_default_model()
+    assert view_starts(model, front) == []
+    (r,), (l,) = view_starts(model, right), view_starts(model, left)
+    assert r[1] == VIEW_YAW[right.view] > 0.2 and l[1] == VIEW_YAW[left.view] < -0.2
+    np.testing.assert_array_equal(np.delete(r, 1), np.delete(box_start(model, right), 1))
+    try:
+        haar = FaceFinder("haar")
+    except GlaamError:  # an OpenCV without its Haar cascades
+        return
+    # Haar's boxes say nothing of the view
+    assert all(b.view == finder_module.VIEW_FRONT for b in haar.find(turned))

@@ -14,10 +14,18 @@ import numpy as np
 
 from glaam.candide.model import CandideModel
 from glaam.detect.face import CALIBRATION, FaceDetection, detect_face, initial_params
-from glaam.detect.finder import FaceBox, FaceFinder, default_finder
+from glaam.detect.finder import VIEW_FRONT, VIEW_LEFT, VIEW_RIGHT, FaceBox, FaceFinder, default_finder
 
 #: ``detector(frame_bgr) -> list of starting parameter vectors (frame pixels)``.
 Detector = Callable[[np.ndarray], list]
+
+
+#: The starting yaw (radians) over a box of each :attr:`~glaam.detect.finder.FaceBox.view`: the
+#: faces dlib's turned sub-detectors find on the shared clips are tracked at a median yaw of
+#: -0.30 (left) and +0.38 (right), nine in ten beyond 0.18 and 0.32 (the frontal ones' within
+#: -0.17 and 0.13: ``benchmarks/detector_views.py``), where a frontal start lies outside the
+#: reach of an update matrix learnt within +-0.1
+VIEW_YAW = {VIEW_FRONT: 0.0, VIEW_LEFT: -0.35, VIEW_RIGHT: 0.35}
 
 
 def box_start(model: CandideModel, box: FaceBox) -> np.ndarray:
@@ -27,6 +35,18 @@ def box_start(model: CandideModel, box: FaceBox) -> np.ndarray:
     (:data:`glaam.detect.face.CALIBRATION` of the box's detector).
     """
     return initial_params(model, FaceDetection(box.center, (box.w, box.h), 0.0, 1.0, box.method))
+
+
+def view_starts(model: CandideModel, box: FaceBox) -> list[np.ndarray]:
+    """The starts beside :func:`box_start` that the detector's view of the face calls for: over a
+    box of a face it saw turned, the frontal start turned by :data:`VIEW_YAW`; none over a
+    frontal one.  (The frontal start stays: from it the search may still reach a turned face.)"""
+    yaw = VIEW_YAW.get(box.view, 0.0)
+    if yaw == 0.0:
+        return []
+    p = box_start(model, box)
+    p[1] = yaw
+    return [p]
 
 
 def params_box(p: np.ndarray, method: str) -> FaceBox:

@@ -76,15 +76,26 @@ HAAR_PROFILE = "haarcascade_profileface.xml"
 HAAR_NEIGHBOURS = 5
 
 
+#: :attr:`FaceBox.view` values: the face seen from the front (or a detector that cannot tell),
+#: turned to the viewer's left (its nose on the left: negative yaw), or to the viewer's right
+VIEW_FRONT, VIEW_LEFT, VIEW_RIGHT = 0, 1, 2
+#: dlib's frontal detector is five HOG filters (``run()``'s index): front, turned left, turned
+#: right, and the front rotated either way
+_DLIB_VIEWS = {1: VIEW_LEFT, 2: VIEW_RIGHT}
+
+
 @dataclass(frozen=True)
 class FaceBox:
-    """An upright face box in frame pixels; ``method`` the detector that found it."""
+    """An upright face box in frame pixels; ``method`` the detector that found it; ``view`` which
+    way it saw the face turned (:data:`VIEW_FRONT`, :data:`VIEW_LEFT`, :data:`VIEW_RIGHT`: dlib's
+    sub-detectors tell; the Haar cascades and skin colour give :data:`VIEW_FRONT`)."""
 
     x: float
     y: float
     w: float
     h: float
     method: str
+    view: int = VIEW_FRONT
 
     @property
     def center(self) -> tuple[float, float]:
@@ -200,9 +211,10 @@ class _Dlib:
         self._hog = hog_detector()
 
     def __call__(self, gray: np.ndarray) -> np.ndarray:
-        """Convention: ``gray`` ``uint8`` ``(H, W)``; boxes ``(n, 4)`` ``(x, y, w, h)`` in its pixels."""
-        rects = self._hog(gray, 0)
-        return np.array([[r.left(), r.top(), r.width(), r.height()] for r in rects], float).reshape(-1, 4)
+        """Convention: ``gray`` ``uint8`` ``(H, W)``; boxes ``(n, 5)`` ``(x, y, w, h, view)`` in its pixels."""
+        rects, _, index = self._hog.run(gray, 0, 0)
+        return np.array([[r.left(), r.top(), r.width(), r.height(), _DLIB_VIEWS.get(int(i), VIEW_FRONT)]
+                         for r, i in zip(rects, index)], float).reshape(-1, 5)
 
 
 class _Haar:
@@ -228,7 +240,8 @@ class _Haar:
         return self._cascades[0] is not None
 
     def __call__(self, gray: np.ndarray) -> np.ndarray:
-        """Convention: ``gray`` ``uint8`` ``(H, W)``; boxes ``(n, 4)`` ``(x, y, w, h)`` in its pixels, merged."""
+        """Convention: ``gray`` ``uint8`` ``(H, W)``; boxes ``(n, 5)`` ``(x, y, w, h, view)`` in its
+        pixels, merged (view :data:`VIEW_FRONT`)."""
         frontal, profile = self._cascades
         kw = {"scaleFactor": self.pyramid_step, "minNeighbors": HAAR_NEIGHBOURS, "minSize": (self.window, self.window)}
         boxes = [np.asarray(frontal.detectMultiScale(gray, **kw), float).reshape(-1, 4)]
@@ -237,7 +250,8 @@ class _Haar:
             mirrored = np.asarray(profile.detectMultiScale(cv2.flip(gray, 1), **kw), float).reshape(-1, 4)
             mirrored[:, 0] = gray.shape[1] - mirrored[:, 0] - mirrored[:, 2]
             boxes.append(mirrored)
-        return _merge(np.concatenate(boxes))
+        merged = _merge(np.concatenate(boxes))
+        return np.c_[merged, np.full(len(merged), float(VIEW_FRONT))]
 
 
 def _merge(boxes: np.ndarray) -> np.ndarray:
@@ -301,15 +315,17 @@ class FaceFinder:
     def _run(self, gray: np.ndarray, factor: float) -> np.ndarray:
         """Detector boxes in ``gray``'s pixels, run on it resized by ``factor``.
 
-        Convention: ``gray`` ``uint8`` ``(H, W)``; boxes ``(n, 4)`` ``(x, y, w, h)`` in its pixels.
+        Convention: ``gray`` ``uint8`` ``(H, W)``; boxes ``(n, 5)`` ``(x, y, w, h, view)`` in its pixels.
         """
         if factor != 1.0:
             size = (max(1, round(gray.shape[1] * factor)), max(1, round(gray.shape[0] * factor)))
             gray = cv2.resize(gray, size, interpolation=cv2.INTER_AREA if factor < 1 else cv2.INTER_LINEAR)
         w = self._detect.window
         if min(gray.shape[:2]) < w:
-            return np.zeros((0, 4))
-        return self._detect(gray) / factor
+            return np.zeros((0, 5))
+        boxes = self._detect(gray)
+        boxes[:, :4] /= factor
+        return boxes
 
     def find(self, frame: np.ndarray) -> list[FaceBox]:
         """Every face found in ``frame``, most prominent first (:func:`prominent`).
@@ -371,10 +387,11 @@ class FaceFinder:
             return []
         factor = (windows or self._detect.confirm_windows) * self._detect.window / max(width, 1.0)
         found = self._run(np.ascontiguousarray(_gray(frame[y0:y1, x0:x1])), factor)
-        return [self._box(b + [x0, y0, 0, 0]) for b in found]
+        return [self._box(b + [x0, y0, 0, 0, 0]) for b in found]
 
     def _box(self, b) -> FaceBox:
-        return FaceBox(float(b[0]), float(b[1]), float(b[2]), float(b[3]), self.method)
+        """Convention: ``b`` ``(x, y, w, h, view)``."""
+        return FaceBox(float(b[0]), float(b[1]), float(b[2]), float(b[3]), self.method, int(b[4]))
 
 
 def _unique(boxes: list[FaceBox]) -> list[FaceBox]:

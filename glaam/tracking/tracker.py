@@ -51,7 +51,7 @@ import numpy as np
 
 from glaam.activemodel import ActiveModel
 from glaam.candide.model import CandideModel
-from glaam.detect.detectors import Detector, box_start, params_box
+from glaam.detect.detectors import Detector, box_start, params_box, view_starts
 from glaam.detect.finder import FaceBox, FaceFinder, default_finder
 from glaam.io.images import to_mode
 from glaam.texture.structure import texture_structure
@@ -492,7 +492,8 @@ class Tracker:
                            boxes: list[FaceBox | None], within_range: bool = False):
         """:meth:`_reinitialise` over given faces (``None``: the ``detector``'s starts, no box)."""
         t0 = time.perf_counter()
-        faces = [[self._rolled(box_start(self.model, b), r) for r in self.settings.init_rolls] if b is not None
+        faces = [[self._rolled(box_start(self.model, b), r) for r in self.settings.init_rolls]
+                 + view_starts(self.model, b) if b is not None
                  else [np.array(p0, float) for p0 in self.detector(frame_bgr)] for b in boxes]
         stats["ms_detect"] += (time.perf_counter() - t0) * 1e3
         recall = None
