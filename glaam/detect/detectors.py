@@ -40,7 +40,11 @@ def box_start(model: CandideModel, box: FaceBox) -> np.ndarray:
 def view_starts(model: CandideModel, box: FaceBox) -> list[np.ndarray]:
     """The starts beside :func:`box_start` that the detector's view of the face calls for: over a
     box of a face it saw turned, the frontal start turned by :data:`VIEW_YAW`; none over a
-    frontal one.  (The frontal start stays: from it the search may still reach a turned face.)"""
+    frontal one.  (The frontal start stays: from it the search may still reach a turned face.)
+
+    Convention: ``box`` in frame pixels; each start ``(6 + k,)`` in the same pixels, as
+    :func:`box_start`'s.
+    """
     yaw = VIEW_YAW.get(box.view, 0.0)
     if yaw == 0.0:
         return []

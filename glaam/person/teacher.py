@@ -358,7 +358,13 @@ class DlibTeacher:
         return points
 
     def _predict(self, grays, boxes) -> np.ndarray:
-        """The predictor's points ``(n, 68, 2)`` in ``grays[i]``'s pixels for the face in ``boxes[i]``."""
+        """The predictor's points ``(n, 68, 2)`` in ``grays[i]``'s pixels for the face in ``boxes[i]``
+        (stretched to :attr:`contrast` where it holds less; with :attr:`mirror`, the mean of the face's
+        and its mirror image's points).
+
+        Convention: ``grays`` ``uint8`` ``(H, W)`` each; boxes ``(x0, y0, x1, y1)`` as :meth:`detect`
+        gives them (rounded to whole pixels here); points ``float64`` ``(x, y)``.
+        """
         boxes = [tuple(int(round(v)) for v in box) for box in boxes]  # as dlib's rectangle holds them
         offsets = np.zeros((len(boxes), 1, 2))
         if self.contrast is not None:
@@ -438,6 +444,15 @@ def eye_roll(points: np.ndarray) -> float:
     return -math.degrees(math.atan2(dy, dx))
 
 
+def around(box, shape, margin: float) -> tuple[int, int, int, int]:
+    """``(a, b, c, d)``: the crop ``[b:d, a:c]`` of a frame of ``shape`` ``(H, W[, C])`` that holds
+    ``box`` ``(x0, y0, x1, y1)`` (whole pixels) and ``margin`` box widths each side, within the frame."""
+    x0, y0, x1, y1 = box
+    h, w = shape[:2]
+    pad = int(math.ceil(margin * max(x1 - x0, y1 - y0)))
+    return max(0, x0 - pad), max(0, y0 - pad), min(w, x1 + pad), min(h, y1 + pad)
+
+
 def face_crop(gray: np.ndarray, box, contrast: float, margin: float = 0.5):
     """``(crop, (x, y) of its corner, box in the crop)`` of a face whose box holds less than
     ``contrast`` (the standard deviation of its gray values), else ``None``: ``gray`` around
@@ -455,8 +470,7 @@ def face_crop(gray: np.ndarray, box, contrast: float, margin: float = 0.5):
     if std >= contrast:
         return None
     k = contrast / max(std, 1.0)
-    pad = int(math.ceil(margin * max(x1 - x0, y1 - y0)))
-    a, b, c, d = max(0, x0 - pad), max(0, y0 - pad), min(w, x1 + pad), min(h, y1 + pad)
+    a, b, c, d = around(box, gray.shape, margin)
     crop = cv2.convertScaleAbs(gray[b:d, a:c], alpha=k, beta=128.0 - k * mean)
     return crop, (a, b), (x0 - a, y0 - b, x1 - a, y1 - b)
 
@@ -473,9 +487,7 @@ def mirror_crop(gray: np.ndarray, box, margin: float = 0.5):
     :meth:`DlibTeacher._predict` passes them to the predictor.
     """
     x0, y0, x1, y1 = box
-    h, w = gray.shape[:2]
-    pad = int(math.ceil(margin * max(x1 - x0, y1 - y0)))
-    a, b, c, d = max(0, x0 - pad), max(0, y0 - pad), min(w, x1 + pad), min(h, y1 + pad)
+    a, b, c, d = around(box, gray.shape, margin)
     crop = cv2.flip(gray[b:d, a:c], 1)
     last = c - a - 1  # the crop's last column: x -> last - x flips it
     return crop, (last - (x1 - a), y0 - b, last - (x0 - a), y1 - b), (float(a + last), float(b))

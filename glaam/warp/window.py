@@ -48,8 +48,9 @@ def shrink(image: np.ndarray, n: int) -> np.ndarray:
     up to 7, faces up to about 540 pixels wide: :func:`area_rounds_as_box`):
     a 320x230 crop at ``n = 3`` in 43 against 78 µs (gray).  For even ``n``
     it rounds ties differently, so the means come from ``cv2.resize`` on a
-    ``uint16`` copy (:func:`area_means`), rounded as the box filter rounds.  Either way the bits are the box
-    filter's, so tracks and trained models do not depend on the path; the
+    ``uint16`` copy (:func:`area_means`), rounded as the box filter rounds.
+    Either way the bits are the box filter's, so tracks and trained models
+    do not depend on the path; the
     bootstrap is sensitive to a change of rounding (its frame choice
     changes, and with it the person model: ``benchmarks/real_clips.py
     --bootstrap``).
