@@ -2,7 +2,7 @@
 
 Usage: ``.venv/bin/python benchmarks/altered_clips.py --out DIR [--alter KIND:VALUE]... [--clip GLOB]...``
 
-What a user's video has that the shared clips may not: a smaller face, a
+What a user's video has that the shared clips may not: a smaller or larger face, a
 dark, bright, blurred or flat picture, sensor noise, heavy compression, a
 camera held at an angle, fewer frames a second.  Each shared clip (``glaam
 eval --clips`` names; default: the GRID clips, cap12 and three expressive
@@ -21,6 +21,8 @@ DIR/data --out DIR`` scores them (``DIR/eval.md``, ``DIR/eval.json``), as
 - ``copy``: the frames as they are, only written again (``mp4v`` adds its own
   compression: the control for the others);
 - ``smaller:F``: frames shrunk by ``F`` (``cv2.INTER_AREA``, even sides);
+- ``larger:F``: frames enlarged by ``F`` (``cv2.INTER_CUBIC``, even sides: a camera of
+  more pixels, up to 4K and beyond);
 - ``darker:F``: every value times ``F`` (an underexposed camera);
 - ``brighter:F``: every value times ``F >= 1``, saturating at 255 (an overexposed one);
 - ``blurrier:S``: a Gaussian blur of ``S`` pixels (out of focus);
@@ -91,6 +93,13 @@ def alteration(kind: str, value: float, size: tuple[int, int]) -> Alteration:
         k = np.array([small[0] / w, small[1] / h])
         return Alteration(small, lambda i, f: cv2.resize(f, small, interpolation=cv2.INTER_AREA),
                           lambda pts: (pts + 0.5) / k - 0.5)  # pixel centres kept
+    if kind == "larger":
+        if value <= 1.0:
+            raise GlaamError("larger:F needs F > 1")
+        big = (int(w * value) // 2 * 2, int(h * value) // 2 * 2)
+        k = np.array([big[0] / w, big[1] / h])
+        return Alteration(big, lambda i, f: cv2.resize(f, big, interpolation=cv2.INTER_CUBIC),
+                          lambda pts: (pts + 0.5) / k - 0.5)
     if kind == "darker":
         if not 0.0 < value <= 1.0:
             raise GlaamError("darker:F needs 0 < F <= 1")
@@ -143,7 +152,7 @@ def alteration(kind: str, value: float, size: tuple[int, int]) -> Alteration:
         undo = cv2.invertAffineTransform(turn)
         return Alteration(size, lambda i, f: cv2.warpAffine(f, turn, (w, h), flags=cv2.INTER_LINEAR),
                           lambda pts: pts @ undo[:, :2].T + undo[:, 2])
-    raise GlaamError(f"unknown alteration {kind!r} (copy, smaller, darker, brighter, blurrier, flatter, noisier, blockier, rolled, mirrored, faster)")
+    raise GlaamError(f"unknown alteration {kind!r} (copy, smaller, larger, darker, brighter, blurrier, flatter, noisier, blockier, rolled, mirrored, faster)")
 
 
 def parse_alter(text: str) -> tuple[str, float]:

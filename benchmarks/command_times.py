@@ -15,7 +15,8 @@ the CPU time much less, so both are kept.
 runs once in each checkout (its folder the working directory, so ``python -m
 glaam`` imports that checkout's package), the order alternating from clip to
 clip so that a host whose speed drifts favours neither; each tree's tracks
-and ``times.json`` go to ``DIR/NAME``.  Each checkout's package is byte-compiled first.
+and ``times.json`` go to ``DIR/NAME``.  Each checkout's package (without ``--tree``, this
+repository's) is byte-compiled first.
 """
 
 from __future__ import annotations
@@ -83,9 +84,10 @@ def main(argv=None) -> int:
         trees[name] = Path(folder).resolve()
     if len(trees) == 1:
         p.error("--tree compares two checkouts or more")
-    for folder in trees.values():
-        # a checkout without .pyc files (a fresh worktree, $PYTHONDONTWRITEBYTECODE) compiles its
-        # modules in every command again, 0.2-0.4 s each: byte-compiled first, as `make venv` does
+    for folder in trees.values() or [REPO]:
+        # a checkout without .pyc files, or with sources changed since (a fresh worktree, an edit,
+        # $PYTHONDONTWRITEBYTECODE), compiles those modules in every command again, 0.2-0.4 s in
+        # all: byte-compiled first, as `make venv` does
         subprocess.run([sys.executable, "-m", "compileall", "-q", str(folder / "glaam")], check=True)
     runs = trees or {"": None}  # no trees: the package this interpreter imports, into DIR itself
     times = {tree: {} for tree in runs}

@@ -198,6 +198,9 @@ def test_track_adapt_falls_back_to_the_generic_model(candide, sequence, generic,
     with the generic model (no person model written)."""
 
     class Blind:
+        def __init__(self, **options):
+            pass
+
         def __call__(self, frame):
             return None
 
@@ -220,7 +223,7 @@ def test_track_adapt_trains_on_the_teachers_frames(candide, sequence, generic, t
     from glaam.activemodel import load_active_model
 
     monkeypatch.setattr(pipeline_track, "teacher_available", lambda: True)
-    monkeypatch.setattr(tm, "DlibTeacher", lambda: SequenceTeacher(candide, sequence))
+    monkeypatch.setattr(tm, "DlibTeacher", lambda **options: SequenceTeacher(candide, sequence))
     path = tmp_path / "generic.npz"
     generic.save(path)
     out = tmp_path / "out"
@@ -530,3 +533,68 @@ def test_the_teachers_options_key_the_cached_person_model(monkeypatch):
     monkeypatch.setattr(pt, "model_fingerprint", lambda model: "generic")
     assert pt.person_cache_key("v", None, tm.TeacherSettings())["teacher"] == tm.teacher_options()
     assert "teacher" not in pt.person_cache_key("v", None, BootstrapSettings())
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not tm.teacher_available(), reason="dlib and its 68-point predictor are not installed "
+                    "(pip install 'glaam[teacher]')")
+def test_landmark_starts_find_a_turned_face_again(candide, generic, shared_dir, tmp_path):
+    """expressive/xportrait_driving is filmed at 12 frames a second: between its second and third
+    frames the head turns by about 15 degrees and moves a sixth of the face.  With the teacher,
+    the tracker, which there starts again from the detector's box, also starts from the teacher's
+    landmarks (:class:`LandmarkStarts`), and has a face on each of the first six frames, each fit
+    under the failure threshold; the start it took at the third frame is turned as the face is
+    (the box's starts are frontal, or turned by the detector's view: 0.35)."""
+    import glaam
+    from glaam.activemodel import load_active_model
+
+    clip = shared_dir / "data" / "video" / "expressive" / "xportrait_driving.mp4"
+    if not clip.is_file():
+        pytest.skip(f"{clip} missing")
+    path = tmp_path / "generic.npz"
+    generic.save(path)
+    glaam.track(clip, model=path, adapt=True, out=tmp_path / "whole", backend="cpu", keep_frames=False,
+                log=lambda m: None)
+    person = load_active_model(tmp_path / "whole" / "model.npz")
+    starts = []
+
+    class Recorded(tm.LandmarkStarts):
+        def __call__(self, frame_bgr, box):
+            found = super().__call__(frame_bgr, box)
+            starts.append(found)
+            return found
+
+    tracker = pipeline_track.Tracker(candide, person, CpuWarp(NormalisedLayout(candide)),
+                                     box_starts=Recorded(candide, person.shape_levels))
+    results, at = [], []  # at: the starts of each frame's calls
+    with open_video(clip) as v:
+        for index, timestamp, frame in itertools.islice(v, 6):
+            before = len(starts)
+            results.append(tracker.process(frame, index, timestamp))
+            at.append(starts[before:])
+    tracker.backend.close()
+    assert all(r.success and r.error <= tracker.max_error for r in results)
+    assert results[2].reinit and at[2] and at[2][0]
+    assert abs(results[2].params[1]) > 0.35 and abs(at[2][0][0][1]) > 0.35
+
+
+def test_track_starts_from_the_teachers_landmarks_unless_told_not_to(candide, sequence, generic, monkeypatch):
+    """``glaam.track`` gives the tracker :class:`LandmarkStarts` where the teacher is installed,
+    none with ``teacher=False``; asking for a teacher that is not installed is a one-line error."""
+    made = []
+
+    class Recording(pipeline_track.Tracker):
+        def __init__(self, *args, **kwargs):
+            made.append(kwargs.get("box_starts"))
+            super().__init__(*args, **kwargs)
+
+    monkeypatch.setattr(pipeline_track, "Tracker", Recording)
+    monkeypatch.setattr(pipeline_track, "teacher_available", lambda: True)
+    monkeypatch.setattr(tm, "DlibTeacher", lambda **options: SequenceTeacher(candide, sequence))
+    for teacher in (None, False):
+        pipeline_track.track(sequence.video_path, model=generic, adapt=False, teacher=teacher, backend="cpu",
+                             max_frames=3, keep_frames=False)
+    assert isinstance(made[0], tm.LandmarkStarts) and made[1] is None
+    monkeypatch.setattr(pipeline_track, "teacher_available", lambda: False)
+    with pytest.raises(GlaamError, match="not installed"):
+        pipeline_track.track(sequence.video_path, model=generic, adapt=False, teacher=True, backend="cpu")

@@ -41,9 +41,10 @@ def add_track_options(p) -> None:
                         "with the teacher; a minute of video at 25 fps for the bootstrap, which tracks "
                         "them about 12 times)")
     p.add_argument("--teacher", action=argparse.BooleanOptionalAction, default=None,
-                   help="when adapting: learn from frames dlib's landmark teacher labelled (glaam[teacher]; "
-                        "the default where it is installed), or with --no-teacher from the generic model's "
-                        "own fits")
+                   help="use dlib's landmark teacher (glaam[teacher]; the default where it is installed): "
+                        "when adapting, learn from frames it labelled, and when the tracker (re)finds a "
+                        "face, also start from its landmarks there; --no-teacher: learn from the generic "
+                        "model's own fits, and start from the detector's box alone")
     p.add_argument("--max-frames", type=int, default=None, metavar="N")
     p.add_argument("--fps", type=frame_rate, default=None,
                    help="frame rate of an image folder (default 25); for a video file it replaces "

@@ -300,13 +300,14 @@ class DlibTeacher:
         return (offset[0] + r.left() / k, offset[1] + r.top() / k,
                 offset[0] + (r.right() + 1) / k, offset[1] + (r.bottom() + 1) / k)
 
-    def _near(self, gray: np.ndarray):
-        """The face box in the crop ``search`` times :attr:`box` around it, the face scaled to
-        ``near_side`` pixels, or ``None`` (no face there, or the crop cut off by the frame's edge).
+    def near(self, gray: np.ndarray, box):
+        """The detector's box of the face in ``box``, searched for in a crop :attr:`search` times
+        ``box`` around it with the face scaled to :attr:`near_side` pixels; ``None`` when it finds
+        no face there, or the crop is cut off by the frame's edge.
 
         Convention: ``gray`` ``uint8`` ``(H, W)``; boxes ``(x0, y0, x1, y1)`` in its pixels.
         """
-        x0, y0, x1, y1 = self.box
+        x0, y0, x1, y1 = box
         side = self.search * max(x1 - x0, y1 - y0)
         cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
         h, w = gray.shape
@@ -326,13 +327,13 @@ class DlibTeacher:
         width (dlib's right and bottom edges plus one).
         """
         gray = frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
-        box = self._near(gray) if self.box is not None else None
+        box = self.near(gray, self.box) if self.box is not None else None
         if box is None:
             faces = self.finder.find(frame)
             if faces:
                 f = faces[0]
                 self.box = (f.x, f.y, f.x + f.w, f.y + f.h)
-                box = self._near(gray) or self.box  # the box at the face's standard scale
+                box = self.near(gray, self.box) or self.box  # the box at the face's standard scale
         self.box = box
         return None if box is None else (gray, box)
 
@@ -425,6 +426,54 @@ class DlibTeacher:
     def __call__(self, frame: np.ndarray) -> np.ndarray | None:
         found = self.detect(frame)
         return None if found is None else self.landmarks([found[0]], [found[1]])[0]
+
+
+class LandmarkStarts:
+    """Starts for the tracker's re-initialisation from the teacher's landmarks (a
+    :data:`glaam.tracking.tracker.BoxStarts`): over a face box the finder found, the teacher's
+    points fitted with the tracker's shape held (``shape_levels``: the active model's,
+    :func:`~glaam.adapt.fit.fit_landmarks`), which give the face's pose and expression.
+
+    :class:`DlibTeacher` predicts the points in the detector's box of that face at its standard
+    scale (:meth:`DlibTeacher.near`; the finder's own box where it finds none there), as it
+    labels; a teacher of whole frames (:data:`Teacher`) is asked for the frame's face.  The
+    active model's search, not the teacher, gives the frame's fit: the start only puts it in
+    the model's basin where the box's frontal, neutral starts lie outside it (a head turned or
+    an expression held far from the last fit), and the tracker's checks still apply to it.  A
+    fit whose inner points miss the teacher's by more than ``max_fit_error`` eye distances gives
+    no start.
+
+    Convention: ``__call__(frame_bgr, box)``: BGR (or gray) ``uint8`` frame and a
+    :class:`~glaam.detect.finder.FaceBox` in its pixels; returns at most one start ``(6 + k,)``
+    in the same pixels.
+    """
+
+    def __init__(self, model: CandideModel, shape_levels=None, teacher: Teacher | None = None,
+                 max_fit_error: float = TeacherSettings.max_fit_error):
+        # the tracker's own shape: a start fitted under another shape puts the face's pose off by
+        # the difference (fitted with the shape free, the generic model's fits from these starts
+        # lie off the montage's faces on 36 of 860 frames, against 5)
+        levels = np.zeros(model.n_shape_units) if shape_levels is None else shape_levels
+        self.model = _HeldShape(model, levels)
+        self.teacher = teacher if teacher is not None else DlibTeacher()
+        self.max_fit_error = max_fit_error
+        self._options = FitOptions(yaw_starts=(0.0,), shape_units=(), tolerance=FIT_TOLERANCE)
+
+    def __call__(self, frame_bgr: np.ndarray, box) -> list[np.ndarray]:
+        if hasattr(self.teacher, "near"):
+            gray = frame_bgr if frame_bgr.ndim == 2 else cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2GRAY)
+            corners = (box.x, box.y, box.x + box.w, box.y + box.h)
+            pts = self.teacher.landmarks([gray], [self.teacher.near(gray, corners) or corners])[0]
+        else:
+            pts = self.teacher(frame_bgr)
+        if pts is None:
+            return []
+        h, w = frame_bgr.shape[:2]
+        try:
+            r = fit_landmarks(self.model, pts, image_size=(w, h), options=self._options)
+        except GlaamError:  # too few of the points usable
+            return []
+        return [r.params] if r.success and r.inner_error <= self.max_fit_error else []
 
 
 def teacher_options() -> str:

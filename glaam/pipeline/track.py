@@ -28,7 +28,8 @@ from glaam.io.atomic import output_folder
 from glaam.io.video import open_video
 from glaam.outputs.files import TrackOutputs
 from glaam.person.bootstrap import BootstrapSettings, bootstrap_person_model
-from glaam.person.teacher import TeacherSettings, teach_person_model, teacher_available, teacher_options
+from glaam.person.teacher import (LandmarkStarts, TeacherSettings, teach_person_model, teacher_available,
+                                  teacher_options)
 from glaam.tracking import kernel
 from glaam.tracking.tracker import Tracker, TrackerSettings
 from glaam.tracking.video import TrackResult, track_info, track_video
@@ -153,9 +154,13 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
         ``None`` (the default): adapt unless ``model`` is a person model
         (:attr:`~glaam.activemodel.ActiveModel.is_person_model`).
     teacher
-        Learn the person model from frames the landmark teacher labelled
-        (``glaam[teacher]``); ``False`` bootstraps from the generic model's
-        own fits; ``None``: the teacher where it is installed.
+        Use dlib's landmark teacher (``glaam[teacher]``): the person model
+        learns from frames it labelled, and the tracker also starts from its
+        landmarks over each face it (re)finds
+        (:class:`~glaam.person.teacher.LandmarkStarts`).  ``False``: the
+        person model is bootstrapped from the generic model's own fits, and
+        re-initialisation starts from the detector's box alone.  ``None``:
+        the teacher where it is installed.
     candide
         The CANDIDE-3 model, its file, or ``None`` for the default file.
     backend
@@ -187,6 +192,9 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
         if adapt_frames is not None and not adapt:
             raise GlaamError("--adapt-frames is for learning a person model, and the model is one already, "
                              "used as it is (--adapt learns from it anyway)")
+    if teacher and not teacher_available():
+        raise GlaamError("the landmark teacher is not installed: pip install 'glaam[teacher]'")
+    use_teacher = teacher_available() if teacher is None else teacher
     active.require_action_units(candide)
     layout = backend.layout if isinstance(backend, WarpBackend) else NormalisedLayout(candide)
     active.require_layout(layout, str(model) if model is not None and not isinstance(model, ActiveModel)
@@ -201,7 +209,11 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
                 trainer = backend.name if isinstance(backend, WarpBackend) else backend
                 active = _adapted(video, active, candide, trainer, out, adapt_frames, max_frames, teacher, log,
                                   source, warp.layout)
-            tracker = Tracker(candide, active, warp, detector=detector, settings=settings, finder=finder)
+            box_starts = None
+            if use_teacher and finder is not None:
+                box_starts = LandmarkStarts(candide, active.shape_levels)
+            tracker = Tracker(candide, active, warp, detector=detector, settings=settings, finder=finder,
+                              box_starts=box_starts)
             if out is None:
                 return track_video(tracker, source, max_frames=max_frames, keep_frames=keep_frames,
                                    progress=progress)

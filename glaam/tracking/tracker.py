@@ -12,9 +12,12 @@ first retried at the other start scales.  Otherwise, and on the first frame
 or after a shot cut, the face detector (:mod:`glaam.detect.finder`) finds
 the faces, and each is tried in order of prominence (the largest, then the
 nearest the frame's centre; the one the track was on first when it was lost
-recently, without a cut) from its box at a few scales (and from the last
-good fit, when that lies on it); the first face with a plausible fit under
-the threshold whose box agrees with the detection's is taken.  A frame
+recently, without a cut) from its box at a few scales (turned as the detector
+saw the face, and from the last good fit when that lies on it, and from the
+starts ``box_starts`` gives over the box, as they are: the landmark teacher's
+fit of the face, :class:`glaam.person.teacher.LandmarkStarts`); the first
+face with a plausible fit under the threshold whose box agrees with the
+detection's is taken.  A frame
 without one reports ``success = False`` and the next frame re-initialises
 again.  A fit that leaves a person model's recorded action-unit range
 (:func:`action_unit_bounds`) is re-initialised with every search held within
@@ -44,6 +47,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import cv2
@@ -299,18 +303,25 @@ def restart_offsets(model: CandideModel, restarts) -> list[np.ndarray]:
     return out
 
 
+#: ``box_starts(frame_bgr, box) -> [p, ...]``: starts ``(6 + k,)`` in frame pixels over the face
+#: of ``box`` (a :class:`~glaam.detect.finder.FaceBox` of the finder) in the BGR ``uint8`` frame
+BoxStarts = Callable[[np.ndarray, FaceBox], list]
+
+
 class Tracker:
     """Tracks one face through a video, frame by frame."""
 
     def __init__(self, model: CandideModel, active: ActiveModel, backend: WarpBackend,
                  detector: Detector | None = None, shape_levels=None,
                  settings: TrackerSettings | None = None, residual=None,
-                 finder: FaceFinder | None | str = "default"):
+                 finder: FaceFinder | None | str = "default", box_starts: BoxStarts | None = None):
         """``detector``: starting points for re-initialisation (``None``: every face
         ``finder`` finds).  ``finder``: the face detector that finds and
         confirms faces (``"default"``: :func:`~glaam.detect.finder.default_finder`;
         ``None``: no face checks, the detector's starts are trusted, as for
-        synthetic video with a known start)."""
+        synthetic video with a known start).  ``box_starts``: more starts over
+        each face the finder finds at re-initialisation, searched as they are
+        (:data:`BoxStarts`; e.g. :class:`glaam.person.teacher.LandmarkStarts`)."""
         self.model = model
         self.active = active
         self.backend = backend
@@ -321,6 +332,7 @@ class Tracker:
         self.search = FixedUpdateSearch(model, active, backend, self.settings.search, residual)
         self.finder = default_finder() if finder == "default" else finder
         self.detector = detector
+        self.box_starts = box_starts
         if detector is None and self.finder is None:
             raise ValueError("Tracker needs a detector or a face finder")
         layout = backend.layout
@@ -495,6 +507,8 @@ class Tracker:
         faces = [[self._rolled(box_start(self.model, b), r) for r in self.settings.init_rolls]
                  + view_starts(self.model, b) if b is not None
                  else [np.array(p0, float) for p0 in self.detector(frame_bgr)] for b in boxes]
+        fitted = [self.box_starts(frame_bgr, b) if self.box_starts is not None and b is not None else []
+                  for b in boxes]
         stats["ms_detect"] += (time.perf_counter() - t0) * 1e3
         recall = None
         if self._last_good is not None and not cut and index - self._last_good[0] <= self.settings.recall_frames:
@@ -510,6 +524,10 @@ class Tracker:
                 i = near[0]
                 faces.insert(0, as_is + faces.pop(i))
                 boxes.insert(0, boxes.pop(i))
+                fitted.insert(0, fitted.pop(i))
+        for starts, extra in zip(faces, fitted):
+            starts[:0] = extra
+            as_is += extra
         self.search.bounds = self._au_bounds if within_range else None
         try:
             for starts, box in zip(faces, boxes):
