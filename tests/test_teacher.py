@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from glaam.cli import main
+from glaam.detect.detectors import params_box
 from glaam.detect.finder import DLIB_WINDOW
 from glaam.errors import GlaamError
 from glaam.io.video import open_video
@@ -535,47 +536,85 @@ def test_the_teachers_options_key_the_cached_person_model(monkeypatch):
     assert "teacher" not in pt.person_cache_key("v", None, BootstrapSettings())
 
 
+XPORTRAIT = SHARED / "data" / "video" / "expressive" / "xportrait_driving.mp4"
+
+
+@pytest.fixture(scope="module")
+def xportrait_person(candide, generic, tmp_path_factory):
+    """A person model of expressive/xportrait_driving, learnt as ``glaam track`` learns it."""
+    import glaam
+    from glaam.activemodel import load_active_model
+
+    if not tm.teacher_available():
+        pytest.skip("dlib and its 68-point predictor are not installed (pip install 'glaam[teacher]')")
+    if not XPORTRAIT.is_file():
+        pytest.skip(f"{XPORTRAIT} missing")
+    folder = tmp_path_factory.mktemp("xportrait")
+    generic.save(folder / "generic.npz")
+    glaam.track(XPORTRAIT, model=folder / "generic.npz", adapt=True, out=folder / "whole", backend="cpu",
+                keep_frames=False, log=lambda m: None)
+    return load_active_model(folder / "whole" / "model.npz")
+
+
+class _Recorded(tm.LandmarkStarts):
+    """:class:`LandmarkStarts` that keeps each call's box and starts."""
+
+    def __init__(self, *args):
+        super().__init__(*args)
+        self.calls = []
+
+    def __call__(self, frame_bgr, box):
+        found = super().__call__(frame_bgr, box)
+        self.calls.append((box, found))
+        return found
+
+
+def _track_frames(candide, person, n, box_starts=None, jumped_at=()):
+    """The tracker's results on the first ``n`` frames of xportrait_driving, and each frame's
+    landmark-start calls; on the frames ``jumped_at`` every fit's error counts as a jump."""
+    tracker = pipeline_track.Tracker(candide, person, CpuWarp(NormalisedLayout(candide)), box_starts=box_starts)
+    jumped = tracker._jumped
+    results, calls = [], []
+    with open_video(XPORTRAIT) as v:
+        for index, timestamp, frame in itertools.islice(v, n):
+            before = len(box_starts.calls) if box_starts else 0
+            tracker._jumped = (lambda e: True) if index in jumped_at else jumped
+            results.append(tracker.process(frame, index, timestamp))
+            calls.append(box_starts.calls[before:] if box_starts else [])
+    tracker.backend.close()
+    return results, calls, tracker.max_error
+
+
 @pytest.mark.slow
-@pytest.mark.skipif(not tm.teacher_available(), reason="dlib and its 68-point predictor are not installed "
-                    "(pip install 'glaam[teacher]')")
-def test_landmark_starts_find_a_turned_face_again(candide, generic, shared_dir, tmp_path):
+def test_landmark_starts_find_a_turned_face_again(candide, xportrait_person):
     """expressive/xportrait_driving is filmed at 12 frames a second: between its second and third
     frames the head turns by about 15 degrees and moves a sixth of the face.  With the teacher,
     the tracker, which there starts again from the detector's box, also starts from the teacher's
     landmarks (:class:`LandmarkStarts`), and has a face on each of the first six frames, each fit
     under the failure threshold; the start it took at the third frame is turned as the face is
     (the box's starts are frontal, or turned by the detector's view: 0.35)."""
-    import glaam
-    from glaam.activemodel import load_active_model
+    results, calls, max_error = _track_frames(candide, xportrait_person, 6,
+                                              _Recorded(candide, xportrait_person.shape_levels))
+    assert all(r.success and r.error <= max_error for r in results)
+    assert results[2].reinit and calls[2] and calls[2][0][1]
+    assert abs(results[2].params[1]) > 0.35 and abs(calls[2][0][1][0][1]) > 0.35
 
-    clip = shared_dir / "data" / "video" / "expressive" / "xportrait_driving.mp4"
-    if not clip.is_file():
-        pytest.skip(f"{clip} missing")
-    path = tmp_path / "generic.npz"
-    generic.save(path)
-    glaam.track(clip, model=path, adapt=True, out=tmp_path / "whole", backend="cpu", keep_frames=False,
-                log=lambda m: None)
-    person = load_active_model(tmp_path / "whole" / "model.npz")
-    starts = []
 
-    class Recorded(tm.LandmarkStarts):
-        def __call__(self, frame_bgr, box):
-            found = super().__call__(frame_bgr, box)
-            starts.append(found)
-            return found
-
-    tracker = pipeline_track.Tracker(candide, person, CpuWarp(NormalisedLayout(candide)),
-                                     box_starts=Recorded(candide, person.shape_levels))
-    results, at = [], []  # at: the starts of each frame's calls
-    with open_video(clip) as v:
-        for index, timestamp, frame in itertools.islice(v, 6):
-            before = len(starts)
-            results.append(tracker.process(frame, index, timestamp))
-            at.append(starts[before:])
-    tracker.backend.close()
-    assert all(r.success and r.error <= tracker.max_error for r in results)
-    assert results[2].reinit and at[2] and at[2][0]
-    assert abs(results[2].params[1]) > 0.35 and abs(at[2][0][0][1]) > 0.35
+@pytest.mark.slow
+def test_landmark_starts_after_an_error_jump(candide, xportrait_person):
+    """A kept fit whose error jumps is confirmed by the detector, and the tracker also searches
+    from the teacher's landmarks over the detector's box: the frame keeps the lower error of the
+    two, so it is never worse than without it."""
+    plain, plain_calls, _ = _track_frames(candide, xportrait_person, 12,
+                                          _Recorded(candide, xportrait_person.shape_levels))
+    j = next(i for i in range(5, 12) if not plain[i].reinit and not plain_calls[i])  # a frame tracked on
+    jumped, calls, _ = _track_frames(candide, xportrait_person, j + 1,
+                                     _Recorded(candide, xportrait_person.shape_levels), jumped_at={j})
+    assert not jumped[j].reinit and len(calls[j]) == 1
+    box = calls[j][0][0]
+    agree = pipeline_track.TrackerSettings()
+    assert box.matches(params_box(jumped[j].params, box.method), agree.agree_offset, agree.agree_ratio)
+    assert jumped[j].error <= plain[j].error
 
 
 def test_track_starts_from_the_teachers_landmarks_unless_told_not_to(candide, sequence, generic, monkeypatch):

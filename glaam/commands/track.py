@@ -43,8 +43,8 @@ def add_track_options(p) -> None:
     p.add_argument("--teacher", action=argparse.BooleanOptionalAction, default=None,
                    help="use dlib's landmark teacher (glaam[teacher]; the default where it is installed): "
                         "when adapting, learn from frames it labelled, and when the tracker (re)finds a "
-                        "face, also start from its landmarks there; --no-teacher: learn from the generic "
-                        "model's own fits, and start from the detector's box alone")
+                        "face or its error jumps, also start from its landmarks there; --no-teacher: "
+                        "learn from the generic model's own fits, and start from the detector's box alone")
     p.add_argument("--max-frames", type=int, default=None, metavar="N")
     p.add_argument("--fps", type=frame_rate, default=None,
                    help="frame rate of an image folder (default 25); for a video file it replaces "

@@ -226,7 +226,8 @@ def timing_summary(timing: _Timing, info: TrackInfo) -> dict:
         "fps": fps,
         "units": {
             "ms_per_frame": "ms per frame, search + detection + verification",
-            "ms_detect": "ms per frame, the face detector on frames that re-initialise",
+            "ms_detect": "ms per frame, the face detector and the starts over its boxes on frames that "
+                         "re-initialise",
             "ms_verify": "ms per frame, the detector's confirmations of kept tracks",
             "ms_per_iteration": "ms per iteration, whole search / iterations",
             "ms_delta_p": "ms per iteration, residual + error + dp = U r",

@@ -429,8 +429,8 @@ class DlibTeacher:
 
 
 class LandmarkStarts:
-    """Starts for the tracker's re-initialisation from the teacher's landmarks (a
-    :data:`glaam.tracking.tracker.BoxStarts`): over a face box the finder found, the teacher's
+    """Starts for the tracker from the teacher's landmarks (a :data:`glaam.tracking.tracker.BoxStarts`,
+    at re-initialisation and after an error jump): over a face box the finder found, the teacher's
     points fitted with the tracker's shape held (``shape_levels``: the active model's,
     :func:`~glaam.adapt.fit.fit_landmarks`), which give the face's pose and expression.
 

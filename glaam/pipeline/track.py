@@ -156,7 +156,7 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
     teacher
         Use dlib's landmark teacher (``glaam[teacher]``): the person model
         learns from frames it labelled, and the tracker also starts from its
-        landmarks over each face it (re)finds
+        landmarks over each face it (re)finds, or whose fit's error jumps
         (:class:`~glaam.person.teacher.LandmarkStarts`).  ``False``: the
         person model is bootstrapped from the generic model's own fits, and
         re-initialisation starts from the detector's box alone.  ``None``:

@@ -28,7 +28,7 @@ class FrameResult:
     ms_delta_p: float = 0.0  # residual, error and dp = U r
     ms_window: float = 0.0  # working windows: the face's extent, crop, convert, shrink, upload
     ms_search: float = 0.0  # the whole frame's work, excluding decode, detection and verification
-    ms_detect: float = 0.0  # the face detector on frames that re-initialise
+    ms_detect: float = 0.0  # the face detector and the starts over its boxes, on frames that re-initialise
     ms_verify: float = 0.0  # the detector's confirmation of a kept track
     ms_decode: float = 0.0
     ms_frame: float = 0.0  # the tracker's whole call for this frame, as the frame loop timed it

@@ -34,7 +34,9 @@ the fit's in position and size (``agree_offset``, ``agree_ratio``: a
 quarter of the inter-ocular distance, a step of the detector's pyramid).
 A track whose face the detector does not find is dropped
 (``success = False``) and the frame re-initialised; one it finds beside the
-fit is re-initialised from the detector's box.  Re-initialised fits must
+fit is re-initialised from the detector's box; one whose error jumped, on
+the face it confirms, is also searched from the ``box_starts`` over that
+box, and the lower error kept.  Re-initialised fits must
 agree with their detector's box the same way.  ``confidence`` (0..1)
 is 0.5 plus half the fit's margin under the error threshold for a face
 reported, 0 otherwise.
@@ -320,7 +322,8 @@ class Tracker:
         confirms faces (``"default"``: :func:`~glaam.detect.finder.default_finder`;
         ``None``: no face checks, the detector's starts are trusted, as for
         synthetic video with a known start).  ``box_starts``: more starts over
-        each face the finder finds at re-initialisation, searched as they are
+        each face the finder finds at re-initialisation, and over the box it
+        confirms for a fit whose error jumped, searched as they are
         (:data:`BoxStarts`; e.g. :class:`glaam.person.teacher.LandmarkStarts`)."""
         self.model = model
         self.active = active
@@ -432,6 +435,16 @@ class Tracker:
                     # the face is there but the fit lies off it: start again from the detector's box
                     best, reinit, boxes = None, True, [confirmed]
                 else:
+                    if self.box_starts is not None and self._jumped(best[1].error):
+                        # the error jumped on a face the detector confirms: the search may have stayed
+                        # near the last fit while the face changed faster (a mouth opened wide)
+                        t0 = time.perf_counter()
+                        starts = self.box_starts(frame_bgr, confirmed)
+                        stats["ms_detect"] += (time.perf_counter() - t0) * 1e3
+                        found = self._best_start(image, frame_bgr.shape, starts, starts, confirmed, stats)
+                        if found is not None and found[1].error < best[1].error \
+                                and self._within_person_range(found[0]):
+                            best = found
                     self._verified_at, self._level = index, best[1].error
         if reinit:
             best = self._reinitialise(frame_bgr, image, index, cut, stats, boxes,
@@ -463,11 +476,14 @@ class Tracker:
             ms_verify=stats["ms_verify"], confidence=0.5 + 0.5 * margin if success else 0.0,
         )
 
+    def _jumped(self, error: float) -> bool:
+        """Whether a kept fit's error jumped above the track's level (``verify_error_jump``, ``retry_floor``)."""
+        s = self.settings
+        return error > max(s.verify_error_jump * self._level, s.retry_floor * self.max_error)
+
     def _verification_due(self, index: int, error: float) -> bool:
         """Whether the detector should re-confirm this frame's fit (see ``verify_interval``)."""
-        s = self.settings
-        return (index - self._verified_at >= s.verify_interval
-                or error > max(s.verify_error_jump * self._level, s.retry_floor * self.max_error))
+        return index - self._verified_at >= self.settings.verify_interval or self._jumped(error)
 
     def _agrees(self, detected: FaceBox, fit_box: FaceBox) -> bool:
         """Whether a fit's box lies on the detector's box of its face (``agree_offset``, ``agree_ratio``)."""
