@@ -88,6 +88,9 @@ EYE_CORNERS = (36, 45)
 
 #: The landmark fit's stopping tolerance on the teacher's labels (:attr:`FitOptions.tolerance`).
 FIT_TOLERANCE = 1e-6
+#: The fit of a frame's labels under the person's shape (:func:`held_fit`): pose and action units
+#: from one yaw start
+HELD_FIT = FitOptions(yaw_starts=(0.0,), shape_units=(), tolerance=FIT_TOLERANCE)
 
 #: Each iBUG-68 point's mirror partner: the point at the same place on the face's other side
 #: (the jaw's ends, brows, eyes, nostrils and mouth corners swap; the nose's ridge, the lips'
@@ -457,7 +460,6 @@ class LandmarkStarts:
         self.model = _HeldShape(model, levels)
         self.teacher = teacher if teacher is not None else DlibTeacher()
         self.max_fit_error = max_fit_error
-        self._options = FitOptions(yaw_starts=(0.0,), shape_units=(), tolerance=FIT_TOLERANCE)
 
     def __call__(self, frame_bgr: np.ndarray, box) -> list[np.ndarray]:
         if hasattr(self.teacher, "near"):
@@ -470,10 +472,10 @@ class LandmarkStarts:
             return []
         h, w = frame_bgr.shape[:2]
         try:
-            r = fit_landmarks(self.model, pts, image_size=(w, h), options=self._options)
+            fit = held_fit(self.model, pts, (w, h), self.max_fit_error)
         except GlaamError:  # too few of the points usable
             return []
-        return [r.params] if r.success and r.inner_error <= self.max_fit_error else []
+        return [] if fit is None else [fit.params]
 
 
 def teacher_options() -> str:
@@ -709,19 +711,31 @@ def fit_frames(model: CandideModel, labels: dict, indexes, settings: TeacherSett
     shape = np.median(np.array(shapes), axis=0)
     held = _HeldShape(model, shape)
     params, errors = {}, {}
-    options = FitOptions(yaw_starts=(0.0,), shape_units=(), tolerance=FIT_TOLERANCE)
     for i in indexes:
         image, pts, _ = labels[i]
         size = (image.shape[1], image.shape[0])
         # the last good fit starts the next (the same face, a few frames on: half the solver's
         # iterations); where that fit is poor, the frame is fitted afresh
-        r = fit_landmarks(held, pts, image_size=size, options=options, start=params[max(params)]) \
-            if params else None
-        if r is None or not r.success or r.inner_error > settings.max_fit_error:
-            r = fit_landmarks(held, pts, image_size=size, options=options)
-        if r.success and r.inner_error <= settings.max_fit_error:
+        r = held_fit(held, pts, size, settings.max_fit_error, start=params[max(params)]) if params else None
+        if r is None:
+            r = held_fit(held, pts, size, settings.max_fit_error)
+        if r is not None:
             params[i], errors[i] = r.params, r.inner_error
     return shape, params, errors
+
+
+def held_fit(held: "_HeldShape", points: np.ndarray, image_size, max_fit_error: float, start=None):
+    """The landmark fit of a teacher's ``points`` with the shape of ``held`` held (pose and action
+    units alone, :func:`~glaam.adapt.fit.fit_landmarks`), or ``None`` where it fails or its inner
+    points miss the teacher's by more than ``max_fit_error`` eye distances.
+
+    Convention: ``points`` iBUG-68 ``(68, 2)`` pixels of an image of ``image_size`` ``(w, h)``
+    (NaN rows: points the teacher leaves out); ``start`` ``(6 + k,)`` a neighbouring frame's fit;
+    the result's ``params`` ``(6 + k,)`` in the same pixels.  Raises
+    :class:`~glaam.errors.GlaamError` when fewer than 8 of the points are usable.
+    """
+    r = fit_landmarks(held, points, image_size=image_size, options=HELD_FIT, start=start)
+    return r if r.success and r.inner_error <= max_fit_error else None
 
 
 def teach_person_model(model: CandideModel, generic: ActiveModel, backend: WarpBackend, video,
