@@ -102,6 +102,16 @@ def person_model(video, generic: ActiveModel, candide: CandideModel, backend: st
         warp.close()
 
 
+def uses_teacher(teacher: bool | None) -> bool:
+    """Whether to use the landmark teacher: ``teacher`` as given, ``None`` where it is installed.
+
+    Raises :class:`GlaamError` when it is asked for and not installed.
+    """
+    if teacher and not teacher_available():
+        raise GlaamError("the landmark teacher is not installed: pip install 'glaam[teacher]'")
+    return teacher_available() if teacher is None else bool(teacher)
+
+
 def person_settings(adapt_frames: int | None = None, teacher: bool | None = None,
                     max_frames: int | None = None) -> BootstrapSettings | TeacherSettings:
     """How ``glaam track`` learns a person model: with the landmark teacher where it is
@@ -112,10 +122,7 @@ def person_settings(adapt_frames: int | None = None, teacher: bool | None = None
     Raises :class:`GlaamError` when the teacher is asked for and not installed, and for fewer
     than 3 frames.
     """
-    if teacher and not teacher_available():
-        raise GlaamError("the landmark teacher is not installed: pip install 'glaam[teacher]'")
-    if teacher is None:
-        teacher = teacher_available()
+    teacher = uses_teacher(teacher)
     if adapt_frames is None and not teacher:
         adapt_frames = ADAPT_FRAMES
     limits = [n for n in (adapt_frames, max_frames) if n is not None]
@@ -192,9 +199,7 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
         if adapt_frames is not None and not adapt:
             raise GlaamError("--adapt-frames is for learning a person model, and the model is one already, "
                              "used as it is (--adapt learns from it anyway)")
-    if teacher and not teacher_available():
-        raise GlaamError("the landmark teacher is not installed: pip install 'glaam[teacher]'")
-    use_teacher = teacher_available() if teacher is None else teacher
+    use_teacher = uses_teacher(teacher)
     active.require_action_units(candide)
     layout = backend.layout if isinstance(backend, WarpBackend) else NormalisedLayout(candide)
     active.require_layout(layout, str(model) if model is not None and not isinstance(model, ActiveModel)

@@ -436,15 +436,7 @@ class Tracker:
                     best, reinit, boxes = None, True, [confirmed]
                 else:
                     if self.box_starts is not None and self._jumped(best[1].error):
-                        # the error jumped on a face the detector confirms: the search may have stayed
-                        # near the last fit while the face changed faster (a mouth opened wide)
-                        t0 = time.perf_counter()
-                        starts = self.box_starts(frame_bgr, confirmed)
-                        stats["ms_detect"] += (time.perf_counter() - t0) * 1e3
-                        found = self._best_start(image, frame_bgr.shape, starts, starts, confirmed, stats)
-                        if found is not None and found[1].error < best[1].error \
-                                and self._within_person_range(found[0]):
-                            best = found
+                        best = self._after_jump(frame_bgr, image, best, confirmed, stats)
                     self._verified_at, self._level = index, best[1].error
         if reinit:
             best = self._reinitialise(frame_bgr, image, index, cut, stats, boxes,
@@ -477,9 +469,25 @@ class Tracker:
         )
 
     def _jumped(self, error: float) -> bool:
-        """Whether a kept fit's error jumped above the track's level (``verify_error_jump``, ``retry_floor``)."""
+        """Whether a kept fit's error ``|r|^2 / D`` jumped above the track's level (``verify_error_jump``,
+        ``retry_floor``)."""
         s = self.settings
         return error > max(s.verify_error_jump * self._level, s.retry_floor * self.max_error)
+
+    def _after_jump(self, frame_bgr: np.ndarray, image: np.ndarray, best, confirmed: FaceBox, stats: dict):
+        """``best``, or the fit from the :attr:`box_starts` over the detector's ``confirmed`` box where
+        that is lower: the error jumped on a face the detector confirms, so the search may have
+        stayed near the last fit while the face changed faster (a mouth opened wide).
+
+        Convention: as :meth:`_best_start`; ``best`` ``(p, SearchResult)`` in frame pixels.
+        """
+        t0 = time.perf_counter()
+        starts = self.box_starts(frame_bgr, confirmed)
+        stats["ms_detect"] += (time.perf_counter() - t0) * 1e3
+        found = self._best_start(image, frame_bgr.shape, starts, starts, confirmed, stats)
+        if found is not None and found[1].error < best[1].error and self._within_person_range(found[0]):
+            return found
+        return best
 
     def _verification_due(self, index: int, error: float) -> bool:
         """Whether the detector should re-confirm this frame's fit (see ``verify_interval``)."""
@@ -520,11 +528,12 @@ class Tracker:
                            boxes: list[FaceBox | None], within_range: bool = False):
         """:meth:`_reinitialise` over given faces (``None``: the ``detector``'s starts, no box)."""
         t0 = time.perf_counter()
-        faces = [[self._rolled(box_start(self.model, b), r) for r in self.settings.init_rolls]
-                 + view_starts(self.model, b) if b is not None
-                 else [np.array(p0, float) for p0 in self.detector(frame_bgr)] for b in boxes]
+        # the box_starts first, searched as they are
         fitted = [self.box_starts(frame_bgr, b) if self.box_starts is not None and b is not None else []
                   for b in boxes]
+        faces = [extra + [self._rolled(box_start(self.model, b), r) for r in self.settings.init_rolls]
+                 + view_starts(self.model, b) if b is not None
+                 else [np.array(p0, float) for p0 in self.detector(frame_bgr)] for extra, b in zip(fitted, boxes)]
         stats["ms_detect"] += (time.perf_counter() - t0) * 1e3
         recall = None
         if self._last_good is not None and not cut and index - self._last_good[0] <= self.settings.recall_frames:
@@ -540,10 +549,7 @@ class Tracker:
                 i = near[0]
                 faces.insert(0, as_is + faces.pop(i))
                 boxes.insert(0, boxes.pop(i))
-                fitted.insert(0, fitted.pop(i))
-        for starts, extra in zip(faces, fitted):
-            starts[:0] = extra
-            as_is += extra
+        as_is += [p for extra in fitted for p in extra]
         self.search.bounds = self._au_bounds if within_range else None
         try:
             for starts, box in zip(faces, boxes):
