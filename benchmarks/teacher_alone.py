@@ -1,7 +1,7 @@
 """The landmark teacher as a tracker: dlib's detector and 68-point predictor on every frame, scored
 by ``glaam eval``'s metric against the MediaPipe references.
 
-    python benchmarks/teacher_alone.py [--clip NAME]... [--json OUT.json]
+    python benchmarks/teacher_alone.py [--clip NAME]... [--lids corners] [--json OUT.json]
 
 What the person model is measured against: for each shared clip
 (``../shared/data/video``, names as ``glaam eval --clips``; ``--clip`` takes
@@ -12,7 +12,10 @@ vertices: each reference keypoint is the iBUG point at the same place (the
 lids the mean of their two points), put at that keypoint's CANDIDE-3
 vertex, so :func:`glaam.eval.reference.evaluate` scores them as it scores a
 glaam track (each keypoint's mean offset removed).  A frame without a face
-is a failed frame.  Prints the ``glaam eval`` table, dlib's time per frame
+is a failed frame.  ``--lids corners`` takes the upper-lid keypoints from the
+eye corners instead (:data:`RIGID_LIDS`): lids that never move, as CANDIDE-3's
+stay under the paper's six action units, so the brow proxy (the brows' height
+above the upper lids) keeps the brows' motion alone.  Prints the ``glaam eval`` table, dlib's time per frame
 (detection and landmarks, decoding excluded) and the counts of the targets.
 """
 
@@ -40,9 +43,11 @@ IBUG = {
     "brow_inner_r": (21,), "brow_top_r": (19,), "brow_outer_r": (17,),
     "upper_lid_l": (43, 44), "lower_lid_l": (46, 47), "upper_lid_r": (37, 38), "lower_lid_r": (40, 41),
 }
+#: the upper lids as the midpoints of each eye's corners (``--lids corners``)
+RIGID_LIDS = {"upper_lid_l": (42, 45), "upper_lid_r": (36, 39)}
 
 
-def teacher_track(video: Path, keypoints, teacher):
+def teacher_track(video: Path, keypoints, teacher, places=IBUG):
     """A :class:`~glaam.eval.reference.Track` of ``teacher`` on every frame of ``video``, and the
     seconds per frame it took."""
     from glaam.eval.reference import Track
@@ -59,7 +64,7 @@ def teacher_track(video: Path, keypoints, teacher):
             row = np.full((n_vertices, 2), np.nan)
             if points is not None:
                 for k in keypoints:
-                    row[k.vertex] = points[list(IBUG[k.name])].mean(axis=0)
+                    row[k.vertex] = points[list(places[k.name])].mean(axis=0)
             frames.append(index)
             rows.append(row)
             found.append(points is not None)
@@ -78,6 +83,8 @@ def main(argv=None) -> int:
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--clip", action="append")
+    p.add_argument("--lids", choices=("points", "corners"), default="points",
+                   help="the upper lids from dlib's lid points (default) or its eye corners")
     p.add_argument("--json", help="write the per-clip summaries here")
     args = p.parse_args(argv)
     clips = [c for c in discover_clips(DATA) if not args.clip or any(fnmatch.fnmatchcase(c[0], g) for g in args.clip)]
@@ -88,7 +95,7 @@ def main(argv=None) -> int:
         missing = [k.name for k in keypoints if k.name not in IBUG]
         if missing:
             raise SystemExit(f"no iBUG-68 place for reference keypoints {missing}")
-        track, s = teacher_track(video, keypoints, teacher)
+        track, s = teacher_track(video, keypoints, teacher, IBUG | RIGID_LIDS if args.lids == "corners" else IBUG)
         e = evaluate(load_reference(ref, keypoints), track, keypoints, name)
         evals.append(e)
         rows.append((name, e.summary()))
