@@ -305,9 +305,11 @@ def test_restarts_search_again_from_moved_action_units(candide, trained, sequenc
 
 def test_a_person_models_label_range_bounds_its_action_units(candide, trained, sequences):
     """A person model that records its labels' action-unit range: a tracked fit outside the
-    widened range is re-initialised with the searches held within it, from the last good pose
-    with each recorded expression too, and kept when nothing fits there.  A model without the
-    record, or a generic one, has no such bounds."""
+    widened range (kept, or lost for its action units) is re-initialised with the searches held
+    within it, from the last good pose with each recorded expression too; where nothing fits
+    there, it is searched again from itself held within the range, and kept as it was (where
+    plausible) when that fails too.  A model without the record, or a generic one, has no such
+    bounds."""
     import copy
 
     from glaam.synth.sequence import load_sequence
@@ -349,43 +351,61 @@ def test_a_person_models_label_range_bounds_its_action_units(candide, trained, s
     assert tracker._within_person_range(p) and not tracker._within_person_range(out)  # ... not as this person
 
     starts, bounds_seen = [], []
-    reinit_error = [0.5 * tracker.max_error]
+    errors = {}  # the error of each kind of search: "tracked", "reinit", "held"
+    held_start = out.copy()  # the held search's start: the tracked fit, its units clipped into the range
 
-    def fake_fit(frame, p0, stats):  # the tracked search leaves the range; the re-initialisation's do not
+    def fake_fit(frame, p0, stats):  # the tracked search leaves the range; the others do not
         starts.append(p0.copy())
         bounds_seen.append(tracker.search.bounds)
         face_like = Structure(contrast=0.2, sharpness=1.0)  # the frame is a stand-in
-        q = out.copy() if len(starts) == 1 else p0.copy()
-        error = 0.3 * tracker.max_error if len(starts) == 1 else reinit_error[0]
-        return q, SearchResult(q, error, 1, True, structure=face_like)
+        kind = "tracked" if len(starts) == 1 else "held" if np.array_equal(p0, held_start) else "reinit"
+        q = tracked.copy() if kind == "tracked" else p0.copy()
+        return q, SearchResult(q, errors[kind], 1, True, structure=face_like)
 
     tracker._fit = fake_fit
     frame = np.zeros(shape, np.uint8)
     recall = p.copy()
     recall[6:] = 0.25
-    for reinit_fails in (False, True):
+    good, bad = 0.5 * tracker.max_error, 2.0 * tracker.max_error
+    beyond = out.copy()
+    beyond[6] = Plausibility().au_range[1] + 0.5  # implausible as a face too: the track would be lost
+    # (the tracked fit, the re-initialisation's error, the held search's error): what comes out
+    cases = [(out, good, bad, "reinit"), (out, bad, good, "held"), (out, bad, bad, "kept"),
+             (beyond, bad, good, "held"), (beyond, bad, bad, "lost")]
+    for tracked, reinit_error, held_error, outcome in cases:
+        held_start[:] = np.r_[tracked[:6], np.clip(tracked[6:], low, high)]
+        errors.update(tracked=0.3 * tracker.max_error, reinit=reinit_error, held=held_error)
         starts.clear()
         bounds_seen.clear()
-        reinit_error[0] = 2.0 * tracker.max_error if reinit_fails else 0.5 * tracker.max_error
         tracker.reset()
         tracker._shot_cut(tracker.prepare(frame))  # a reference thumbnail: the next frame is no cut
         tracker.params, tracker._last_error = recall.copy(), 0.3 * tracker.max_error
         tracker._last_good = (9, recall)
         result = tracker.process(frame, 10, 0.4)
-        assert result.success
         np.testing.assert_array_equal(starts[0], recall)  # the tracked search, unbounded
         assert bounds_seen[0] is None
         np.testing.assert_array_equal(starts[1], recall)  # the re-initialisation: the last good fit,
         for start, aus in zip(starts[2:4], examples):  # its pose with each recorded expression,
             np.testing.assert_array_equal(start, np.r_[recall[:6], aus])
-        assert len(starts) == 4 + len(tracker.settings.init_scales)  # then the detector's start at each scale
+        n_reinit = 4 + len(tracker.settings.init_scales)  # then the detector's start at each scale
         assert all(b is not None and np.array_equal(b[1], high) for b in bounds_seen[1:])
         assert tracker.search.bounds is None
-        if reinit_fails:  # nothing fits within the range: the track goes on with its fit
-            assert not result.reinit
+        if outcome == "reinit":
+            assert len(starts) == n_reinit
+            assert result.success and result.reinit and tracker._within_person_range(result.params)
+            continue
+        # nothing fits within the range from the detector's starts: the track goes on from its
+        # fit, searched again held within the range (the action units clipped into it)
+        assert len(starts) == n_reinit + 1
+        np.testing.assert_array_equal(starts[-1], held_start)
+        if outcome == "held":
+            assert result.success and not result.reinit
+            np.testing.assert_array_equal(result.params, held_start)
+        elif outcome == "kept":  # nor within it from there: the fit as it was
+            assert result.success and not result.reinit
             np.testing.assert_array_equal(result.params, out)
         else:
-            assert result.reinit and tracker._within_person_range(result.params)
+            assert not result.success
 
 
 def test_bounded_search_keeps_action_units_in_range(candide, trained, sequences):

@@ -403,7 +403,7 @@ class Tracker:
         cut = self._shot_cut(prepared)
         stats = {"ms_warp": 0.0, "ms_delta_p": 0.0, "ms_window": 0.0, "iterations": 0, "ms_detect": 0.0,
                  "ms_verify": 0.0}
-        best = boxes = outside = None
+        best = boxes = outside = drifted = None
         reinit = self.params is None or cut
         if not reinit:
             best = self._fit(image, self.predicted(), stats)
@@ -420,10 +420,14 @@ class Tracker:
                     cand = self._fit(image, self._scaled(self.params, f), stats)
                     if cand[1].error < best[1].error:
                         best = cand
-            if not self._keep(best, frame_bgr.shape) or not self._face_like(best[1]):
+            keep = self._keep(best, frame_bgr.shape)
+            face_like = self._face_like(best[1])
+            if face_like and not self._within_person_range(best[0]):
+                # outside the person's range, kept or not: re-initialised within it (where no
+                # face found gives a fit there, the track goes on from this fit, below)
+                drifted, outside, best, reinit = best, (best if keep else None), None, True
+            elif not keep or not face_like:
                 best, reinit = None, True
-            elif not self._within_person_range(best[0]):
-                outside, best, reinit = best, None, True  # kept should no fit within the range be found
             elif self.finder is not None and self._verification_due(index, best[1].error):
                 t0 = time.perf_counter()
                 fit_box = params_box(best[0], self.finder.method)
@@ -440,9 +444,14 @@ class Tracker:
                     self._verified_at, self._level = index, best[1].error
         if reinit:
             best = self._reinitialise(frame_bgr, image, index, cut, stats, boxes,
-                                     within_range=outside is not None)
-            if best is None and outside is not None:
-                best, reinit = outside, False  # the track goes on as it was
+                                     within_range=drifted is not None)
+            going_on = None
+            if best is None and drifted is not None:
+                # no face the detector finds to start from: the track goes on from where it is,
+                # within the range where a fit there is plausible
+                going_on = self._into_range(image, frame_bgr.shape, drifted, stats) or outside
+            if going_on is not None:
+                best, reinit = going_on, False
             else:
                 self._high_error = 0
                 if best is not None:
@@ -562,6 +571,31 @@ class Tracker:
             return None
         finally:
             self.search.bounds = None
+
+    def _into_range(self, image: np.ndarray, frame_shape, drifted, stats: dict):
+        """A fit that ``drifted`` out of the person's action-unit range searched again from there,
+        its action units clipped into the range and the search held within it: that fit where it
+        is plausible and face-like, else ``None``.
+
+        A fit that has left the range drifts on from there frame after frame (a face the model
+        sees worse than its training faces: overexposed, turned further) until it leaves the
+        plausible range too and the track is lost; held within the range, the next frames start
+        from a fit the model's training covers.
+
+        Convention: ``image`` the windows' source, ``frame_shape`` the frame's; ``drifted``
+        ``(p, SearchResult)`` with ``p`` in frame pixels.
+        """
+        low, high = self._au_bounds
+        p0 = drifted[0].copy()
+        np.clip(p0[6:], low, high, out=p0[6:])
+        self.search.bounds = self._au_bounds
+        try:
+            held = self._fit(image, p0, stats)
+        finally:
+            self.search.bounds = None
+        if self.plausible(held[0], held[1].error, frame_shape) and self._face_like(held[1]):
+            return held
+        return None
 
     def _best_start(self, image: np.ndarray, frame_shape, starts: list, as_is: list, box: FaceBox | None,
                     stats: dict):
