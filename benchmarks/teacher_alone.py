@@ -95,7 +95,7 @@ def main(argv=None) -> int:
         missing = [k.name for k in keypoints if k.name not in IBUG]
         if missing:
             raise SystemExit(f"no iBUG-68 place for reference keypoints {missing}")
-        track, s = teacher_track(video, keypoints, teacher, IBUG | RIGID_LIDS if args.lids == "corners" else IBUG)
+        track, s = teacher_track(video, keypoints, teacher, (IBUG | RIGID_LIDS) if args.lids == "corners" else IBUG)
         e = evaluate(load_reference(ref, keypoints), track, keypoints, name)
         evals.append(e)
         rows.append((name, e.summary()))

@@ -47,6 +47,7 @@ frame pixels (:mod:`glaam.candide.pose`).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections.abc import Callable
@@ -559,8 +560,7 @@ class Tracker:
                 faces.insert(0, as_is + faces.pop(i))
                 boxes.insert(0, boxes.pop(i))
         as_is += [p for extra in fitted for p in extra]
-        self.search.bounds = self._au_bounds if within_range else None
-        try:
+        with self._searching_within(self._au_bounds if within_range else None):
             for starts, box in zip(faces, boxes):
                 best = self._best_start(image, frame_bgr.shape, starts, as_is, box, stats)
                 if best is None and box is not None and self.settings.wide_rolls:
@@ -569,6 +569,13 @@ class Tracker:
                 if best is not None and self._detected(frame_bgr, best[0], box, stats):
                     return best
             return None
+
+    @contextlib.contextmanager
+    def _searching_within(self, bounds):
+        """Every search in the block held within the action-unit ``bounds`` (``(low, high)``, or ``None``)."""
+        self.search.bounds = bounds
+        try:
+            yield
         finally:
             self.search.bounds = None
 
@@ -587,12 +594,9 @@ class Tracker:
         """
         low, high = self._au_bounds
         p0 = drifted[0].copy()
-        np.clip(p0[6:], low, high, out=p0[6:])
-        self.search.bounds = self._au_bounds
-        try:
+        np.clip(p0[6:], low, high, out=p0[6:])  # before the search clips it: the window is cut for p0
+        with self._searching_within(self._au_bounds):
             held = self._fit(image, p0, stats)
-        finally:
-            self.search.bounds = None
         if self.plausible(held[0], held[1].error, frame_shape) and self._face_like(held[1]):
             return held
         return None
