@@ -21,8 +21,9 @@ detection's is taken.  A frame
 without one reports ``success = False`` and the next frame re-initialises
 again.  A fit that leaves a person model's recorded action-unit range
 (:func:`action_unit_bounds`) is re-initialised with every search held within
-that range, from the last good pose with each recorded expression too, and
-kept when that finds nothing.
+that range, from the last good pose with each recorded expression too; where
+that finds nothing, it is searched again from itself held within the range,
+and kept as it was where that fails too.
 
 What the error cannot tell, two checks do.  Every fit's warped texture,
 before normalisation, must have a face's structure
@@ -86,8 +87,9 @@ class Plausibility:
     #: ``person_pad`` units: the labels span the video's expressions, and a fit
     #: far outside them is a wrong minimum (a wide-open mouth fitted closed by
     #: the upper-lip raiser), not a new expression.  A tracked fit outside it
-    #: is re-initialised within it, and kept where no face fits within it (a
-    #: cut to another person, whose expressions the labels may not span)
+    #: is re-initialised within it; where no face the detector finds fits within
+    #: it, the fit is searched again from itself held within it, and kept as it
+    #: was where that fails too (a face the labels' expressions do not span)
     person_margin: float = 0.25
     person_pad: float = 0.1
     min_face_px: float = 24.0  # face width (the standard shape's, ~1.22 model units) in pixels
