@@ -212,8 +212,8 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
         try:
             if adapt:
                 trainer = backend.name if isinstance(backend, WarpBackend) else backend
-                active = _adapted(video, active, candide, trainer, out, adapt_frames, max_frames, teacher, log,
-                                  source, warp.layout)
+                active = _adapted(video, active, candide, trainer, out, adapt_frames, max_frames, use_teacher,
+                                  log, source, warp.layout)
             box_starts = None
             if use_teacher and finder is not None:
                 box_starts = LandmarkStarts(candide, active.shape_levels)
