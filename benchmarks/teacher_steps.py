@@ -13,7 +13,8 @@ the teacher uses when it has no last face): the largest corner offset over the b
 median and 90th percentile.  Then the landmarks of cap12's faces (the default setting's boxes),
 :meth:`glaam.person.teacher.DlibTeacher.landmarks` in batches of
 :data:`~glaam.person.teacher.LABEL_BATCH` and one face at a time, each face alone and with its
-mirror image (``DlibTeacher(mirror=...)``): milliseconds a face, the best of three passes.
+mirror image (``DlibTeacher(mirror=...)``), and dlib's own ``shape_predictor`` on the same faces
+one by one (its loading not timed): milliseconds a face, the best of three passes.
 """
 
 from __future__ import annotations
@@ -95,6 +96,19 @@ def main(argv=None) -> int:
             single.append((time.perf_counter() - t) / len(grays))
         print(f"\nlandmarks of {len(grays)} faces of {CLIPS[0][0]}{', each with its mirror image' if mirror else ''}: "
               f"{1e3 * min(batched):.2f} ms a face in batches of {LABEL_BATCH}, {1e3 * min(single):.2f} one by one")
+    import dlib
+
+    from glaam.person.teacher import default_predictor_path
+
+    predictor = dlib.shape_predictor(str(default_predictor_path()))
+    rects = [dlib.rectangle(*(int(round(v)) for v in b)) for b in boxes]  # as the teacher makes them
+    own = []
+    for _ in range(3):
+        t = time.perf_counter()
+        for g, r in zip(grays, rects):
+            predictor(g, r)
+        own.append((time.perf_counter() - t) / len(grays))
+    print(f"dlib's own shape_predictor on the same faces: {1e3 * min(own):.2f} ms a face")
     return 0
 
 

@@ -49,9 +49,10 @@ from glaam.io.paths import user_dir
 _ARRAYS = ("initial", "anchors", "deltas", "split_pixels", "thresholds", "leaves")
 #: in the cache file's name: a cache of other arrays (another layout of them) is not read
 _LAYOUT = 2
-#: leaf rows (faces times trees) gathered and summed at a time: about 200 KB, which stay in a
-#: core's cache between the gather and the sum
-CHUNK_ROWS = 400
+#: leaf rows (faces times trees) gathered and summed at a time: about 900 KB, which stay in a
+#: core's cache between the gather and the sum, in calls few enough that NumPy's cost per call
+#: is small beside the copying
+CHUNK_ROWS = 1600
 
 
 def _decode_ints(data, pos, out):
@@ -223,8 +224,7 @@ class TreeCascade:
             "_threshold": self.thresholds.reshape(levels, -1),
             # a plain array over the same (memory-mapped) leaves: a memmap wraps every slice taken
             "_leaf_rows": np.asarray(self.leaves).reshape(levels, -1, self.leaves.shape[-1]),
-            "_dx": np.ascontiguousarray(self.deltas[..., 0]),
-            "_dy": np.ascontiguousarray(self.deltas[..., 1]),
+            "_turned": np.stack([-self.deltas[..., 1], self.deltas[..., 0]], axis=-1),  # each delta turned 90 degrees
         }
         for name, value in derived.items():
             object.__setattr__(self, name, value)
@@ -283,36 +283,40 @@ class TreeCascade:
         trees, dims = len(self._rows), self.leaves.shape[-1]
         splits = 2 ** self._depth - 1
         chunk = min(trees, max(1, CHUNK_ROWS // n))
-        rows = np.empty((n, chunk + 1, dims), np.float32)  # the shape so far, then a chunk's leaves
-        pixel_of = (np.arange(n) * self._dx.shape[1])[:, None]  # each face's first feature pixel
+        # the shape so far, then a chunk's leaves, tree by tree: each row of the sum adds one tree's
+        # leaves to every face at once
+        rows = np.empty((chunk + 1, n, dims), np.float32)
+        pixel_of = (np.arange(n) * self.deltas.shape[1])[:, None]  # each face's first feature pixel
         pixels = _FacePixels(grays, corners)
+        step = 2 - self._nodes  # a split's index -> its children's: 2 i + step (left + 1, right + 2)
+        leaf_of = self._rows - self._nodes - splits  # a depth's last index -> the leaf's row
         for level in range(len(self.leaves)):
             # the similarity taking the mean shape to each current one, least squares (as complex a z + b)
             cur = shape.astype(np.float64)
             cur -= cur.mean(axis=1, keepdims=True)
-            a = ((ref * cur).sum(axis=(1, 2)) / ref_norm).astype(np.float32)[:, None]
-            b = ((ref[:, 0] * cur[..., 1] - ref[:, 1] * cur[..., 0]).sum(axis=1) / ref_norm).astype(np.float32)[:, None]
-            dx, dy, anchor = self._dx[level], self._dy[level], shape[:, self.anchors[level]]
-            x = (a * dx - b * dy + anchor[..., 0]).astype(np.float64) * scale[..., 0] + origin[..., 0]
-            y = (b * dx + a * dy + anchor[..., 1]).astype(np.float64) * scale[..., 1] + origin[..., 1]
-            ix, iy = np.floor(x + 0.5).astype(np.intp), np.floor(y + 0.5).astype(np.intp)
-            values = pixels.read(ix, iy)
+            a = ((ref * cur).sum(axis=(1, 2)) / ref_norm).astype(np.float32)[:, None, None]
+            b = ((ref[:, 0] * cur[..., 1] - ref[:, 1] * cur[..., 0]).sum(axis=1) / ref_norm).astype(np.float32)[:, None, None]
+            # (a dx - b dy, a dy + b dx) on each pixel's anchor, x and y in one array
+            pos = (a * self.deltas[level] + b * self._turned[level] + shape[:, self.anchors[level]]).astype(np.float64)
+            pos = np.floor(pos * scale + origin + 0.5).astype(np.intp)
+            values = pixels.read(pos[..., 0], pos[..., 1])
             # each tree walked from its root: a split's pixel difference above its threshold goes left
             flat, first, second, threshold = values.reshape(-1), self._first[level], self._second[level], \
                 self._threshold[level]
-            node = np.zeros((n, trees), np.intp)
+            at = np.broadcast_to(self._nodes, (n, trees))  # each tree's split reached, by its index
             for _ in range(self._depth):
-                at = self._nodes + node
                 left = flat[pixel_of + first[at]] - flat[pixel_of + second[at]] > threshold[at]
-                node = 2 * node + 2 - left
-            reached = self._rows + (node - splits)  # (n, trees) rows of the level's leaves
+                at = 2 * at + step - left
+            reached = np.ascontiguousarray((at + leaf_of).T)  # (trees, n) rows of the level's leaves
             # the leaves added to the shape one after another, as dlib adds them, a chunk of trees at
             # a time: the chunk's rows stay in the processor's cache between the gather and the sum
+            # (mode "clip": the rows are valid, and "raise" would copy through a buffer)
             for start in range(0, trees, chunk):
                 stop = min(trees, start + chunk)
-                rows[:, 0] = shape.reshape(n, dims)
-                np.take(self._leaf_rows[level], reached[:, start:stop], axis=0, out=rows[:, 1:stop - start + 1])
-                shape = rows[:, :stop - start + 1].sum(axis=1).reshape(n, -1, 2)
+                rows[0] = shape.reshape(n, dims)
+                np.take(self._leaf_rows[level], reached[start:stop], axis=0, out=rows[1:stop - start + 1],
+                        mode="clip")
+                shape = rows[:stop - start + 1].sum(axis=0).reshape(n, -1, 2)
         points = shape.astype(np.float64) * scale + origin
         return np.floor(points + 0.5) if rounded else points
 
@@ -346,11 +350,13 @@ class _FacePixels:
         self.origin = np.array(origins, np.intp)[:, :, None]  # (n, 2, 1)
         self.size = np.array(sizes, np.intp)[:, :, None]
         self.offset = np.array(offsets, np.intp)[:, None]
+        self._width, self._height = self.size[:, 0].astype(np.uintp), self.size[:, 1].astype(np.uintp)
 
     def read(self, ix: np.ndarray, iy: np.ndarray) -> np.ndarray:
         """``float32`` values ``(n, m)`` at the columns ``ix`` and rows ``iy`` of each face's frame."""
         u, v = ix - self.origin[:, 0], iy - self.origin[:, 1]
-        inside = (u >= 0) & (u < self.size[:, 0]) & (v >= 0) & (v < self.size[:, 1])
+        # a negative offset wraps to a huge unsigned one: one comparison a side
+        inside = (u.astype(np.uintp) < self._width) & (v.astype(np.uintp) < self._height)
         index = np.where(inside, self.offset + v * self.size[:, 0] + u, self.blank)
         values = self.buffer[index].astype(np.float32)
         if not inside.all():
