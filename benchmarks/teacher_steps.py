@@ -14,7 +14,11 @@ median and 90th percentile.  Then the landmarks of cap12's faces (the default se
 :meth:`glaam.person.teacher.DlibTeacher.landmarks` in batches of
 :data:`~glaam.person.teacher.LABEL_BATCH` and one face at a time, each face alone and with its
 mirror image (``DlibTeacher(mirror=...)``), and dlib's own ``shape_predictor`` on the same faces
-one by one (its loading not timed): milliseconds a face, the best of three passes.
+one by one (its loading not timed): milliseconds a face, the best of three passes.  Last, the
+landmark fits of those faces' labels as :func:`glaam.person.teacher.fit_frames` makes them (free
+fits of 15 for the person's shape, then every face under it), one face at a time
+(:func:`~glaam.adapt.fit.fit_landmarks`) and side by side (:func:`~glaam.adapt.fit.fit_landmarks_many`):
+milliseconds a fit, the best of three passes, and how far the two parts' fits lie apart.
 """
 
 from __future__ import annotations
@@ -109,7 +113,36 @@ def main(argv=None) -> int:
             predictor(g, r)
         own.append((time.perf_counter() - t) / len(grays))
     print(f"dlib's own shape_predictor on the same faces: {1e3 * min(own):.2f} ms a face")
+    teacher.mirror = True
+    labels = [teacher.landmarks(grays[k:k + LABEL_BATCH], boxes[k:k + LABEL_BATCH])
+              for k in range(0, len(grays), LABEL_BATCH)]
+    fits_compared(np.concatenate(labels), [(g.shape[1], g.shape[0]) for g in grays])
     return 0
+
+
+def fits_compared(points: np.ndarray, sizes) -> None:
+    """Time the teacher's landmark fits of ``points`` ``(F, 68, 2)`` one by one and side by side."""
+    import glaam.candide
+    from glaam.adapt.fit import FitOptions, fit_landmarks, fit_landmarks_many
+    from glaam.person.teacher import FIT_TOLERANCE, HELD_FIT, TeacherSettings, _HeldShape
+
+    model = glaam.candide.load_default_model()
+    free = FitOptions(yaw_starts=(0.0,), tolerance=FIT_TOLERANCE)
+    chosen = np.linspace(0, len(points) - 1, TeacherSettings().shape_frames).round().astype(int)
+    shape = np.median([r.shape_levels for r in fit_landmarks_many(model, points[chosen], options=free)], axis=0)
+    held = _HeldShape(model, shape)
+    for name, fit_model, opts, rows in (("free", model, free, chosen), ("held", held, HELD_FIT, np.arange(len(points)))):
+        alone, together = [], []
+        for _ in range(3):
+            t = time.perf_counter()
+            one = [fit_landmarks(fit_model, points[i], image_size=sizes[i], options=opts) for i in rows]
+            alone.append((time.perf_counter() - t) / len(rows))
+            t = time.perf_counter()
+            many = fit_landmarks_many(fit_model, points[rows], [sizes[i] for i in rows], options=opts)
+            together.append((time.perf_counter() - t) / len(rows))
+        apart = max(np.abs(a.params[6:] - b.params[6:]).max() for a, b in zip(one, many) if a.success and b.success)
+        print(f"{name} fits of {len(rows)} faces: {1e3 * min(alone):.2f} ms a fit one by one, "
+              f"{1e3 * min(together):.2f} side by side; action units at most {apart:.1e} apart")
 
 
 if __name__ == "__main__":

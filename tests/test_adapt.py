@@ -270,24 +270,59 @@ def test_a_neighbouring_frames_fit_starts_the_same_fit_in_fewer_iterations(candi
 
 def test_the_fits_jacobian_is_the_residuals_derivative(candide):
     """The cost's analytic Jacobian (pose, log scale, action units, shape units) against central
-    differences of its residuals: a wrong column would stall the solver without failing it."""
+    differences of its residuals, for two faces at once (one missing a landmark): a wrong column
+    would stall the solver without failing it."""
     from glaam.adapt.fit import N_POSE, _Problem
 
     rng = np.random.default_rng(11)
     p = np.array([0.12, -0.3, 0.2, 300.0, 200.0, 120.0, 0.4, -0.3, 0.2, 0.35, -0.4, 0.3])
-    pts = synthetic_points(candide, p, None) + rng.normal(0, 2.0, (68, 2))
-    problem = _Problem(candide, corr.TABLE, pts, FitOptions(), 120.0, np.arange(candide.n_shape_units))
-    theta = np.concatenate([p[:N_POSE], rng.normal(0, 0.2, problem.n_def)])
-    theta[5] = np.log(p[5])
+    q = np.array([-0.2, 0.25, -0.1, 250.0, 240.0, 90.0, -0.2, 0.5, 0.1, -0.3, 0.2, -0.1])
+    pts = np.stack([synthetic_points(candide, v, None) for v in (p, q)]) + rng.normal(0, 2.0, (2, 68, 2))
+    pts[1, 30] = np.nan
+    problem = _Problem(candide, corr.TABLE, pts, FitOptions(), np.array([120.0, 90.0]),
+                       np.arange(candide.n_shape_units))
+    theta = np.stack([np.concatenate([v[:N_POSE], rng.normal(0, 0.2, problem.n_def)]) for v in (p, q)])
+    theta[:, 5] = np.log([p[5], q[5]])
     r, _, J = problem.residuals(theta)
+    assert J.shape == (2, r.shape[1], theta.shape[1])
     h = 1e-6
-    numeric = np.column_stack([(problem.residuals(theta + h * e, jacobian=False)[0]
-                                - problem.residuals(theta - h * e, jacobian=False)[0]) / (2 * h)
-                               for e in np.eye(theta.size)])
-    # central differences err by h^2 times the third derivative plus |r| eps / h of rounding:
-    # well under 1e-5 of the largest entry here
-    np.testing.assert_allclose(J, numeric, atol=1e-5 * np.abs(J).max())
-    assert J.shape == (r.size, theta.size)
+    for f in range(2):
+        numeric = np.column_stack([(problem.residuals(theta[[f]] + h * e, jacobian=False, fits=[f])[0][0]
+                                    - problem.residuals(theta[[f]] - h * e, jacobian=False, fits=[f])[0][0]) / (2 * h)
+                                   for e in np.eye(theta.shape[1])])
+        # central differences err by h^2 times the third derivative plus |r| eps / h of rounding:
+        # well under 1e-5 of the largest entry here
+        np.testing.assert_allclose(J[f], numeric, atol=1e-5 * np.abs(J[f]).max())
+        alone = problem.residuals(theta[[f]], fits=[f])
+        np.testing.assert_allclose(alone[2][0], J[f], rtol=1e-12, atol=1e-12)
+    # the missing landmark's rows weigh nothing
+    missing = np.flatnonzero(corr.ibug_indices(corr.TABLE) == 30)
+    assert missing.size and not J[1, 2 * missing[0]:2 * missing[0] + 2].any()
+
+
+def test_many_faces_fit_as_each_alone(candide):
+    """:func:`fit_landmarks_many` gives each face the fit :func:`fit_landmarks` gives it alone
+    (to the solver's tolerance: the fits' float operations are the same but for the order of a
+    stacked product's sums), failures included, and raises where a face has too few points."""
+    from glaam.adapt.fit import fit_landmarks_many
+
+    rng = np.random.default_rng(3)
+    truths = [np.r_[rng.normal(0, 0.2, 3), 300 + rng.normal(0, 20, 2), 120 + rng.normal(0, 10),
+                    rng.normal(0, 0.3, candide.n_action_units)] for _ in range(5)]
+    pts = np.stack([synthetic_points(candide, t, None) for t in truths]) + rng.normal(0, 1.0, (5, 68, 2))
+    pts[2, 48:60] = np.nan  # the outer lips missing
+    pts[4] = pts[4, 0]  # every point at one place: degenerate
+    opts = FitOptions(shape_units=())
+    many = fit_landmarks_many(candide, pts, [(640, 480)] * 5, options=opts)
+    for f in range(5):
+        alone = fit_landmarks(candide, pts[f], image_size=(640, 480), options=opts)
+        assert many[f].success == alone.success and many[f].reason == alone.reason
+        if alone.success:
+            np.testing.assert_allclose(many[f].params, alone.params, rtol=1e-5, atol=1e-5)
+            assert abs(many[f].iterations - alone.iterations) <= 2
+    assert not many[4].success and all(many[f].success for f in range(4))
+    with pytest.raises(GlaamError):
+        fit_landmarks_many(candide, np.full((2, 68, 2), np.nan))
 
 
 def test_synthetic_round_trip_default_priors(candide):

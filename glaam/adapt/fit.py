@@ -39,7 +39,6 @@ Convention (inputs and outputs):
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,7 +46,7 @@ import numpy as np
 from glaam.adapt import correspondence as corr
 from glaam.adapt.landmarks import read_landmarks
 from glaam.candide.model import CandideModel
-from glaam.candide.pose import N_POSE, pose_points, rotation_entries
+from glaam.candide.pose import N_POSE, pose_points, rotation_matrix
 from glaam.errors import GlaamError
 from glaam.io.images import load_image
 
@@ -122,26 +121,27 @@ def _f(x) -> float | None:
 
 
 def _image_rows(theta, derivatives: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
-    """The first two rows of ``R = Rz Ry Rx`` (:func:`~glaam.candide.pose.rotation_matrix`), ``(2, 3)``,
-    and with ``derivatives`` theirs of ``dR/drx``, ``dR/dry``, ``dR/drz`` stacked ``(6, 3)`` (row
-    ``2a + i``: row ``i`` of the derivative by angle ``a``; else None): the image plane's, all a
-    projection needs.  Python floats: a dozen NumPy calls on 3x3 arrays cost more than the products.
+    """The first two rows of ``R = Rz Ry Rx`` (:func:`~glaam.candide.pose.rotation_matrix`) of each
+    fit, ``(F, 2, 3)``, and with ``derivatives`` theirs of ``dR/drx``, ``dR/dry``, ``dR/drz`` stacked
+    ``(F, 6, 3)`` (row ``2a + i``: row ``i`` of the derivative by angle ``a``; else None): the image
+    plane's, all a projection needs.
 
-    Convention: ``theta`` ``(3 + ...,)``, its first three ``rx, ry, rz`` radians.
+    Convention: ``theta`` ``(F, 3 + ...)``, its first three columns ``rx, ry, rz`` radians.
     """
-    rx, ry, rz = (float(v) for v in theta[:3])
-    R = np.array(rotation_entries(rx, ry, rz)[:6]).reshape(2, 3)
+    R = rotation_matrix(theta[:, :3])[:, :2]
     if not derivatives:
         return R, None
-    cx, cy, cz, sx, sy, sz = math.cos(rx), math.cos(ry), math.cos(rz), math.sin(rx), math.sin(ry), math.sin(rz)
-    D = np.array([
-        (0.0, cz * sy * cx + sz * sx, -cz * sy * sx + sz * cx),  # d/drx
-        (0.0, sz * sy * cx - cz * sx, -sz * sy * sx - cz * cx),
-        (-cz * sy, cz * cy * sx, cz * cy * cx),  # d/dry
-        (-sz * sy, sz * cy * sx, sz * cy * cx),
-        (-sz * cy, -sz * sy * sx - cz * cx, -sz * sy * cx + cz * sx),  # d/drz
-        (cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx),
-    ])
+    c, s = np.cos(theta[:, :3]), np.sin(theta[:, :3])
+    cx, cy, cz, sx, sy, sz = c[:, 0], c[:, 1], c[:, 2], s[:, 0], s[:, 1], s[:, 2]
+    zero = np.zeros_like(cx)
+    D = np.stack([
+        zero, cz * sy * cx + sz * sx, -cz * sy * sx + sz * cx,  # d/drx
+        zero, sz * sy * cx - cz * sx, -sz * sy * sx - cz * cx,
+        -cz * sy, cz * cy * sx, cz * cy * cx,  # d/dry
+        -sz * sy, sz * cy * sx, sz * cy * cx,
+        -sz * cy, -sz * sy * sx - cz * cx, -sz * sy * cx + cz * sx,  # d/drz
+        cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx,
+    ], axis=-1).reshape(-1, 6, 3)
     return R, D
 
 
@@ -166,19 +166,23 @@ def similarity_init(model_xy: np.ndarray, image_xy: np.ndarray, w: np.ndarray) -
 
 
 class _Problem:
-    """Residuals and Jacobian of the cost in the module docstring.
+    """Residuals and Jacobian of the cost in the module docstring, for ``F`` fits at once.
 
-    Unknowns ``theta`` ``(6 + k + m,)``: ``[rx, ry, rz, tx, ty, log(scale),
-    au (k), su (m)]``; the log keeps the scale positive.
+    Unknowns ``theta`` ``(F, 6 + k + m)``: ``[rx, ry, rz, tx, ty, log(scale),
+    au (k), su (m)]`` per fit; the log keeps the scale positive.  Every fit has
+    every correspondence; a landmark a fit lacks weighs 0 in it.
+
+    Convention: ``points68`` ``(F, 68, 2)`` pixels (NaN rows missing); ``d``
+    ``(F,)`` each face's pixels per model unit.
     """
 
-    def __init__(self, model, table, points68, opts: FitOptions, d: float, su_index):
+    def __init__(self, model, table, points68, opts: FitOptions, d, su_index):
         idx = corr.ibug_indices(table)
         A = corr.selection_matrix(model.n_vertices, table)
-        ok = np.isfinite(points68[idx]).all(1)
-        A = A[ok]
-        self.target = points68[idx[ok]]
-        self.sw = np.sqrt(corr.weights(table)[ok]) / (d * opts.sigma_pt)
+        target = np.asarray(points68, float)[:, idx]  # (F, m, 2)
+        ok = np.isfinite(target).all(axis=-1)
+        self.target = np.where(ok[..., None], target, 0.0)
+        self.sw = np.sqrt(corr.weights(table)) * ok / (np.asarray(d, float)[:, None] * opts.sigma_pt)
         self.P0 = A @ model.standard_shape
         basis = np.concatenate([model.action_basis, model.shape_basis[:, :, su_index]], axis=2)
         self.B = np.einsum("mv,vcj->mcj", A, basis)
@@ -190,78 +194,119 @@ class _Problem:
         prior[N_POSE + self.k:] = 1.0 / opts.sigma_su
         self.prior = prior
         m, n = len(self.P0), N_POSE + self.n_def
-        # the same arrays laid out for residuals(): G = P0 + (B_flat @ theta_def).reshape(m, 3), and
+        # the same arrays laid out for residuals(): G = P0 + (theta_def @ B_flat^T).reshape(m, 3), and
         # R's image rows times every basis column at once
-        self._B_flat = self.B.reshape(3 * m, self.n_def)
+        self._B_flat_t = np.ascontiguousarray(self.B.reshape(3 * m, self.n_def).T)
         self._B_rows = np.ascontiguousarray(self.B.transpose(1, 0, 2).reshape(3, m * self.n_def))
-        self._sw_rows = np.repeat(self.sw, 2)[:, None]
+        self._sw_rows = np.repeat(self.sw, 2, axis=1)[..., None]  # (F, 2m, 1)
         self._prior_rows = np.diag(prior)
         self._m, self._n = m, n
 
-    def residuals(self, theta, jacobian=True):
-        """``(r, uv)``, and with ``jacobian`` ``(r, uv, J)``: the weighted point residuals (x, y per
-        point) then the prior's, the projected points ``(m, 2)``, and ``dr / dtheta``."""
+    def residuals(self, theta, jacobian=True, fits=None):
+        """``(r, uv)``, and with ``jacobian`` ``(r, uv, J)``, of the fits ``fits`` (indexes; None:
+        all) at ``theta`` ``(len(fits), n)``: the weighted point residuals ``(.., 2m + n)`` (x, y per
+        point) then the prior's, the projected points ``(.., m, 2)``, and ``dr / dtheta``
+        ``(.., 2m + n, n)``."""
+        sel = slice(None) if fits is None else fits
+        target, sw = self.target[sel], self.sw[sel]
         R, D = _image_rows(theta, jacobian)
-        s = math.exp(theta[5])
-        m = self._m
-        G = self.P0 + (self._B_flat @ theta[N_POSE:]).reshape(m, 3)
-        h = G @ R.T  # (m, 2)
-        uv = np.empty((m, 2))
-        uv[:, 0] = theta[3] + s * h[:, 0]
-        uv[:, 1] = theta[4] - s * h[:, 1]
-        r = np.concatenate([((uv - self.target) * self.sw[:, None]).ravel(), self.prior * theta])
+        with np.errstate(over="ignore"):  # a step to a huge scale: an infinite cost, which the solver refuses
+            s = np.exp(theta[:, 5])[:, None]
+        f, m = len(theta), self._m
+        G = self.P0 + (theta[:, N_POSE:] @ self._B_flat_t).reshape(f, m, 3)
+        h = G @ R.transpose(0, 2, 1)  # (f, m, 2)
+        uv = np.empty((f, m, 2))
+        uv[..., 0] = theta[:, 3, None] + s * h[..., 0]
+        uv[..., 1] = theta[:, 4, None] - s * h[..., 1]
+        r = np.concatenate([((uv - target) * sw[..., None]).reshape(f, -1), self.prior * theta], axis=1)
         if not jacobian:
             return r, uv
-        J = np.empty((2 * m + self._n, self._n))
-        Jp = J[: 2 * m].reshape(m, 2, self._n)  # row 2i: point i's x, row 2i + 1: its y
-        hd = G @ D.T  # (m, 6): dh/d(rx, ry, rz), x and y
-        Jp[:, 0, :3], Jp[:, 1, :3] = s * hd[:, 0::2], -s * hd[:, 1::2]
-        Jp[:, 0, 3], Jp[:, 1, 3], Jp[:, 0, 4], Jp[:, 1, 4] = 1.0, 0.0, 0.0, 1.0
-        Jp[:, 0, 5], Jp[:, 1, 5] = s * h[:, 0], -s * h[:, 1]
-        RB = (R @ self._B_rows).reshape(2, m, self.n_def)
-        Jp[:, 0, N_POSE:], Jp[:, 1, N_POSE:] = s * RB[0], -s * RB[1]
-        J[: 2 * m] *= self._sw_rows
-        J[2 * m:] = self._prior_rows
+        J = np.empty((f, 2 * m + self._n, self._n))
+        Jp = J[:, : 2 * m].reshape(f, m, 2, self._n)  # row 2i: point i's x, row 2i + 1: its y
+        hd = G @ D.transpose(0, 2, 1)  # (f, m, 6): dh/d(rx, ry, rz), x and y
+        s3 = s[..., None]
+        Jp[:, :, 0, :3], Jp[:, :, 1, :3] = s3 * hd[..., 0::2], -s3 * hd[..., 1::2]
+        Jp[:, :, 0, 3], Jp[:, :, 1, 3], Jp[:, :, 0, 4], Jp[:, :, 1, 4] = 1.0, 0.0, 0.0, 1.0
+        Jp[:, :, 0, 5], Jp[:, :, 1, 5] = s * h[..., 0], -s * h[..., 1]
+        RB = (R @ self._B_rows).reshape(f, 2, m, self.n_def)
+        Jp[:, :, 0, N_POSE:], Jp[:, :, 1, N_POSE:] = s3 * RB[:, 0], -s3 * RB[:, 1]
+        J[:, : 2 * m] *= self._sw_rows[sel]
+        J[:, 2 * m:] = self._prior_rows
         return r, uv, J
 
 
+def _solve(H, g):
+    """``H^-1 g`` for each of the stacked systems ``H`` ``(f, n, n)``, ``g`` ``(f, n)``, and which
+    could be solved ``(f,)``: a singular system's row of the result is left 0."""
+    try:
+        return np.linalg.solve(H, g[..., None])[..., 0], np.ones(len(H), bool)
+    except np.linalg.LinAlgError:  # one at a time, to tell which
+        out, solved = np.zeros_like(g), np.ones(len(H), bool)
+        for i in range(len(H)):
+            try:
+                out[i] = np.linalg.solve(H[i], g[i])
+            except np.linalg.LinAlgError:
+                solved[i] = False
+        return out, solved
+
+
 def _levenberg_marquardt(problem: _Problem, theta, free, max_iter, tolerance=1e-8):
-    """Minimise ``|r|^2`` over the ``free`` unknowns; returns (theta, cost, iterations)."""
+    """Minimise each fit's ``|r|^2`` over the ``free`` unknowns ``(n,)`` from ``theta`` ``(F, n)``;
+    returns ``(theta, cost, iterations)``, the last two ``(F,)``.
+
+    The fits run side by side, each with its own damping and its own stop: every operation is
+    one NumPy call for all the fits still running.
+    """
+    theta = np.array(theta, float)
     r, _, J = problem.residuals(theta)
-    cost = r @ r
-    mu = 1e-3
-    it = 0
+    cost = np.einsum("fi,fi->f", r, r)
+    F = len(theta)
+    mu = np.full(F, 1e-3)
+    iterations = np.zeros(F, int)
+    running = np.arange(F)
     every = bool(free.all())
     for it in range(1, max_iter + 1):
-        Jf = J if every else J[:, free]
-        H = Jf.T @ Jf
-        g = Jf.T @ r
-        damping = np.diag(H) + 1e-9
-        improved = False
+        if not running.size:
+            break
+        iterations[running] = it
+        Jf = J if every else J[:, :, free]
+        Jt = Jf.transpose(0, 2, 1)
+        H = Jt @ Jf
+        g = (Jt @ r[..., None])[..., 0]
+        damping = np.diagonal(H, axis1=1, axis2=2) + 1e-9
+        eye = np.eye(H.shape[1], dtype=bool)
+        # each fit's damping raised tenfold until its step lowers its cost, 12 times at most
+        trying = np.arange(len(running))  # positions in running
+        accepted = np.zeros(len(running), bool)
+        cand = theta[running].copy()
+        new_cost = np.full(len(running), np.inf)
+        steps = np.zeros((len(running), int(free.sum())))
         for _ in range(12):
-            Hd = H + np.diag(mu * damping)
-            try:
-                step = -np.linalg.solve(Hd, g)
-            except np.linalg.LinAlgError:
-                mu *= 10
-                continue
-            cand = theta.copy()
-            cand[free] += step
-            r2, _ = problem.residuals(cand, jacobian=False)
-            c2 = r2 @ r2
-            if np.isfinite(c2) and c2 < cost:
-                improved = True
+            if not trying.size:
                 break
-            mu *= 10
-        if not improved:
-            break
-        rel = (cost - c2) / max(cost, 1e-300)
-        theta, cost = cand, c2
-        mu = max(mu / 10, 1e-9)
-        r, _, J = problem.residuals(theta)
-        if rel < tolerance or np.abs(step).max() < 1e-9:
-            break
-    return theta, cost, it
+            fits = running[trying]
+            Hd = H[trying].copy()
+            Hd[:, eye] += mu[fits][:, None] * damping[trying]
+            step, solved = _solve(Hd, -g[trying])
+            c = theta[fits].copy()
+            c[:, free] += step
+            r2, _ = problem.residuals(c, jacobian=False, fits=fits)
+            c2 = np.einsum("fi,fi->f", r2, r2)
+            better = solved & np.isfinite(c2) & (c2 < cost[fits])
+            won = trying[better]
+            cand[won], new_cost[won], steps[won], accepted[won] = c[better], c2[better], step[better], True
+            mu[fits[~better]] *= 10
+            trying = trying[~better]
+        # a fit whose step fails 12 times is done; the others move and go on unless they stalled
+        moved = running[accepted]
+        rel = (cost[moved] - new_cost[accepted]) / np.maximum(cost[moved], 1e-300)
+        theta[moved], cost[moved] = cand[accepted], new_cost[accepted]
+        mu[moved] = np.maximum(mu[moved] / 10, 1e-9)
+        going = (rel >= tolerance) & (np.abs(steps[accepted]).max(axis=1) >= 1e-9)
+        running = moved[going]
+        if running.size:
+            r, _, J = problem.residuals(theta[running], fits=running)
+    return theta, cost, iterations
 
 
 def _shape_unit_index(model: CandideModel, keys) -> np.ndarray:
@@ -286,57 +331,103 @@ def fit_landmarks(model: CandideModel, points68, image_size=None, options: FitOp
     the pose-alone solves from each yaw start.  Raises
     :class:`GlaamError` for input of the wrong shape; a fit that does not
     converge to plausible values returns ``success=False`` with a reason.
+    :func:`fit_landmarks_many` fits many faces at once.
     """
-    opts = options or FitOptions()
     pts = np.asarray(points68, dtype=np.float64)
     if pts.shape != (68, 2):
         raise GlaamError(f"fit_landmarks: need (68, 2) landmarks, got shape {pts.shape}")
+    return fit_landmarks_many(model, pts[None], None if image_size is None else [image_size], options, table,
+                              None if start is None else [start])[0]
+
+
+def fit_landmarks_many(model: CandideModel, points68, image_sizes=None, options: FitOptions | None = None,
+                       table=corr.TABLE, starts=None) -> list[FitResult]:
+    """:func:`fit_landmarks` of each face's points, the faces' solves side by side.
+
+    Each fit is the one :func:`fit_landmarks` makes of its face alone (up to
+    rounding): the solver's steps, damping and stop are each face's own;
+    only NumPy's calls are shared, a few hundred per solve for any number of
+    faces, where one face's solve is about as many calls.
+
+    Parameters
+    ----------
+    points68 : array_like
+        ``(F, 68, 2)`` image pixels, NaN rows missing.
+    image_sizes : sequence of ``(width, height)``, optional
+        One per face.
+    starts : array_like, optional
+        ``(F, 6 + k)``: each face's ``start`` (see :func:`fit_landmarks`).
+
+    Returns
+    -------
+    list of FitResult
+        One per face, in order.  Raises :class:`GlaamError` when a face has
+        fewer than 8 usable landmarks.
+    """
+    opts = options or FitOptions()
+    pts = np.asarray(points68, dtype=np.float64)
+    if pts.ndim != 3 or pts.shape[1:] != (68, 2):
+        raise GlaamError(f"fit_landmarks: need (F, 68, 2) landmarks, got shape {pts.shape}")
+    sizes = [None] * len(pts) if image_sizes is None else list(image_sizes)
     su_index = _shape_unit_index(model, opts.shape_units)
     idx = corr.ibug_indices(table)
-    ok = np.isfinite(pts[idx]).all(1)
-    if ok.sum() < 8:
-        raise GlaamError(f"fit_landmarks: only {int(ok.sum())} usable landmarks, need at least 8")
-    A = corr.selection_matrix(model.n_vertices, table)[ok]
-    w = corr.weights(table)[ok]
-    pose0 = similarity_init((A @ model.standard_shape)[:, :2], pts[idx[ok]], w)
-    d = pose0[5]
-    if not np.isfinite(pose0).all() or d <= 0:
-        return _failed(model, pts, "similarity initialisation failed (degenerate landmarks)", image_size)
-    problem = _Problem(model, table, pts, opts, d, su_index)
+    A = corr.selection_matrix(model.n_vertices, table)
+    model_xy = (A @ model.standard_shape)[:, :2]
+    results: list[FitResult | None] = [None] * len(pts)
+    poses, faces = [], []
+    for f, p in enumerate(pts):
+        ok = np.isfinite(p[idx]).all(1)
+        if ok.sum() < 8:
+            raise GlaamError(f"fit_landmarks: only {int(ok.sum())} usable landmarks, need at least 8")
+        pose0 = similarity_init(model_xy[ok], p[idx[ok]], corr.weights(table)[ok])
+        if not np.isfinite(pose0).all() or pose0[5] <= 0:
+            results[f] = _failed(model, p, "similarity initialisation failed (degenerate landmarks)", sizes[f])
+        else:
+            poses.append(pose0)
+            faces.append(f)
+    if not faces:
+        return results
+    faces, pose0 = np.array(faces), np.array(poses)
+    d = pose0[:, 5]
+    problem = _Problem(model, table, pts[faces], opts, d, su_index)
     n = N_POSE + problem.n_def
     pose_only = np.zeros(n, bool)
     pose_only[:N_POSE] = True
-    everything = np.ones(n, bool)
-
-    # pose alone from each yaw start (the mean face), then everything from the best
-    best = None
-    total_it = 0
-    if start is not None:
-        theta = np.zeros(n)
-        theta[:N_POSE] = pose0
-        theta[5] = np.log(d)
-        theta[:2] = np.asarray(start, float)[:2]
-        theta[N_POSE:N_POSE + problem.k] = np.asarray(start, float)[N_POSE:N_POSE + problem.k]
-        best = (theta, None)
-    for yaw in opts.yaw_starts if start is None else ():
-        theta = np.zeros(n)
-        theta[:N_POSE] = pose0
-        theta[1] = yaw
-        theta[5] = np.log(d)
-        theta, cost, it = _levenberg_marquardt(problem, theta, pose_only, opts.max_iterations, opts.tolerance)
-        total_it += it
-        if best is None or cost < best[1]:
-            best = (theta, cost)
-    theta, cost, it = _levenberg_marquardt(problem, best[0], everything, opts.max_iterations, opts.tolerance)
+    theta0 = np.zeros((len(faces), n))
+    theta0[:, :N_POSE] = pose0
+    theta0[:, 5] = np.log(d)
+    total_it = np.zeros(len(faces), int)
+    if starts is not None:
+        # each start's pitch, yaw and action units, with the landmarks' own similarity
+        start = np.asarray(starts, float)[faces]
+        best = theta0.copy()
+        best[:, :2] = start[:, :2]
+        best[:, N_POSE:N_POSE + problem.k] = start[:, N_POSE:N_POSE + problem.k]
+    else:
+        # pose alone from each yaw start (the mean face), then everything from the best
+        best, best_cost = None, None
+        for yaw in opts.yaw_starts:
+            theta = theta0.copy()
+            theta[:, 1] = yaw
+            theta, cost, it = _levenberg_marquardt(problem, theta, pose_only, opts.max_iterations, opts.tolerance)
+            total_it += it
+            if best is None:
+                best, best_cost = theta, cost
+            else:
+                lower = cost < best_cost
+                best[lower], best_cost[lower] = theta[lower], cost[lower]
+    theta, cost, it = _levenberg_marquardt(problem, best, np.ones(n, bool), opts.max_iterations, opts.tolerance)
     total_it += it
-    params = np.concatenate([theta[:N_POSE], theta[N_POSE:N_POSE + problem.k]])
-    params[5] = np.exp(theta[5])
-    su = np.zeros(model.n_shape_units)
-    su[su_index] = theta[N_POSE + problem.k:]
-    result = _evaluate(model, pts, params, su, table, image_size)
-    result.iterations, result.cost = total_it, float(cost)
-    _judge(result, opts, image_size)
-    return result
+    for j, f in enumerate(faces):
+        params = np.concatenate([theta[j, :N_POSE], theta[j, N_POSE:N_POSE + problem.k]])
+        params[5] = np.exp(theta[j, 5])
+        su = np.zeros(model.n_shape_units)
+        su[su_index] = theta[j, N_POSE + problem.k:]
+        result = _evaluate(model, pts[f], params, su, table, sizes[f])
+        result.iterations, result.cost = int(total_it[j]), float(cost[j])
+        _judge(result, opts, sizes[f])
+        results[f] = result
+    return results
 
 
 def project_model(model: CandideModel, params, shape_levels=None) -> np.ndarray:
@@ -389,7 +480,7 @@ def _failed(model, pts, reason, image_size) -> FitResult:
                      reason=reason, image_size=tuple(image_size) if image_size is not None else None)
 
 
-__all__ = ["FitOptions", "FitResult", "fit_landmarks", "project_model", "similarity_init"]
+__all__ = ["FitOptions", "FitResult", "fit_landmarks", "fit_landmarks_many", "project_model", "similarity_init"]
 
 
 def fit_face(model: CandideModel, image, landmarks_path):

@@ -68,7 +68,7 @@ import cv2
 import numpy as np
 
 from glaam.activemodel import ActiveModel
-from glaam.adapt.fit import FitOptions, fit_landmarks
+from glaam.adapt.fit import FitOptions, fit_landmarks, fit_landmarks_many
 from glaam.candide.model import CandideModel
 from glaam.detect.finder import DLIB_WINDOW, FaceFinder, hog_detector
 from glaam.errors import GlaamError, TooFewFitsError
@@ -700,41 +700,40 @@ def fit_frames(model: CandideModel, labels: dict, indexes, settings: TeacherSett
     # the parameters by about 1e-3 (against 1e-8's), and the fits end a quarter sooner
     free = FitOptions(yaw_starts=(0.0,), tolerance=FIT_TOLERANCE)
     step = max(1, len(indexes) // max(settings.shape_frames, 1))
-    shapes = []
-    for i in indexes[::step][:settings.shape_frames]:
-        image, pts, _ = labels[i]
-        r = fit_landmarks(model, pts, image_size=(image.shape[1], image.shape[0]), options=free)
-        if r.success and r.inner_error <= settings.max_fit_error:
-            shapes.append(r.shape_levels)
+    chosen = indexes[::step][:settings.shape_frames]
+    shapes = [r.shape_levels for r in _fits(model, labels, chosen, free) if _kept(r, settings.max_fit_error)]
     if not shapes:
         raise GlaamError("no frame's landmarks could be fitted to find the person's shape")
     shape = np.median(np.array(shapes), axis=0)
-    held = _HeldShape(model, shape)
     params, errors = {}, {}
-    for i in indexes:
-        image, pts, _ = labels[i]
-        size = (image.shape[1], image.shape[0])
-        # the last good fit starts the next (the same face, a few frames on: half the solver's
-        # iterations); where that fit is poor, the frame is fitted afresh
-        r = held_fit(held, pts, size, settings.max_fit_error, start=params[max(params)]) if params else None
-        if r is None:
-            r = held_fit(held, pts, size, settings.max_fit_error)
-        if r is not None:
+    for i, r in zip(indexes, _fits(_HeldShape(model, shape), labels, indexes, HELD_FIT)):
+        if _kept(r, settings.max_fit_error):
             params[i], errors[i] = r.params, r.inner_error
     return shape, params, errors
 
 
-def held_fit(held: "_HeldShape", points: np.ndarray, image_size, max_fit_error: float, start=None):
+def _fits(model, labels: dict, indexes, options: FitOptions):
+    """The landmark fits of ``labels[i]`` for ``i`` in ``indexes``, solved side by side."""
+    if not indexes:
+        return []
+    sizes = [(labels[i][0].shape[1], labels[i][0].shape[0]) for i in indexes]
+    return fit_landmarks_many(model, np.stack([labels[i][1] for i in indexes]), sizes, options=options)
+
+
+def held_fit(held: "_HeldShape", points: np.ndarray, image_size, max_fit_error: float):
     """The landmark fit of a teacher's ``points`` with the shape of ``held`` held (pose and action
     units alone, :func:`~glaam.adapt.fit.fit_landmarks`), or ``None`` where it fails or its inner
     points miss the teacher's by more than ``max_fit_error`` eye distances.
 
     Convention: ``points`` iBUG-68 ``(68, 2)`` pixels of an image of ``image_size`` ``(w, h)``
-    (NaN rows: points the teacher leaves out); ``start`` ``(6 + k,)`` a neighbouring frame's fit;
-    the result's ``params`` ``(6 + k,)`` in the same pixels.  Raises
-    :class:`~glaam.errors.GlaamError` when fewer than 8 of the points are usable.
+    (NaN rows: points the teacher leaves out); the result's ``params`` ``(6 + k,)`` in the same
+    pixels.  Raises :class:`~glaam.errors.GlaamError` when fewer than 8 of the points are usable.
     """
-    r = fit_landmarks(held, points, image_size=image_size, options=HELD_FIT, start=start)
+    return _kept(fit_landmarks(held, points, image_size=image_size, options=HELD_FIT), max_fit_error)
+
+
+def _kept(r, max_fit_error: float):
+    """The fit ``r`` where it succeeded within ``max_fit_error`` eye distances, else ``None``."""
     return r if r.success and r.inner_error <= max_fit_error else None
 
 
