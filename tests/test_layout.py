@@ -46,6 +46,15 @@ def test_every_masked_pixel_is_owned_by_the_front_triangle(candide, layout):
         assert np.all(z[inside] <= owner_z[inside] + 1e-9)
     # weights reproduce the pixel centre
     np.testing.assert_allclose(layout.source_coords(layout.vertices), centres, atol=1e-9)
+    # and every pixel centre inside a triangle is owned (each triangle is tested on its bounding box)
+    rr, cc = np.mgrid[0:layout.height, 0:layout.width]
+    every = np.column_stack([cc.ravel(), rr.ravel()]).astype(float)
+    covered = np.zeros(len(every), bool)
+    for tri in faces:
+        bary = barycentric(layout.vertices[tri], every)
+        if bary is not None:
+            covered |= (bary > 1e-6).all(axis=1)
+    assert covered.any() and layout.mask.ravel()[covered].all()
 
 
 def test_hidden_eyeball_triangles_are_dropped(candide, layout):

@@ -10,8 +10,9 @@ Python's interpreter lock, on every start of a process.  Read here once
 plain arrays (:func:`load_cascade`), it loads in milliseconds (the leaves
 memory-mapped); :meth:`TreeCascade.predict` runs the same cascade as dlib's
 ``shape_predictor.__call__`` in NumPy (the same feature pixels, splits and
-leaves, the same points: about 3 ms a face against dlib's 2), rounded to
-whole pixels as dlib rounds them (``rounded=False`` keeps the fraction).
+leaves, the same points, in batches of eight faces as fast as dlib's own:
+``benchmarks/teacher_steps.py``), rounded to whole pixels as dlib rounds
+them (``rounded=False`` keeps the fraction).
 
 The file format is dlib's serialisation (``dlib/serialize.h``): every
 integer is one header byte (bit 7 the sign, the low four bits a byte count)

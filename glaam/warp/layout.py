@@ -80,22 +80,39 @@ class NormalisedLayout:
     def _ownership(self):
         """Front-most triangle and barycentrics at every pixel centre (z-buffer)."""
         faces = self.model.wireframe.faces
-        rr, cc = np.mgrid[0 : self.height, 0 : self.width]
-        centres = np.stack([cc.ravel(), rr.ravel()], axis=1).astype(float)
-        best_z = np.full(len(centres), -np.inf)
-        owner = np.full(len(centres), -1)
-        weights = np.zeros((len(centres), 3))
-        for t, tri in enumerate(faces):
-            bary = barycentric(self.vertices[tri], centres)
-            if bary is None:
-                continue
-            inside = (bary >= -_INSIDE_EPS).all(axis=1)
-            z = bary @ self.depth[tri]
-            # strictly nearer wins; ties keep the earlier face, as GL_LESS does
-            win = inside & (z > best_z + 1e-9)
-            best_z[win] = z[win]
-            owner[win] = t
-            weights[win] = bary[win]
+        w, h = self.width, self.height
+        corners = self.vertices[faces]  # (T, 3, 2)
+        # each face tested at the pixel centres of its bounding box, padded by a pixel (a centre
+        # further off lies outside by far more than the tolerance): the same pixels as testing all
+        lo = np.clip(np.ceil(corners.min(axis=1)) - 1, 0, [w - 1, h - 1]).astype(int)  # (T, 2)
+        hi = np.clip(np.floor(corners.max(axis=1)) + 1, 0, [w - 1, h - 1]).astype(int)
+        span = (hi - lo).max(axis=0) + 1
+        oy, ox = np.mgrid[0 : span[1], 0 : span[0]]
+        x, y = lo[:, None, 0] + ox.ravel(), lo[:, None, 1] + oy.ravel()  # (T, K)
+        valid = (x <= hi[:, None, 0]) & (y <= hi[:, None, 1])
+        bary = barycentric(corners, np.stack([x, y], axis=-1).astype(float))  # (T, K, 3); NaN: degenerate
+        inside = valid & (bary >= -_INSIDE_EPS).all(axis=2)
+        z = (bary * self.depth[faces][:, None, :]).sum(axis=2)
+        # the faces in order at each pixel, as a z-buffer meets them: strictly nearer wins, ties
+        # keep the earlier face (GL_LESS); a pixel lies in a few faces at most
+        face, k = np.nonzero(inside)
+        at = y[face, k] * w + x[face, k]
+        order = np.lexsort((face, at))
+        face, k, at = face[order], k[order], at[order]
+        first = np.searchsorted(at, np.arange(w * h))
+        count = np.bincount(at, minlength=w * h)
+        best_z = np.full(w * h, -np.inf)
+        owner = np.full(w * h, -1)
+        chosen = np.full(w * h, -1)  # the winning face's entry in face, k
+        for j in range(int(count.max(initial=0))):
+            px = np.flatnonzero(count > j)
+            e = first[px] + j
+            zj = z[face[e], k[e]]
+            win = zj > best_z[px] + 1e-9
+            best_z[px[win]], owner[px[win]], chosen[px[win]] = zj[win], face[e[win]], e[win]
+        weights = np.zeros((w * h, 3))
+        owned = owner >= 0
+        weights[owned] = bary[face[chosen[owned]], k[chosen[owned]]]
         return owner, weights
 
     @cached_property
@@ -169,13 +186,19 @@ class NormalisedLayout:
 
 
 def barycentric(triangle, points) -> np.ndarray | None:
-    """Barycentric coordinates of ``points (P, 2)`` in ``triangle (3, 2)``; None if degenerate."""
-    a, b, c = np.asarray(triangle, float)
-    m = np.array([[b[0] - a[0], c[0] - a[0]], [b[1] - a[1], c[1] - a[1]]])
-    det = m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]
-    if abs(det) < 1e-12:
+    """Barycentric coordinates of ``points (P, 2)`` in ``triangle (3, 2)``; None if degenerate.
+
+    ``triangle`` ``(T, 3, 2)``: ``(T, P, 3)`` for each triangle, NaN rows for a degenerate one.
+    """
+    tri = np.asarray(triangle, float)
+    a, b, c = tri[..., 0, :], tri[..., 1, :], tri[..., 2, :]
+    m00, m01, m10, m11 = b[..., 0] - a[..., 0], c[..., 0] - a[..., 0], b[..., 1] - a[..., 1], c[..., 1] - a[..., 1]
+    det = m00 * m11 - m01 * m10
+    flat = np.abs(det) < 1e-12
+    if tri.ndim == 2 and flat:
         return None
-    d = np.asarray(points, float) - a
-    l1 = (m[1, 1] * d[:, 0] - m[0, 1] * d[:, 1]) / det
-    l2 = (-m[1, 0] * d[:, 0] + m[0, 0] * d[:, 1]) / det
-    return np.stack([1.0 - l1 - l2, l1, l2], axis=1)
+    det = np.where(flat, np.nan, det)[..., None]
+    d = np.asarray(points, float) - a[..., None, :]
+    l1 = (m11[..., None] * d[..., 0] - m01[..., None] * d[..., 1]) / det
+    l2 = (-m10[..., None] * d[..., 0] + m00[..., None] * d[..., 1]) / det
+    return np.stack([1.0 - l1 - l2, l1, l2], axis=-1)
