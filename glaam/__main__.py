@@ -1,7 +1,5 @@
 """``python -m glaam``: the same as the ``glaam`` command."""
 
-import sys
+from glaam.cli import run
 
-from glaam.cli import main
-
-sys.exit(main())
+run()

@@ -19,6 +19,7 @@ and SIGHUP follow :mod:`glaam.io.signals` and exit ``128 + signal number``
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import importlib.util
 import os
@@ -125,5 +126,18 @@ def main(argv: list[str] | None = None) -> int:
     return int(status or 0)
 
 
+def run() -> None:
+    """The ``glaam`` program: :func:`main`, then exit with its status.
+
+    What the command leaves is frozen out of the garbage collector first: the
+    interpreter's exit would walk it all again in its last collections (50 ms
+    after a ``glaam track``, as long as a short clip's labelling takes) for
+    memory the system takes back anyway.  The outputs are closed by then.
+    """
+    status = main()
+    gc.freeze()
+    sys.exit(status)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()
