@@ -53,6 +53,7 @@ pixels of the image they label).
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import dataclasses
 import importlib.util
@@ -560,6 +561,9 @@ class _OneByOne:
 
 #: frames :func:`label_video` gathers before the teacher predicts their landmarks together
 LABEL_BATCH = 8
+#: batches whose landmarks may wait to be predicted while the teacher detects the next faces: the
+#: two steps' times vary from batch to batch, and neither waits for the other on each
+LABEL_AHEAD = 2
 
 
 def face_frame_points(points: np.ndarray) -> np.ndarray:
@@ -662,9 +666,9 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
                 found[index] = (image, (pts + 0.5) / n - 0.5, n)
 
         # decoded in a thread of their own (OpenCV releases the GIL), beside the teacher; a
-        # two-step teacher's batches predicted in another while it detects the next (dlib's
-        # detector releases the GIL too), one batch at a time; any other teacher in turn
-        batch, pending = [], None
+        # two-step teacher's batches predicted in another while it detects the next ones (dlib's
+        # detector releases the GIL too), up to LABEL_AHEAD batches behind; any other teacher in turn
+        batch, pending = [], collections.deque()
         with ReadAhead(v, settings.max_frames, every=stride) as frames, \
                 ThreadPoolExecutor(1, thread_name_prefix="glaam-landmarks") if two_steps \
                 else contextlib.nullcontext() as pool:
@@ -674,12 +678,15 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
                 if detected is not None:
                     batch.append((index, frame, detected))
                 if len(batch) == LABEL_BATCH:
-                    if pending is not None:
-                        pending.result()
-                    pending = pool.submit(predict, batch) if pool else predict(batch)
+                    while len(pending) >= LABEL_AHEAD:
+                        pending.popleft().result()
+                    if pool:
+                        pending.append(pool.submit(predict, batch))
+                    else:
+                        predict(batch)
                     batch = []
-            if pending is not None:
-                pending.result()
+            while pending:
+                pending.popleft().result()
         if batch:
             predict(batch)
         read = v.frames_read if settings.max_frames is None else min(v.frames_read, settings.max_frames)
