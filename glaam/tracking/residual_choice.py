@@ -13,7 +13,6 @@ import numpy as np
 
 from glaam.activemodel import ActiveModel
 from glaam.candide.projector import PersonGeometry
-from glaam.texture.gl_residual import GlResidual
 from glaam.texture.residual import CpuResidual
 from glaam.tracking.timing import time_calls
 from glaam.warp.base import WarpBackend
@@ -28,6 +27,8 @@ def choose_residual(active: ActiveModel, backend: WarpBackend, repeats: int = 40
     cpu = CpuResidual(active.texture, active.update)
     if backend.name != "gl":
         return cpu, {}
+
+    from glaam.texture.gl_residual import GlResidual  # here: moderngl's import is 15 ms of a CPU command's start
 
     gl = GlResidual(active.texture, active.update, ctx=backend.ctx, layout=backend.layout)
     rng = np.random.default_rng(0)
