@@ -667,7 +667,8 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
 
         # decoded in a thread of their own (OpenCV releases the GIL), beside the teacher; a
         # two-step teacher's batches predicted in another while it detects the next ones (dlib's
-        # detector releases the GIL too), up to LABEL_AHEAD batches behind; any other teacher in turn
+        # detector releases the GIL too), up to LABEL_AHEAD batches behind, and a batch that finds
+        # them all waiting, or the last, predicted here; any other teacher in turn
         batch, pending = [], collections.deque()
         with ReadAhead(v, settings.max_frames, every=stride) as frames, \
                 ThreadPoolExecutor(1, thread_name_prefix="glaam-landmarks") if two_steps \
@@ -678,17 +679,17 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
                 if detected is not None:
                     batch.append((index, frame, detected))
                 if len(batch) == LABEL_BATCH:
-                    while len(pending) >= LABEL_AHEAD:
+                    while pending and pending[0].done():
                         pending.popleft().result()
-                    if pool:
+                    if pool and len(pending) < LABEL_AHEAD:
                         pending.append(pool.submit(predict, batch))
                     else:
                         predict(batch)
                     batch = []
+            if batch:
+                predict(batch)
             while pending:
                 pending.popleft().result()
-        if batch:
-            predict(batch)
         read = v.frames_read if settings.max_frames is None else min(v.frames_read, settings.max_frames)
     return read, labelled, found
 
