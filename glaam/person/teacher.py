@@ -559,8 +559,10 @@ class _OneByOne:
         return [self._teacher(f) for f in frames]
 
 
-#: frames :func:`label_video` gathers before the teacher predicts their landmarks together
-LABEL_BATCH = 8
+#: frames :func:`label_video` gathers before the teacher predicts their landmarks together: the
+#: cascade's cost per NumPy call spread over 32 predictions (each face and its mirror image), in
+#: batches few enough that a short clip's last ones are still shared between the two threads
+LABEL_BATCH = 16
 #: batches whose landmarks may wait to be predicted while the teacher detects the next faces: the
 #: two steps' times vary from batch to batch, and neither waits for the other on each
 LABEL_AHEAD = 2
