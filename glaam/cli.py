@@ -130,8 +130,7 @@ def run() -> None:
     """The ``glaam`` program: :func:`main`, then exit with its status.
 
     What the command leaves is frozen out of the garbage collector first: the
-    interpreter's exit would walk it all again in its last collections (50 ms
-    after a ``glaam track``, as long as a short clip's labelling takes) for
+    interpreter's exit would walk it all again in its last collections, for
     memory the system takes back anyway.  The outputs are closed by then.
     """
     status = main()

@@ -10,7 +10,7 @@ Python's interpreter lock, on every start of a process.  Read here once
 plain arrays (:func:`load_cascade`), it loads in milliseconds (the leaves
 memory-mapped); :meth:`TreeCascade.predict` runs the same cascade as dlib's
 ``shape_predictor.__call__`` in NumPy (the same feature pixels, splits and
-leaves, the same points, in batches of eight faces as fast as dlib's own:
+leaves, the same points, in batches of sixteen faces as fast as dlib's own:
 ``benchmarks/teacher_steps.py``), rounded to whole pixels as dlib rounds
 them (``rounded=False`` keeps the fraction).
 
@@ -242,8 +242,8 @@ class TreeCascade:
         """The landmarks of the face in ``boxes[i]`` of ``grays[i]``, for every ``i`` at once.
 
         The faces go through each level together, so NumPy's per-call cost
-        is paid once per level rather than once per face (in batches of eight
-        a face takes under half the time it takes alone:
+        is paid once per level rather than once per face (in batches of sixteen
+        a face takes under a third of the time it takes alone:
         ``benchmarks/teacher_steps.py``), and every face's feature pixels are
         read in one gather (:class:`_FacePixels`).
         Each tree is walked along its path only (four splits of fifteen), and
