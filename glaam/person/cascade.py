@@ -225,7 +225,10 @@ class TreeCascade:
             "_threshold": self.thresholds.reshape(levels, -1),
             # a plain array over the same (memory-mapped) leaves: a memmap wraps every slice taken
             "_leaf_rows": np.asarray(self.leaves).reshape(levels, -1, self.leaves.shape[-1]),
-            "_turned": np.stack([-self.deltas[..., 1], self.deltas[..., 0]], axis=-1),  # each delta turned 90 degrees
+            # the deltas as x and y rows (levels, 2, pixels), and turned 90 degrees: each level's
+            # arithmetic runs along the contiguous rows of the feature pixels
+            "_deltas_xy": np.ascontiguousarray(self.deltas.transpose(0, 2, 1)),
+            "_turned_xy": np.ascontiguousarray(np.stack([-self.deltas[..., 1], self.deltas[..., 0]], axis=1)),
         }
         for name, value in derived.items():
             object.__setattr__(self, name, value)
@@ -277,6 +280,7 @@ class TreeCascade:
         corners = np.array([[float(round(v)) for v in box] for box in boxes], np.float64).reshape(n, 4)
         origin = corners[:, None, :2]
         scale = (corners[:, 2:] - corners[:, :2])[:, None, :]
+        origin_xy, scale_xy = origin.transpose(0, 2, 1), scale.transpose(0, 2, 1)  # (n, 2, 1)
         ref = self.initial.astype(np.float64)
         ref = ref - ref.mean(axis=0)
         ref_norm = float((ref * ref).sum())
@@ -298,9 +302,10 @@ class TreeCascade:
             a = ((ref * cur).sum(axis=(1, 2)) / ref_norm).astype(np.float32)[:, None, None]
             b = ((ref[:, 0] * cur[..., 1] - ref[:, 1] * cur[..., 0]).sum(axis=1) / ref_norm).astype(np.float32)[:, None, None]
             # (a dx - b dy, a dy + b dx) on each pixel's anchor, x and y in one array
-            pos = (a * self.deltas[level] + b * self._turned[level] + shape[:, self.anchors[level]]).astype(np.float64)
-            pos = np.floor(pos * scale + origin + 0.5).astype(np.intp)
-            values = pixels.read(pos[..., 0], pos[..., 1])
+            anchor = np.take(shape.transpose(0, 2, 1), self.anchors[level], axis=2)  # (n, 2, pixels)
+            pos = (a * self._deltas_xy[level] + b * self._turned_xy[level] + anchor).astype(np.float64)
+            pos = np.floor(pos * scale_xy + origin_xy + 0.5).astype(np.intp)
+            values = pixels.read(pos[:, 0], pos[:, 1])
             # each tree walked from its root: a split's pixel difference above its threshold goes left
             flat, first, second, threshold = values.reshape(-1), self._first[level], self._second[level], \
                 self._threshold[level]
