@@ -373,13 +373,14 @@ def fit_landmarks_many(model: CandideModel, points68, image_sizes=None, options:
     idx = corr.ibug_indices(table)
     A = corr.selection_matrix(model.n_vertices, table)
     model_xy = (A @ model.standard_shape)[:, :2]
+    weights = corr.weights(table)
     results: list[FitResult | None] = [None] * len(pts)
     poses, faces = [], []
     for f, p in enumerate(pts):
         ok = np.isfinite(p[idx]).all(1)
         if ok.sum() < 8:
             raise GlaamError(f"fit_landmarks: only {int(ok.sum())} usable landmarks, need at least 8")
-        pose0 = similarity_init(model_xy[ok], p[idx[ok]], corr.weights(table)[ok])
+        pose0 = similarity_init(model_xy[ok], p[idx[ok]], weights[ok])
         if not np.isfinite(pose0).all() or pose0[5] <= 0:
             results[f] = _failed(model, p, "similarity initialisation failed (degenerate landmarks)", sizes[f])
         else:

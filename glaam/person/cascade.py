@@ -250,8 +250,8 @@ class TreeCascade:
         ``benchmarks/teacher_steps.py``), and every face's feature pixels are
         read in one gather (:class:`_FacePixels`).
         Each tree is walked along its path only (four splits of fifteen), and
-        the leaves are summed a few hundred rows at a time, in the order dlib
-        adds them.  The arithmetic follows dlib's:
+        each tree's leaves are added to every face at once, :data:`CHUNK_ROWS`
+        rows at a time, in the order dlib adds them.  The arithmetic follows dlib's:
         the similarity in ``float64``, cast to ``float32``; feature pixels
         placed in ``float32`` on the current shape, mapped into the box in
         ``float64`` and rounded half up; the shape accumulated leaf after
