@@ -229,18 +229,19 @@ def enospc():
 
 
 def test_enospc_while_writing_rows(clip, model, tmp_path, capsys, monkeypatch):
-    from glaam.outputs.files import TrackOutputs
+    from glaam.outputs import files
 
-    real = TrackOutputs._put
+    real = files.TrackOutputs.flush
     calls = []
 
-    def put(f, line):
+    def flush(self):
         calls.append(1)
-        if len(calls) > 2 + 2 * 7:  # the two headers, then frames 0-6 go through
+        if len(calls) > 2:  # the blocks of frames 0-3 and 4-7 go through
             raise enospc()
-        return real(f, line)
+        return real(self)
 
-    monkeypatch.setattr(TrackOutputs, "_put", staticmethod(put))
+    monkeypatch.setattr(files, "FLUSH_FRAMES", 4)
+    monkeypatch.setattr(files.TrackOutputs, "flush", flush)
     out = tmp_path / "out"
     seed_old_run(out)
     assert main(track(clip, model, out, "--overlay", "--max-frames", "20")) == 2

@@ -12,7 +12,8 @@ import pytest
 
 from glaam.candide.pose import pose_points
 from glaam.fap.encode import read_fap
-from glaam.outputs.files import PARAMS_HEADER, TrackOutputs
+from glaam.outputs import files
+from glaam.outputs.files import FLUSH_FRAMES, PARAMS_HEADER, TrackOutputs
 from glaam.tracking.result import FrameResult, TrackInfo
 
 W, H = 160, 120
@@ -161,21 +162,77 @@ def test_keyboard_interrupt_leaves_complete_files(candide, tmp_path):
 
 
 def test_interrupt_inside_write_drops_the_partial_frame(candide, tmp_path, monkeypatch):
-    out = TrackOutputs(tmp_path, _info(candide), candide)
-    out.write(None, _result(candide, 0))
-    out.write(None, _result(candide, 1))
+    out = TrackOutputs(tmp_path, _info(candide), candide, overlay=True)
+    out.write(_frame(0), _result(candide, 0))
+    out.write(_frame(1), _result(candide, 1))
 
-    def interrupted(params):
-        raise KeyboardInterrupt  # after the CSV rows of frame 2, before its FAP frame
+    def interrupted(frame, result, edges):
+        raise KeyboardInterrupt  # inside write(), before the frame is added
 
-    monkeypatch.setattr(out._au2fap, "fap_values", interrupted)
+    monkeypatch.setattr(files, "draw_overlay", interrupted)
     with pytest.raises(KeyboardInterrupt):
-        out.write(None, _result(candide, 2))
+        out.write(_frame(2), _result(candide, 2))
     out.close()
     assert [r[0] for r in _rows(tmp_path / "params.csv")[1:]] == ["0", "1"]
     assert [r[0] for r in _rows(tmp_path / "landmarks.csv")[1:]] == ["0", "1"]
     assert read_fap(tmp_path / "track.fap")[0].n_frames == 2
     assert not _hidden(tmp_path)
+
+
+def test_interrupted_flush_is_written_again(candide, tmp_path, monkeypatch):
+    out = TrackOutputs(tmp_path, _info(candide), candide)
+    out.write(None, _result(candide, 0, jaw=0.2))
+    out.write(None, _result(candide, 1, jaw=0.4))
+    write_rows = out._fap.write_rows
+
+    def interrupted(faps, rows):
+        monkeypatch.setattr(out._fap, "write_rows", write_rows)
+        raise KeyboardInterrupt  # after both CSVs' rows, before the FAP frames
+
+    monkeypatch.setattr(out._fap, "write_rows", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        out.flush()
+    out.write(None, _result(candide, 2, jaw=0.6))
+    out.close()
+    assert [r[0] for r in _rows(tmp_path / "params.csv")[1:]] == ["0", "1", "2"]
+    assert [r[0] for r in _rows(tmp_path / "landmarks.csv")[1:]] == ["0", "1", "2"]
+    header, frames = read_fap(tmp_path / "track.fap")
+    assert header.n_frames == 3 and [f for f, _ in frames] == [0, 1, 2]
+    assert not _hidden(tmp_path)
+
+
+def test_rows_over_several_blocks_read_as_each_frame_formatted_alone(candide, tmp_path):
+    results = [_result(candide, i, jaw=0.01 * i, success=i % 7 != 3) for i in range(2 * FLUSH_FRAMES + 5)]
+    results[12].landmarks = results[12].landmarks.copy()
+    results[12].landmarks[4, 1] = np.nan  # one point off: an empty cell
+    results[13].params = results[13].params.copy()
+    results[13].params[7] = np.inf
+    with TrackOutputs(tmp_path, _info(candide), candide) as out:
+        for r in results:
+            out.write(None, r)
+    params, landmarks = _rows(tmp_path / "params.csv")[1:], _rows(tmp_path / "landmarks.csv")[1:]
+    assert len(params) == len(landmarks) == len(results)
+    for r, prow, lrow in zip(results, params, landmarks):
+        cells = [f"{v:.7g}" if np.isfinite(v) else "" for v in r.params] if r.params is not None else [""] * (6 + candide.n_action_units)
+        assert prow == [str(r.index), f"{r.timestamp:.4f}", str(int(r.success)), f"{r.confidence:.3f}",
+                        str(int(r.reinit)), str(r.iterations), f"{r.error:.7g}" if np.isfinite(r.error) else "",
+                        *cells]
+        xy = np.concatenate([r.landmarks[:, 0], r.landmarks[:, 1]]) if r.success else np.full(2 * candide.n_vertices, np.nan)
+        assert lrow == [str(r.index), *(f"{v:.3f}" if np.isfinite(v) else "" for v in xy)]
+    frames = read_fap(tmp_path / "track.fap")[1]
+    assert [bool(v) for _, v in frames] == [r.success and np.isfinite(r.params).all() for r in results]
+    au2fap = files.AuToFap(candide)
+    assert all(v == au2fap.fap_values(r.params) for r, (_, v) in zip(results, frames) if v)
+
+
+def test_a_kept_frame_is_a_copy(candide, tmp_path):
+    r = _result(candide, 0, jaw=0.25)
+    with TrackOutputs(tmp_path, _info(candide), candide) as out:
+        out.write(None, r)
+        r.params[6] = 0.75  # the tracker may reuse its arrays once write() returns
+        r.landmarks[:] = 0.0
+    assert _rows(tmp_path / "params.csv")[1][7 + 6] == "0.25"
+    assert _rows(tmp_path / "landmarks.csv")[1][1] != "0.000"
 
 
 def test_single_frame_timing_and_empty_run(candide, tmp_path):

@@ -193,10 +193,21 @@ class AuToFap:
         k = self.n_action_units
         if p.shape != (6 + k,):
             raise ValueError(f"expected {6 + k} parameters, got shape {p.shape}")
-        values = np.rint(self.fap_floats(p[6:])).astype(np.int64).tolist()
-        out = dict(zip(self.faps, values))
-        out.update(head_faps(p[:3]))
-        return dict(sorted(out.items()))
+        return dict(zip(self.mask_faps(), self.fap_rows(p[None])[0].tolist()))
+
+    def fap_rows(self, params) -> np.ndarray:
+        """:meth:`fap_values` of many frames at once, one row each.
+
+        Convention: ``params`` ``(M, 6 + k)`` as :mod:`glaam.candide.pose`;
+        returns ``(M, F)`` ``int64``, the columns the FAPs of :meth:`mask_faps`
+        in its order (head rotations as :func:`head_faps` rounds them).
+        """
+        p = np.asarray(params, float)
+        k = self.n_action_units
+        if p.ndim != 2 or p.shape[1] != 6 + k:
+            raise ValueError(f"expected (M, {6 + k}) parameters, got shape {p.shape}")
+        floats = np.concatenate([p[:, 6:] @ self.matrix.T, p[:, :3] / ANGLE_UNIT], axis=1)
+        return np.rint(floats[:, np.argsort(self.faps + HEAD_FAPS)]).astype(np.int64)
 
     def mask_faps(self) -> tuple[int, ...]:
         """The FAPs :meth:`fap_values` sets, sorted."""
@@ -277,18 +288,27 @@ class FapWriter:
 
     def write(self, values: dict | None) -> None:
         """Append one frame: ``{fap: value}`` (rounded to integers), or ``None``/``{}`` for no data."""
+        items = sorted(values.items()) if values else []
+        self.write_rows(tuple(f for f, _ in items), [[v if type(v) is int else int(round(v)) for _, v in items]])
+
+    def write_rows(self, faps: tuple, rows) -> None:
+        """Append frames that set the same FAPs: one list of integers per frame, or ``None`` for no data.
+
+        ``faps``: the FAP numbers, ascending; each row their values in that
+        order.  The frames count together, once all of their text is written.
+        """
         if self.closed:
             raise ValueError("FapWriter is closed")
-        items = sorted(values.items()) if values else []
-        keys = tuple(f for f, _ in items)
         n, pos = self._state
-        fields = [str(n)] + [str(v if type(v) is int else int(round(v))) for _, v in items]
-        data = f"{self._mask(keys)}\n{' '.join(fields)}\n".encode("ascii")
-        if self._body.tell() != pos:  # a frame after a restore(): overwrite the dropped ones
+        mask, empty = self._mask(tuple(faps)), self._mask(())
+        data = "".join(f"{empty}\n{n + i}\n" if values is None else
+                       f"{mask}\n{' '.join([str(n + i), *map(str, values)])}\n"
+                       for i, values in enumerate(rows)).encode("ascii")
+        if self._body.tell() != pos:  # frames after a restore(): overwrite the dropped ones
             self._body.seek(pos)
             self._body.truncate()
         self._body.write(data)
-        self._state = (n + 1, pos + len(data))
+        self._state = (n + len(rows), pos + len(data))
 
     def close(self) -> None:
         """Write ``path`` (header + the committed frames) and remove the temporary body."""

@@ -27,16 +27,18 @@ Convention (completeness): every file is written under a hidden temporary
 name and renamed at :meth:`TrackOutputs.close`, which ``__exit__`` calls on
 any exit, Ctrl-C included, so the frames written so far always form complete
 files (and nothing half-written is ever visible under the final names);
-``timing.json`` is written last.  A frame counts once all of its rows are
-written; an interruption inside :meth:`TrackOutputs.write` drops that frame
-from the CSVs and the FAP file (the overlay may keep it; the command line
-defers signals to the end of a frame, see :mod:`glaam.io.signals`).  When an
+``timing.json`` is written last.  A frame counts once :meth:`TrackOutputs.write`
+has returned; an interruption inside it drops that frame from the CSVs and
+the FAP file (the overlay may keep it; the command line defers signals to
+the end of a frame, see :mod:`glaam.io.signals`).  Frames are kept and
+their rows formatted and written together every :data:`FLUSH_FRAMES` frames
+and at the close; an interrupted block of rows is written again.  When an
 output cannot be written (:class:`OSError`: a full disk), no file can be
 trusted: every temporary file and every output of the set under its final
 name (an earlier run's included) is removed, and ``timing.json`` is written,
 if it still can be, with only the video, mode, backend and the ``failed``
-status.  Rows are streamed to disk: memory stays flat whatever the length
-of the video (timing keeps six floats a frame).
+status.  Memory stays flat whatever the length of the video (the block of
+frames, and six floats a frame for the timing).
 """
 
 from __future__ import annotations
@@ -50,6 +52,7 @@ import tempfile
 import time
 from array import array
 from pathlib import Path
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -61,6 +64,7 @@ from glaam.io import signals
 from glaam.io.atomic import atomic_path, atomic_write_text, output_folder
 from glaam.io.cvpath import cv_path
 from glaam.io.video import check_written_video, opencv_quiet
+from glaam.outputs.csvcells import fixed_point_rows
 from glaam.tracking.result import FrameResult, TrackInfo
 
 PARAMS_HEADER = (
@@ -68,6 +72,22 @@ PARAMS_HEADER = (
     "pose_Rx,pose_Ry,pose_Rz,pose_Tx,pose_Ty,pose_scale"
 )
 _OK, _REINIT, _LOST = (90, 220, 90), (0, 170, 255), (40, 40, 255)  # BGR
+#: frames kept by :class:`TrackOutputs` before their rows are formatted together and written
+FLUSH_FRAMES = 64
+
+
+class _Row(NamedTuple):
+    """A frame kept for the next block of rows (copies: the tracker may reuse its arrays)."""
+
+    index: int
+    timestamp: float
+    success: bool
+    confidence: float
+    reinit: bool
+    iterations: int
+    error: float
+    params: np.ndarray | None  # (6 + k,)
+    points: np.ndarray | None  # (2 n,): x_0..x_{n-1}, y_0..y_{n-1}; None without success
 
 
 def _num(x) -> str:
@@ -275,15 +295,16 @@ class TrackOutputs:
                 self._stack.push(lambda et, e, tb: self._overlay.finish(commit=et is None))
                 self._edges = model.edges
             n = model.n_vertices
-            self._xy_format = ",".join(["%.3f"] * (2 * n))
+            self._params_format = ",".join(["%.7g"] * self.n_params)
+            self._landmark_decimals = [0] + [3] * (2 * n)  # the frame, then x and y in pixels
             p0 = self._put(self._params, PARAMS_HEADER + "".join(f",au_{k}" for k in keys))
             l0 = self._put(self._landmarks, "frame," + ",".join([f"x_{i}" for i in range(n)] + [f"y_{i}" for i in range(n)]))
         except BaseException as exc:
             self._stack.__exit__(type(exc), exc, exc.__traceback__)
             raise
-        # (frames, params bytes, landmarks bytes, FAP state) after the last whole frame;
-        # replaced by one assignment so an interrupt never splits it.
-        self._mark = (0, p0, l0, self._fap.state)
+        # (frames, params bytes, landmarks bytes, FAP state) of the rows written, then the frames
+        # not written yet; replaced by one assignment so an interrupt never splits it.
+        self._mark = (0, p0, l0, self._fap.state, ())
 
     def _open_text(self, name: str):
         tmp = self._stack.enter_context(atomic_path(self.paths[name]))
@@ -297,44 +318,70 @@ class TrackOutputs:
 
     @property
     def n_frames(self) -> int:
-        return self._mark[0]
+        return self._mark[0] + len(self._mark[4])
 
     def write(self, frame_bgr: np.ndarray | None, result: FrameResult) -> None:
-        """Append one frame's rows (and overlay frame when ``frame_bgr`` is given)."""
+        """Add one frame's rows (and overlay frame when ``frame_bgr`` is given)."""
         if self.closed:
             raise ValueError("TrackOutputs is closed")
-        n, pp, pl, _ = self._mark
-        if any(pos != f.tell() for pos, f in ((pp, self._params), (pl, self._landmarks))):
-            self._truncate()  # a previous write() was interrupted half-way
         r = result
-        p = None if r.params is None else np.asarray(r.params, float).ravel()
+        p = None if r.params is None else np.array(r.params, float).ravel()
         if p is not None and p.shape != (self.n_params,):
             raise ValueError(f"frame {r.index}: expected {self.n_params} parameters, got {p.shape}")
-        row = [str(int(r.index)), f"{float(r.timestamp):.4f}", str(int(bool(r.success))),
-               f"{float(r.confidence):.3f}", str(int(bool(r.reinit))), str(int(r.iterations)), _num(r.error)]
-        row += [_num(v) for v in p] if p is not None else [""] * self.n_params
-        lp = self._put(self._params, ",".join(row))
         nv = self.model.n_vertices
+        xy = None
         if r.success and r.landmarks is not None:
             pts = np.asarray(r.landmarks, float)[:, :2]
             if pts.shape != (nv, 2):
                 raise ValueError(f"frame {r.index}: expected ({nv}, 2) landmarks, got {pts.shape}")
             xy = np.concatenate([pts[:, 0], pts[:, 1]])
-            if np.all(np.isfinite(xy)):
-                cells = self._xy_format % tuple(xy.tolist())  # one %-format: 10x faster than per value
-            else:
-                cells = ",".join(f"{v:.3f}" if math.isfinite(v) else "" for v in xy.tolist())
-        else:
-            cells = "," * (2 * nv - 1)
-        ll = self._put(self._landmarks, f"{int(r.index)},{cells}")
-        self._fap.write(self._au2fap.fap_values(p) if r.success and p is not None and np.all(np.isfinite(p)) else None)
+        row = _Row(int(r.index), float(r.timestamp), bool(r.success), float(r.confidence), bool(r.reinit),
+                   int(r.iterations), float(r.error), p, xy)
         if self._overlay is not None and frame_bgr is not None:
             self._overlay.write(draw_overlay(frame_bgr, r, self._edges))
-        self._mark = (n + 1, pp + lp, pl + ll, self._fap.state)
+        *written, pending = self._mark
+        self._mark = (*written, pending + (row,))
         self._timing.add(r)
+        if len(pending) + 1 >= FLUSH_FRAMES:
+            self.flush()
+
+    def flush(self) -> None:
+        """Format the frames not written yet and write their rows to the (temporary) files."""
+        n, pp, pl, fs, rows = self._mark
+        if not rows:
+            return
+        if any(pos != f.tell() for pos, f in ((pp, self._params), (pl, self._landmarks))):
+            self._truncate()  # an earlier flush was interrupted half-way
+        nv = self.model.n_vertices
+        lines = []
+        for r in rows:
+            head = (f"{r.index},{r.timestamp:.4f},{int(r.success)},{r.confidence:.3f},{int(r.reinit)},"
+                    f"{r.iterations},{_num(r.error)},")
+            if r.params is None:
+                lines.append(head + "," * (self.n_params - 1))
+            elif np.isfinite(r.params).all():
+                lines.append(head + self._params_format % tuple(r.params.tolist()))
+            else:
+                lines.append(head + ",".join(_num(v) for v in r.params))
+        params = ("\n".join(lines) + "\n").encode("ascii")
+        table = np.full((len(rows), 1 + 2 * nv), np.nan)  # NaN: an empty cell
+        table[:, 0] = [r.index for r in rows]
+        with_points = [i for i, r in enumerate(rows) if r.points is not None]
+        if with_points:
+            table[with_points, 1:] = [rows[i].points for i in with_points]
+        landmarks = fixed_point_rows(table, self._landmark_decimals)
+        animated = [i for i, r in enumerate(rows) if r.success and r.params is not None and np.isfinite(r.params).all()]
+        faps = [None] * len(rows)  # None: a frame without FAPs
+        if animated:
+            for i, values in zip(animated, self._au2fap.fap_rows([rows[i].params for i in animated]).tolist()):
+                faps[i] = values
+        self._params.write(params)
+        self._landmarks.write(landmarks)
+        self._fap.write_rows(self._au2fap.mask_faps(), faps)
+        self._mark = (n + len(rows), pp + len(params), pl + len(landmarks), self._fap.state, ())
 
     def _truncate(self) -> None:
-        _, pp, pl, fs = self._mark
+        _, pp, pl, fs, _ = self._mark
         for f, pos in ((self._params, pp), (self._landmarks, pl)):
             f.flush()
             f.seek(pos)
@@ -355,6 +402,7 @@ class TrackOutputs:
         self.closed = True
         with signals.deferred():
             try:
+                self.flush()
                 self._truncate()
                 self._stack.close()
                 if self._overlay is None:  # an earlier run's overlay shows another track
