@@ -14,22 +14,32 @@ from __future__ import annotations
 import numpy as np
 
 
-def _words(texts) -> np.ndarray:
-    """``uint32`` words holding up to 4 ASCII characters each, zero bytes after them."""
-    raw = np.zeros((len(texts), 4), np.uint8)
-    for i, t in enumerate(texts):
-        raw[i, :len(t)] = list(t.encode("ascii"))
-    return raw.view(np.uint32).ravel()
+def _digit_words() -> tuple[np.ndarray, dict[int, np.ndarray]]:
+    """The groups' and the decimals' words (see :data:`_GROUPS`, :data:`_DECIMALS`), built as arrays."""
+    value = np.arange(1000)
+    digits = np.stack([value // 100, value // 10 % 10, value % 10], axis=1).astype(np.uint8) + ord("0")
+    word = np.zeros((1000, 4), np.uint8)
+    word[:, :3] = digits
+    later = word.view(np.uint32).ravel().copy()
+    leading = np.arange(3) < np.array([2, 1, 0])[np.searchsorted([10, 100], value, side="right")][:, None]
+    word[:, :3] = np.where(leading, 0, digits)  # the zero bytes go with the rest
+    first = word.view(np.uint32).ravel().copy()
+    decimals = {}
+    for n in range(4):
+        size = 10 ** n
+        word = np.zeros((size + 1, 4), np.uint8)  # the last: no number
+        if n:
+            word[:size, 0] = ord(".")
+            word[:size, 1:1 + n] = digits[:size, 3 - n:] if n < 3 else digits
+        decimals[n] = word.view(np.uint32).ravel()
+    return np.concatenate([np.zeros(1000, np.uint32), first, later]), decimals
 
 
 #: a group of three digits by its value: none (above the number's first group), its first group (no
 #: leading zeros) and a later one (all three digits), at 0, 1000 and 2000 plus the value
-_GROUPS = np.concatenate([np.zeros(1000, np.uint32), _words([str(i) for i in range(1000)]),
-                          _words([f"{i:03d}" for i in range(1000)])])
-#: the point and ``n`` decimals by their value, then the empty word (a cell without a number)
-_DECIMALS = {n: _words([f".{i:0{n}d}" if n else "" for i in range(10 ** n)] + [""]) for n in range(4)}
-_MINUS = _words(["-"])[0]
-_COMMA, _NEWLINE = _words([",", "\n"])
+_GROUPS, _DECIMALS = _digit_words()
+#: ``_DECIMALS[n]``: the point and ``n`` decimals by their value, then the empty word (no number)
+_MINUS, _COMMA, _NEWLINE = (np.uint32(ord(c)) for c in "-,\n")
 
 
 def fixed_point_rows(table: np.ndarray, decimals) -> bytes:
