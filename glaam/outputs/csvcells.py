@@ -35,10 +35,10 @@ def _digit_words() -> tuple[np.ndarray, dict[int, np.ndarray]]:
     return np.concatenate([np.zeros(1000, np.uint32), first, later]), decimals
 
 
-#: a group of three digits by its value: none (above the number's first group), its first group (no
-#: leading zeros) and a later one (all three digits), at 0, 1000 and 2000 plus the value
+#: ``_GROUPS``: a group of three digits by its value: none (above the number's first group), its
+#: first group (no leading zeros) and a later one (all three digits), at 0, 1000 and 2000 plus the
+#: value; ``_DECIMALS[n]``: the point and ``n`` decimals by their value, then the empty word
 _GROUPS, _DECIMALS = _digit_words()
-#: ``_DECIMALS[n]``: the point and ``n`` decimals by their value, then the empty word (no number)
 _MINUS, _COMMA, _NEWLINE = (np.uint32(ord(c)) for c in "-,\n")
 
 
