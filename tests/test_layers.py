@@ -17,7 +17,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "glaam"
 
 #: Bottom to top.  ``glaam`` is the package's own ``__init__`` (the API entry points).
 LAYERS = (
-    ("errors", "_version"),
+    ("errors", "_version", "numerics"),
     ("io",),
     ("candide",),
     ("gl",),

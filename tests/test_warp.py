@@ -293,13 +293,14 @@ def test_the_default_backend_is_the_cpu_without_a_gpu(candide, gl_ctx, monkeypat
     """No GPU device: the CPU backend, and no GL context made to learn it; a GPU device whose GL is
     Mesa's software renderer: the CPU too; a hardware renderer: GL."""
     from glaam.gl import context as gl_context
+    from glaam.gl import devices
     from glaam.warp import make_backend
 
     layout = NormalisedLayout(candide)
-    monkeypatch.setattr(gl_context, "gpu_device_present", lambda: False)
+    monkeypatch.setattr(devices, "gpu_device_present", lambda: False)
     monkeypatch.setattr(gl_context, "get_context", lambda: pytest.fail("a GL context was made"))
     assert make_backend(None, layout).name == "cpu"
-    monkeypatch.setattr(gl_context, "gpu_device_present", lambda: True)
+    monkeypatch.setattr(devices, "gpu_device_present", lambda: True)
     monkeypatch.setattr(gl_context, "get_context", lambda: object())
     monkeypatch.setattr(gl_context, "is_software_renderer", lambda ctx: True)
     assert make_backend(None, layout).name == "cpu"

@@ -49,6 +49,7 @@ from glaam.candide.model import CandideModel
 from glaam.candide.pose import N_POSE, pose_points, rotation_matrix
 from glaam.errors import GlaamError
 from glaam.io.images import load_image
+from glaam.numerics import median
 
 
 @dataclass(frozen=True)
@@ -107,7 +108,7 @@ class FitResult:
             "reason": self.reason,
             "iod_px": _f(self.iod),
             "inner_error_iod": _f(self.inner_error),
-            "median_residual_px": _f(np.median(r[ok])) if ok.any() else None,
+            "median_residual_px": _f(median(r[ok])) if ok.any() else None,
             "max_residual_px": _f(np.max(r[ok])) if ok.any() else None,
             "n_points": int(ok.sum()),
             "iterations": int(self.iterations),
@@ -451,7 +452,7 @@ def _evaluate(model, pts, params, su, table, image_size) -> FitResult:
     iod = float(np.linalg.norm(pts[corr.IBUG_OUTER_EYE_CORNERS[0]] - pts[corr.IBUG_OUTER_EYE_CORNERS[1]]))
     inner = residuals[list(corr.IBUG_INNER)]
     inner = inner[np.isfinite(inner)]
-    inner_error = float(np.median(inner) / iod) if inner.size and iod > 0 else float("nan")
+    inner_error = float(median(inner) / iod) if inner.size and iod > 0 else float("nan")
     size = tuple(int(v) for v in image_size) if image_size is not None else None
     return FitResult(params=params, shape_levels=su, residuals=residuals, model_points=model_points,
                      iod=iod, inner_error=inner_error, success=True, image_size=size)

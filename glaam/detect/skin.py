@@ -113,12 +113,18 @@ class Gaussian2:
         s = np.asarray(samples, np.float64)
         return cls(s.mean(axis=0), np.cov(s.T) + 1e-3 * np.eye(2))
 
+    def squared_distance(self, x: np.ndarray) -> np.ndarray:
+        """The squared Mahalanobis distance of ``x`` ``(..., 2)`` from the mean, ``(...)``."""
+        d = np.asarray(x, np.float64) - self.mean
+        inv = np.linalg.inv(self.cov)
+        dx, dy = d[..., 0], d[..., 1]
+        # term by term: einsum's "...i,ij,...j" takes 5 ms over the 65536 entries of a skin
+        # model's table, which every process that finds faces builds
+        return inv[0, 0] * dx * dx + (inv[0, 1] + inv[1, 0]) * dx * dy + inv[1, 1] * dy * dy
+
     def log_density(self, x: np.ndarray) -> np.ndarray:
         """``log N(x)`` for ``x`` ``(..., 2)``."""
-        d = x - self.mean
-        inv = np.linalg.inv(self.cov)
-        m2 = np.einsum("...i,ij,...j->...", d, inv, d)
-        return -0.5 * m2 - 0.5 * np.log(np.linalg.det(self.cov)) - np.log(2 * np.pi)
+        return -0.5 * self.squared_distance(x) - 0.5 * np.log(np.linalg.det(self.cov)) - np.log(2 * np.pi)
 
     def to_json(self) -> dict:
         return {"mean": [round(float(v), 6) for v in self.mean],
@@ -164,9 +170,7 @@ class SkinModel:
         """``(256, 256)`` float32 table over the quantised chromaticity plane."""
         grid = np.stack(np.meshgrid(np.arange(256.0), np.arange(256.0), indexing="ij"), axis=-1)
         if self.background is None:
-            d = grid - self.skin.mean
-            m2 = np.einsum("...i,ij,...j->...", d, np.linalg.inv(self.skin.cov), d)
-            return np.exp(-0.5 * m2).astype(np.float32)
+            return np.exp(-0.5 * self.skin.squared_distance(grid)).astype(np.float32)
         llr = self.skin.log_density(grid) - self.background.log_density(grid)
         logit = np.clip(llr + np.log(self.prior / (1.0 - self.prior)), -50, 50)
         return (1.0 / (1.0 + np.exp(-logit))).astype(np.float32)

@@ -67,6 +67,7 @@ from pathlib import Path
 import numpy as np
 
 from glaam.errors import GlaamError
+from glaam.numerics import median
 
 #: Keypoint names the metric needs beyond the list itself.
 IOD_KEYPOINTS = ("eye_outer_l", "eye_outer_r")
@@ -358,7 +359,7 @@ def error_stats(errors: np.ndarray) -> dict:
     """median / p90 over finite errors, and the fraction above 0.10 with inf counted (all NaN if empty)."""
     errors = np.asarray(errors, float)
     finite = errors[np.isfinite(errors)]
-    med, p90 = (float(np.median(finite)), float(np.percentile(finite, 90))) if len(finite) else (math.nan,) * 2
+    med, p90 = (float(median(finite)), float(np.percentile(finite, 90))) if len(finite) else (math.nan,) * 2
     frac = float(np.mean(errors > THRESHOLD)) if len(errors) else math.nan
     return {"median_error": med, "p90": p90, "frac_above_0.10": frac}
 

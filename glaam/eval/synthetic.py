@@ -14,6 +14,7 @@ import numpy as np
 
 from glaam.errors import GlaamError
 from glaam.eval.reference import load_track
+from glaam.numerics import median
 from glaam.synth.sequence import load_sequence
 
 
@@ -56,7 +57,7 @@ def evaluate_synthetic(track_dir, sequence_dir) -> dict:
     return {
         "frames": int(len(frames)),
         "lost": int((~success).sum()),
-        "median_vertex_error_px": float(np.median(dist)) if dist.size else float("nan"),
+        "median_vertex_error_px": float(median(dist)) if dist.size else float("nan"),
         "p95_vertex_error_px": float(np.percentile(dist, 95)) if dist.size else float("nan"),
         "au_rmse": {c[3:]: float(v) for c, v in zip(au_cols, au_rmse)},
         "au_rmse_all": float(np.sqrt(np.mean((au_track - au_true) ** 2))) if success.any() else float("nan"),

@@ -204,17 +204,6 @@ def describe_context(ctx: moderngl.Context) -> dict:
     }
 
 
-#: device nodes through which a GPU driver serves GL: DRM render nodes (Mesa's hardware drivers),
-#: NVIDIA's proprietary driver, WSL2's GPU
-GPU_DEVICES = ("/dev/dri/renderD*", "/dev/nvidia[0-9]*", "/dev/dxg")
-
-
-def gpu_device_present() -> bool:
-    """Whether the machine shows a GPU device node (:data:`GPU_DEVICES`); without one, any GL
-    context is Mesa's software renderer, and learning so by making one costs 0.1 s."""
-    return any(glob.glob(pattern) for pattern in GPU_DEVICES)
-
-
 def is_software_renderer(ctx: moderngl.Context) -> bool:
     """True on Mesa's CPU rasterisers, where timings and trade-offs differ."""
     renderer = ctx.info["GL_RENDERER"].lower()

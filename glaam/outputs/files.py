@@ -64,6 +64,7 @@ from glaam.io import signals
 from glaam.io.atomic import atomic_path, atomic_write_text, output_folder
 from glaam.io.cvpath import cv_path
 from glaam.io.video import check_written_video, opencv_quiet
+from glaam.numerics import median
 from glaam.outputs.csvcells import fixed_point_rows
 from glaam.tracking.result import FrameResult, TrackInfo
 
@@ -165,7 +166,7 @@ def _stats(values) -> tuple[float | None, float | None]:
     if not len(values):
         return None, None
     a = np.frombuffer(values, dtype=np.float64) if isinstance(values, array) else np.asarray(values, float)
-    return float(a.mean()), float(np.median(a))
+    return float(a.mean()), float(median(a))
 
 
 class _Timing:

@@ -51,6 +51,7 @@ from glaam.detect.detectors import colour_first_detector
 from glaam.errors import GlaamError, TooFewFitsError
 from glaam.io.images import to_mode
 from glaam.io.video import first_frames, open_video
+from glaam.numerics import median
 from glaam.tracking.tracker import Tracker, TrackerSettings
 from glaam.tracking.video import track_video
 from glaam.training.faces import FaceSource, TrainingFace
@@ -319,7 +320,7 @@ def choose_placement(model: CandideModel, train: Callable[[np.ndarray], ActiveMo
         fits = track(active)
         errors = [f.error for f in fits if f.success]
         tried.append(Placement(tuple(float(o) for o in offsets), len(fits) - len(errors),
-                               float(np.median(errors)) if errors else float("nan"),
+                               float(median(errors)) if errors else float("nan"),
                                float(np.mean(errors)) if errors else float("nan")))
         runs.append((active, fits))
     won = 0
@@ -410,7 +411,7 @@ def bootstrap_person_model(
         found = [f for f in fits if f.success]
         chosen, n_cand = select_frames(fits, keep, cfg.error_quantile, yaw_bin=cfg.yaw_bin)
         rnd = BootstrapRound(len(fits), len(found), sum(f.reinit for f in fits),
-                             float(np.median([f.error for f in found])) if found else float("nan"),
+                             float(median([f.error for f in found])) if found else float("nan"),
                              n_cand, [fits[i].index for i in chosen], its)
         report.rounds.append(rnd)
         if progress:

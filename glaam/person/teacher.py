@@ -75,6 +75,7 @@ from glaam.detect.finder import DLIB_WINDOW, FaceFinder, hog_detector
 from glaam.errors import GlaamError, TooFewFitsError
 from glaam.io.reader import ReadAhead
 from glaam.io.video import VideoSource, open_video
+from glaam.numerics import median
 from glaam.person.bootstrap import frame_sources, read_frames, select_frames, track_fits
 from glaam.person.cascade import cascade_for
 from glaam.training.faces import reduction_for
@@ -714,7 +715,7 @@ def fit_frames(model: CandideModel, labels: dict, indexes, settings: TeacherSett
     shapes = [r.shape_levels for r in _fits(model, labels, chosen, free) if _kept(r, settings.max_fit_error)]
     if not shapes:
         raise GlaamError("no frame's landmarks could be fitted to find the person's shape")
-    shape = np.median(np.array(shapes), axis=0)
+    shape = median(np.array(shapes), axis=0)
     params, errors = {}, {}
     for i, r in zip(indexes, _fits(_HeldShape(model, shape), labels, indexes, HELD_FIT)):
         if _kept(r, settings.max_fit_error):
@@ -799,7 +800,7 @@ def teach_person_model(model: CandideModel, generic: ActiveModel, backend: WarpB
     if len(params) < settings.min_frames:
         raise TooFewFitsError(f"{video}: only {len(params)} frames with a good landmark fit "
                          f"(need {settings.min_frames})")
-    report.fit_error_median = float(np.median(list(errors.values())))
+    report.fit_error_median = float(median(list(errors.values())))
     t = time.perf_counter()
     name = str(getattr(video, "name", None) or video).rsplit("/", 1)[-1]
     images = {i: labels[i][0] for i in params}

@@ -13,6 +13,7 @@ import numpy as np
 
 from glaam.activemodel import ActiveModel
 from glaam.candide.projector import PersonGeometry
+from glaam.numerics import median
 from glaam.texture.residual import CpuResidual
 from glaam.tracking.timing import time_calls
 from glaam.warp.base import WarpBackend
@@ -40,7 +41,7 @@ def choose_residual(active: ActiveModel, backend: WarpBackend, repeats: int = 40
     timings = {}
     for candidate in (cpu, gl):
         secs = time_calls(lambda: candidate.solve(candidate.sample(backend, p, geometry)), repeats, warmup=5)
-        timings[candidate.name] = float(np.median(secs) * 1e6)
+        timings[candidate.name] = float(median(secs) * 1e6)
     best = min((cpu, gl), key=lambda c: timings[c.name])
     if best is not gl:
         gl.close()

@@ -15,6 +15,7 @@ from glaam.activemodel import ActiveModel
 from glaam.candide.model import CandideModel
 from glaam.candide.pose import POSE_KEYS
 from glaam.errors import GlaamError
+from glaam.numerics import median
 from glaam.texture.model import TextureModel
 from glaam.training.faces import FaceSource, TrainingFace, mirror_face
 from glaam.training.perturbation import (
@@ -201,7 +202,7 @@ def train_active_model(
         "mirrored": "auto" if mirror is None else mirror,
         "person": not mirrored,  # one person's faces (see ActiveModel.is_person_model)
         "ridge": ridge,
-        "error_median": float(np.median(train_errors)),
+        "error_median": float(median(train_errors)),
         "error_p90": float(np.percentile(train_errors, 90)),
     }
     return active, report

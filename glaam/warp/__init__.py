@@ -3,7 +3,7 @@
 ``make_backend("gl" | "cpu" | None, layout)``; ``None`` (unspecified) is GL
 on a GPU and the CPU on a software GL renderer (Mesa's llvmpipe: the CPU
 backend tracks about 20% faster there, and trains 3x faster), on a machine
-without a GPU device (:func:`glaam.gl.context.gpu_device_present`: no GL
+without a GPU device (:func:`glaam.gl.devices.gpu_device_present`: no GL
 context is made at all), or where no GL context can be made (with a warning).
 """
 
@@ -12,6 +12,7 @@ from __future__ import annotations
 import warnings
 
 from glaam.errors import BackendUnavailableError, GlaamError
+from glaam.gl import devices
 from glaam.warp.base import WarpBackend, valid_samples
 from glaam.warp.cpu import CpuWarp
 from glaam.warp.layout import HEIGHT, WIDTH, NormalisedLayout
@@ -29,12 +30,12 @@ def make_backend(name: str | None, layout: NormalisedLayout) -> WarpBackend:
     """
     if name not in (None, *BACKENDS):
         raise GlaamError(f"unknown backend {name!r}; choose one of {', '.join(BACKENDS)}")
-    if name == "cpu":
+    if name == "cpu" or (name is None and not devices.gpu_device_present()):
         return CpuWarp(layout)
     try:
-        from glaam.gl.context import get_context, gpu_device_present, is_software_renderer
+        from glaam.gl.context import get_context, is_software_renderer
 
-        if name is None and (not gpu_device_present() or is_software_renderer(get_context())):
+        if name is None and is_software_renderer(get_context()):
             return CpuWarp(layout)
         from glaam.warp.gl import GlWarp
 
