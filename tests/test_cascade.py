@@ -82,6 +82,13 @@ def cascade(tmp_path_factory):
     return made
 
 
+def test_a_process_loads_each_predictors_cascade_once(cascade):
+    path = default_predictor_path()
+    first = cm.cascade_for(path)
+    assert first is not None and cm.cascade_for(path) is first  # the teachers of a command share it
+    np.testing.assert_array_equal(first.leaves, cascade.leaves)
+
+
 def test_the_68_point_predictor_reads_as_full_trees(cascade):
     levels, trees, splits, _ = cascade.split_pixels.shape
     assert cascade.points == 68 and cascade.initial.shape == (68, 2)

@@ -420,10 +420,26 @@ def load_cascade(path) -> TreeCascade:
     return TreeCascade(**arrays)
 
 
+#: the cascades loaded in this process, by predictor file (path, size, modification time)
+_LOADED: dict[tuple[str, int, int], TreeCascade] = {}
+
+
 def cascade_for(path) -> TreeCascade | None:
     """:func:`load_cascade`, or ``None`` where it cannot be had (no cache and no numba, or a
-    predictor of another layout): the caller then uses dlib's own predictor."""
+    predictor of another layout): the caller then uses dlib's own predictor.
+
+    One per predictor file and process: the teachers of a command (the labelling's, the
+    tracker's starts') share its arrays and the pages of the leaves already read, where a
+    second load takes 8 ms and its first face 5 ms more.
+    """
     try:
-        return load_cascade(path)
-    except (GlaamError, OSError):
+        stat = Path(path).stat()
+        key = (str(Path(path).resolve()), stat.st_size, stat.st_mtime_ns)
+    except OSError:
         return None
+    if key not in _LOADED:
+        try:
+            _LOADED[key] = load_cascade(path)
+        except (GlaamError, OSError):
+            return None
+    return _LOADED[key]
