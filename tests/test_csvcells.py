@@ -48,5 +48,9 @@ def test_bad_tables_are_refused():
         fixed_point_rows(np.zeros((2, 2)), [1])
     with pytest.raises(ValueError, match="shape"):
         fixed_point_rows(np.zeros(3), [1])
-    with pytest.raises(ValueError, match="too large"):
-        fixed_point_rows(np.array([[1e13]]), [3])
+
+
+def test_rows_with_huge_values_are_formatted_by_python():
+    x = np.array([[1.5, 2.25], [1e13, -3.0], [np.nan, -4e20], [7.0, 8.125]])
+    decimals = [3, 1]
+    assert fixed_point_rows(x, decimals) == _python_rows(x, decimals)

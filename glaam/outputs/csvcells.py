@@ -11,6 +11,8 @@ absent sign); one pass drops the zeros.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -40,6 +42,8 @@ def _digit_words() -> tuple[np.ndarray, dict[int, np.ndarray]]:
 #: value; ``_DECIMALS[n]``: the point and ``n`` decimals by their value, then the empty word
 _GROUPS, _DECIMALS = _digit_words()
 _MINUS, _COMMA, _NEWLINE = (np.uint32(ord(c)) for c in "-,\n")
+#: a cell's value times ``10**d`` at or above this has more digits than the words hold exactly
+_LARGEST = 1e15
 
 
 def fixed_point_rows(table: np.ndarray, decimals) -> bytes:
@@ -48,10 +52,10 @@ def fixed_point_rows(table: np.ndarray, decimals) -> bytes:
     The same text as ``",".join("%.*f" % (d, v) ...)`` row by row (``-0.000``
     for a negative value that rounds to zero included) except where ``v``
     times ``10**d`` lies within a unit of float64 rounding of a half, where
-    the rounding of that product decides.
+    the rounding of that product decides.  A row with a value of ``10**d``
+    times ``1e15`` or more is formatted by Python itself.
 
-    Convention: ``table`` ``(M, C)`` float (``C >= 1``), every finite value of
-    magnitude under ``1e15 / 10**decimals[c]``; ``decimals`` ``(C,)``
+    Convention: ``table`` ``(M, C)`` float (``C >= 1``); ``decimals`` ``(C,)``
     integers in ``[0, 3]``; returns ASCII bytes, each row ended by ``\\n``.
 
     >>> fixed_point_rows(np.array([[3.0, -0.25, np.nan], [12.0, 1234.5678, 0.0]]), [0, 3, 1])
@@ -67,9 +71,13 @@ def fixed_point_rows(table: np.ndarray, decimals) -> bytes:
         return b""
     finite = np.isfinite(x)
     clean = np.where(finite, x, 0.0)
+    huge = (np.abs(clean) * 10.0 ** d >= _LARGEST).any(axis=1)  # beyond float64's whole numbers
+    if huge.any():
+        rows = fixed_point_rows(np.where(huge[:, None], np.nan, x), d).split(b"\n")
+        for i in np.flatnonzero(huge):
+            rows[i] = ",".join("%.*f" % (int(n), v) if math.isfinite(v) else "" for v, n in zip(x[i].tolist(), d)).encode("ascii")
+        return b"\n".join(rows)
     top = float(np.abs(clean).max())
-    if top * 10.0 ** d.max() >= 1e15:
-        raise ValueError("a value is too large for fixed-point cells")
     groups = max(1, (len(str(int(top + 1))) + 2) // 3)  # of the integer digits, the widest cell's
     words = np.empty(x.shape + (groups + 3,), np.uint32)  # sign, groups, point and decimals, separator
     np.multiply(np.signbit(x) & finite, _MINUS, out=words[..., 0])
