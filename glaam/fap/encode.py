@@ -172,6 +172,9 @@ class AuToFap:
         keep = np.abs(A).max(axis=1, initial=0.0) > 1e-3 if A.size else np.zeros(len(faps), bool)
         self.faps = tuple(f for f, k in zip(faps, keep) if k)
         self.matrix = A[keep]
+        # the mapped FAPs then the head's, and the order that sorts them (fap_rows' columns)
+        self._order = np.argsort(self.faps + HEAD_FAPS, kind="stable")
+        self._mask_faps = tuple(np.array(self.faps + HEAD_FAPS, int)[self._order].tolist())
 
     @property
     def n_action_units(self) -> int:
@@ -207,11 +210,11 @@ class AuToFap:
         if p.ndim != 2 or p.shape[1] != 6 + k:
             raise ValueError(f"expected (M, {6 + k}) parameters, got shape {p.shape}")
         floats = np.concatenate([p[:, 6:] @ self.matrix.T, p[:, :3] / ANGLE_UNIT], axis=1)
-        return np.rint(floats[:, np.argsort(self.faps + HEAD_FAPS)]).astype(np.int64)
+        return np.rint(floats[:, self._order]).astype(np.int64)
 
     def mask_faps(self) -> tuple[int, ...]:
         """The FAPs :meth:`fap_values` sets, sorted."""
-        return tuple(sorted(self.faps + HEAD_FAPS))
+        return self._mask_faps
 
 
 # -- the ASCII FAP file ------------------------------------------------------

@@ -354,13 +354,14 @@ class TrackOutputs:
         if any(pos != f.tell() for pos, f in ((pp, self._params), (pl, self._landmarks))):
             self._truncate()  # an earlier flush was interrupted half-way
         nv = self.model.n_vertices
+        finite = [r.params is not None and bool(np.isfinite(r.params).all()) for r in rows]
         lines = []
-        for r in rows:
+        for r, whole in zip(rows, finite):
             head = (f"{r.index},{r.timestamp:.4f},{int(r.success)},{r.confidence:.3f},{int(r.reinit)},"
                     f"{r.iterations},{_num(r.error)},")
             if r.params is None:
                 lines.append(head + "," * (self.n_params - 1))
-            elif np.isfinite(r.params).all():
+            elif whole:
                 lines.append(head + self._params_format % tuple(r.params.tolist()))
             else:
                 lines.append(head + ",".join(_num(v) for v in r.params))
@@ -371,7 +372,7 @@ class TrackOutputs:
         if with_points:
             table[with_points, 1:] = [rows[i].points for i in with_points]
         landmarks = fixed_point_rows(table, self._landmark_decimals)
-        animated = [i for i, r in enumerate(rows) if r.success and r.params is not None and np.isfinite(r.params).all()]
+        animated = [i for i, (r, whole) in enumerate(zip(rows, finite)) if r.success and whole]
         faps = [None] * len(rows)  # None: a frame without FAPs
         if animated:
             for i, values in zip(animated, self._au2fap.fap_rows([rows[i].params for i in animated]).tolist()):
