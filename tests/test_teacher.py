@@ -273,7 +273,7 @@ def test_dlib_teacher_labels_in_batches_as_one_by_one(candide):
     if not GRID_CLIP.is_file():
         pytest.skip(f"{GRID_CLIP} not found (../shared/data/video is absent)")
     n = 4 * tm.LABEL_BATCH + 3  # batches ahead of the landmark thread, and a part batch at the end
-    settings = tm.TeacherSettings(candidates=n, max_frames=n)
+    settings = tm.TeacherSettings(candidates=n, max_frames=n, detect_interval=0.0)  # a box on every frame
     teacher = tm.DlibTeacher()
     read, labelled, batched = tm.label_video(GRID_CLIP, teacher, settings, candide)
     teacher.reset()
@@ -282,6 +282,117 @@ def test_dlib_teacher_labels_in_batches_as_one_by_one(candide):
     for i in batched:
         np.testing.assert_array_equal(batched[i][1], alone[i][1])
         assert batched[i][2] == alone[i][2]
+
+
+@pytest.mark.skipif(not tm.teacher_available(), reason="dlib and its 68-point predictor are not installed "
+                    "(pip install 'glaam[teacher]')")
+def test_boxes_between_detections_label_as_a_box_on_every_frame(candide, monkeypatch):
+    """By default the detector runs on every third frame of a 25 fps clip (0.15 s apart) and the
+    frames between take boxes between its: their points lie within a fiftieth of the eye
+    distance of those from a box on every frame (the predictor's own change for a box a pixel or
+    two away is about a hundredth), on every frame.  (A detected frame's box may differ too: the
+    detector searches around the last box it found, three frames back rather than one.)"""
+    if not GRID_CLIP.is_file():
+        pytest.skip(f"{GRID_CLIP} not found (../shared/data/video is absent)")
+    n = 40
+    teacher = tm.DlibTeacher()
+    detected = []
+    detect = teacher.detect
+    monkeypatch.setattr(teacher, "detect", lambda frame: detected.append(frame) or detect(frame))
+    every = tm.TeacherSettings(candidates=n, max_frames=n, detect_interval=0.0)
+    _, _, each = tm.label_video(GRID_CLIP, teacher, every, candide)
+    assert len(detected) == n
+    detected.clear()
+    teacher.reset()
+    _, labelled, between = tm.label_video(GRID_CLIP, teacher, tm.TeacherSettings(candidates=n, max_frames=n),
+                                          candide)
+    assert tm.detection_stride(tm.TeacherSettings().detect_interval, 25.0, 1) == 3
+    assert labelled == n and len(detected) == 14  # frames 0, 3, ..., 39
+    assert sorted(between) == sorted(each) == list(range(n))
+    for i in range(n):
+        a, b = each[i][1], between[i][1]
+        iod = np.linalg.norm(a[45] - a[36])
+        assert np.linalg.norm(a - b, axis=1).mean() < 0.02 * iod, i
+
+
+class _ScriptedBoxes:
+    """A two-step teacher whose detector gives ``boxes[k]`` (or ``None``) on the ``k``-th frame of
+    a video read in order, and whose points are the box's corners and centre spread over 68 rows."""
+
+    def __init__(self, boxes):
+        self.boxes, self.detected = boxes, []
+
+    @staticmethod
+    def image(frame):
+        return frame
+
+    def detect(self, frame):
+        k = int(frame[0, 0, 0])  # the frame's number, written into its first pixel
+        self.detected.append(k)
+        return None if self.boxes[k] is None else (frame, self.boxes[k])
+
+    def landmarks(self, images, boxes):
+        out = []
+        for box in boxes:
+            x0, y0, x1, y1 = box
+            pts = np.tile([[x0, y0], [x1, y1], [(x0 + x1) / 2, (y0 + y1) / 2]], (23, 1))[:68]
+            pts[36], pts[45] = [x0 + 0.3 * (x1 - x0), y0 + 0.4 * (y1 - y0)], [x0 + 0.7 * (x1 - x0), y0 + 0.4 * (y1 - y0)]
+            out.append(pts)
+        return out
+
+
+def _numbered_video(tmp_path, n):
+    """An image folder of ``n`` 64x64 frames, frame ``k`` holding ``k`` in its first pixel."""
+    folder = tmp_path / "numbered"
+    folder.mkdir()
+    for k in range(n):
+        frame = np.zeros((64, 64, 3), np.uint8)
+        frame[0, 0] = k
+        cv2.imwrite(str(folder / f"{k:03d}.png"), frame)
+    return folder
+
+
+def test_frames_between_detections_that_disagree_are_detected_one_by_one(candide, tmp_path):
+    """Between two detections that agree the frames take boxes between theirs; where the face
+    jumped (a centre moved by half a box) or a detection found none, each frame between is
+    detected itself, and frames without a face are left out; the frames after the last
+    detection are detected one by one."""
+    box = (10.0, 10.0, 30.0, 30.0)
+    moved = (20.0, 10.0, 40.0, 30.0)
+    # 14 frames, detections on 0, 3, 6, 9, 12; the detector finds no face on 2, 9 and 11
+    boxes = [box] * 4 + [moved] * 10
+    boxes[2] = boxes[9] = boxes[11] = None
+    teacher = _ScriptedBoxes(boxes)
+    settings = tm.TeacherSettings(candidates=14, detect_interval=3 / 25)  # image folders run at 25 fps
+    read, labelled, found = tm.label_video(_numbered_video(tmp_path, 14), teacher, settings, candide)
+    assert read == labelled == 14
+    # 0 and 3 agree: 1 and 2 take boxes between (the detector is never asked about 2); 3 and 6
+    # are half a box apart: 4 and 5 detected; 9 found none: 7, 8, 10 and 11 detected (11 none);
+    # 13, after the last detection, detected
+    assert teacher.detected == [0, 3, 6, 4, 5, 9, 7, 8, 12, 10, 11, 13]
+    assert sorted(found) == [0, 1, 2, 3, 4, 5, 6, 7, 8, 10, 12, 13]
+    centre = lambda i: found[i][1][2]  # noqa: E731  the scripted points' third row: the box's centre
+    np.testing.assert_allclose(centre(1), [20.0, 20.0])  # between two equal boxes: the same box
+    np.testing.assert_allclose(centre(5), [30.0, 20.0])  # detected: the moved box
+
+
+def test_boxes_between_move_linearly_and_grow_geometrically():
+    """A face moving and growing between two detections: centres on the line between theirs at
+    even steps, sizes at a constant ratio; boxes that agree and boxes that do not."""
+    a, b = (0.0, 0.0, 10.0, 20.0), (9.0, 3.0, 49.0, 83.0)
+    between = tm.boxes_between(a, b, 2)
+    centres = [((x0 + x1) / 2, (y0 + y1) / 2) for x0, y0, x1, y1 in [a, *between, b]]
+    np.testing.assert_allclose(np.diff(centres, axis=0), [[8.0, 11.0]] * 3)
+    widths = [x1 - x0 for x0, _, x1, _ in [a, *between, b]]
+    heights = [y1 - y0 for _, y0, _, y1 in [a, *between, b]]
+    np.testing.assert_allclose(np.array(widths[1:]) / widths[:-1], [4 ** (1 / 3)] * 3)
+    np.testing.assert_allclose(np.array(heights[1:]) / heights[:-1], [4 ** (1 / 3)] * 3)
+    assert tm.boxes_between(a, b, 0) == []
+    assert tm.boxes_agree((0, 0, 100, 100), (15, 10, 115, 110))  # 0.18 of a width apart
+    assert not tm.boxes_agree((0, 0, 100, 100), (20, 10, 120, 110))  # 0.22
+    assert tm.boxes_agree((0, 0, 100, 100), (0, 0, 125, 125))  # one step of dlib's pyramid
+    assert not tm.boxes_agree((0, 0, 100, 100), (0, 0, 140, 140))
+    assert not tm.boxes_agree((0, 0, 0, 0), (0, 0, 0, 0))
 
 
 @pytest.mark.skipif(not tm.teacher_available(), reason="dlib and its 68-point predictor are not installed "

@@ -136,6 +136,8 @@ class TeacherSettings:
     ``refine``: one round of tracking with the teacher's model and
     retraining on its well-converged frames with the teacher's;
     ``max_frames``: only the first frames of the video;
+    ``detect_interval``: the face detector's boxes at most this many seconds
+    of video apart (:func:`label_video`; 0: a box on every labelled frame);
     ``action_unit_scale``: the perturbation steps of the action units, as a
     multiple of the pose's (:class:`~glaam.activemodel.protocol.PerturbationProtocol`;
     ``None``: the generic model's); ``perturbation_step``: the protocol's step
@@ -164,6 +166,7 @@ class TeacherSettings:
     refine: bool = False
     refine_keep: int = 30
     max_frames: int | None = None
+    detect_interval: float = 0.15
     action_unit_scale: float | None = None
     perturbation_step: float | None = 0.02
     ridge: float = 0.0
@@ -331,7 +334,7 @@ class DlibTeacher:
         Convention: ``frame`` BGR (or gray) ``uint8``; the box in its pixels, ``x1 - x0`` the
         width (dlib's right and bottom edges plus one).
         """
-        gray = frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+        gray = self.image(frame)
         box = self.near(gray, self.box) if self.box is not None else None
         if box is None:
             faces = self.finder.find(frame)
@@ -341,6 +344,15 @@ class DlibTeacher:
                 box = self.near(gray, self.box) or self.box  # the box at the face's standard scale
         self.box = box
         return None if box is None else (gray, box)
+
+    @staticmethod
+    def image(frame: np.ndarray) -> np.ndarray:
+        """The image :meth:`landmarks` reads a face of ``frame`` from (the gray frame :meth:`detect`
+        gives with its box), for a box found otherwise.
+
+        Convention: ``frame`` BGR (or gray) ``uint8``; the result gray ``uint8`` ``(H, W)``.
+        """
+        return frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
 
     def landmarks(self, grays, boxes) -> np.ndarray:
         """The landmarks ``(n, 68, 2)`` ``float64`` (frame pixels ``(x, y)``) of the faces
@@ -567,6 +579,11 @@ LABEL_BATCH = 16
 #: batches whose landmarks may wait to be predicted while the teacher detects the next faces: the
 #: two steps' times vary from batch to batch, and neither waits for the other on each
 LABEL_AHEAD = 2
+#: how far apart two detections of a face may lie for the frames between them to take boxes
+#: between theirs (:func:`boxes_agree`): a tenth of a box width more than dlib's boxes of one face
+#: move between crops of it (0.07-0.09), and a tenth more than a step of its pyramid (6/5)
+BETWEEN_OFFSET = 0.2
+BETWEEN_RATIO = 1.32
 
 
 def face_frame_points(points: np.ndarray) -> np.ndarray:
@@ -633,9 +650,75 @@ class _HeldShape:
         return self._model.shape(sigma, self._levels + extra)
 
 
+def detection_stride(interval: float, fps: float, stride: int) -> int:
+    """Labelled frames from one of the detector's boxes to the next: as many as ``interval`` seconds
+    of video hold at ``fps`` with ``stride`` frames between labelled ones, at least 1.
+
+    >>> detection_stride(0.15, 25.0, 1), detection_stride(0.15, 30.0, 1), detection_stride(0.15, 25.0, 2)
+    (3, 4, 1)
+    """
+    return max(1, int(interval * fps / stride + 1e-9))
+
+
+def boxes_between(before, after, count: int) -> list[tuple[float, float, float, float]]:
+    """``count`` boxes evenly spaced in time between two boxes of a face: centres on the line from
+    one to the other, widths and heights in geometric steps (a face coming closer grows by a
+    constant factor a frame).
+
+    Convention: boxes ``(x0, y0, x1, y1)`` in one frame's pixels, ``x1 - x0`` the width.
+
+    >>> [round(v, 6) for v in boxes_between((0, 0, 10, 10), (30, 0, 70, 40), 1)[0]]
+    [17.5, 2.5, 37.5, 22.5]
+    """
+    (a0, b0, a1, b1), (c0, d0, c1, d1) = before, after
+    out = []
+    for i in range(1, count + 1):
+        t = i / (count + 1)
+        cx, cy = (1 - t) * (a0 + a1) / 2 + t * (c0 + c1) / 2, (1 - t) * (b0 + b1) / 2 + t * (d0 + d1) / 2
+        w, h = (a1 - a0) ** (1 - t) * (c1 - c0) ** t, (b1 - b0) ** (1 - t) * (d1 - d0) ** t
+        out.append((cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2))
+    return out
+
+
+def boxes_agree(a, b, offset: float = BETWEEN_OFFSET, ratio: float = BETWEEN_RATIO) -> bool:
+    """Whether two boxes of a face lie close enough for :func:`boxes_between` to stand for the
+    detector between them: centres within ``offset`` of the wider one's width, widths within ``ratio``.
+
+    Convention: boxes ``(x0, y0, x1, y1)`` in one frame's pixels.
+    """
+    wa, wb = a[2] - a[0], b[2] - b[0]
+    wide = max(wa, wb)
+    shift = math.hypot((a[0] + a[2] - b[0] - b[2]) / 2, (a[1] + a[3] - b[1] - b[3]) / 2)
+    return min(wa, wb) > 0 and shift <= offset * wide and wide <= ratio * min(wa, wb)
+
+
+def _between(steps, before, after, waiting):
+    """The faces of the ``waiting`` frames ``[(index, frame)]``, labelled between the detections
+    ``before`` and ``after`` (``(image, box)`` or ``None``): boxes between theirs where the two
+    agree (:func:`boxes_agree`), else each frame's own detection (frames without a face left out).
+    Returns ``[(index, frame, (image, box))]``."""
+    if not waiting:
+        return []
+    if before is not None and after is not None and boxes_agree(before[1], after[1]):
+        return [(i, f, (steps.image(f), box))
+                for (i, f), box in zip(waiting, boxes_between(before[1], after[1], len(waiting)))]
+    found = [(i, f, steps.detect(f)) for i, f in waiting]
+    return [face for face in found if face[2] is not None]
+
+
 def label_video(video, teacher: Teacher, settings: TeacherSettings, model: CandideModel):
     """Run ``teacher`` on every ``stride``-th frame of ``video`` (a path, or an open
     :class:`~glaam.io.video.VideoSource`, read from its start and left open).
+
+    A two-step teacher with an ``image`` step (:class:`DlibTeacher`) detects
+    the face on one labelled frame in :func:`detection_stride` (frames
+    :attr:`TeacherSettings.detect_interval` seconds apart); the frames
+    between two detections that agree (:func:`boxes_agree`) take boxes
+    between theirs (:func:`boxes_between`), and are detected one by one where
+    the two do not, or one found no face.  The detector took half of a
+    labelled frame's time, and the predictor needs its box only roughly: the
+    tracks of person models so labelled score as those with a box on every
+    frame (docs/expressions.md, "Boxes between detections").
 
     Returns ``(frames read, labelled count, {index: (image, landmarks, factor)})``:
     each found face's frame shrunk by ``factor`` (1, 2, 4 or 8: the working
@@ -673,22 +756,36 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
         # detector releases the GIL too), up to LABEL_AHEAD batches behind, and a batch that finds
         # them all waiting, or the last, predicted here; any other teacher in turn
         batch, pending = [], collections.deque()
+        every = detection_stride(settings.detect_interval, v.fps, stride) if hasattr(steps, "image") else 1
         with ReadAhead(v, settings.max_frames, every=stride) as frames, \
                 ThreadPoolExecutor(1, thread_name_prefix="glaam-landmarks") if two_steps \
                 else contextlib.nullcontext() as pool:
-            for index, _, frame, _ in frames:
+
+            def add(faces):
+                """``faces`` ``[(index, frame, detected)]`` into the batch, predicted once it is full."""
+                nonlocal batch
+                for face in faces:
+                    batch.append(face)
+                    if len(batch) == LABEL_BATCH:
+                        while pending and pending[0].done():
+                            pending.popleft().result()
+                        if pool and len(pending) < LABEL_AHEAD:
+                            pending.append(pool.submit(predict, batch))
+                        else:
+                            predict(batch)
+                        batch = []
+
+            last, waiting = None, []  # the last detection; the frames labelled since it
+            for n, (index, _, frame, _) in enumerate(frames):
                 labelled += 1
+                if n % every:
+                    waiting.append((index, frame))
+                    continue
                 detected = steps.detect(frame)
-                if detected is not None:
-                    batch.append((index, frame, detected))
-                if len(batch) == LABEL_BATCH:
-                    while pending and pending[0].done():
-                        pending.popleft().result()
-                    if pool and len(pending) < LABEL_AHEAD:
-                        pending.append(pool.submit(predict, batch))
-                    else:
-                        predict(batch)
-                    batch = []
+                add(_between(steps, last, detected, waiting))
+                add([(index, frame, detected)] if detected is not None else [])
+                last, waiting = detected, []
+            add(_between(steps, last, None, waiting))
             if batch:
                 predict(batch)
             while pending:
