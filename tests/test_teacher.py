@@ -341,12 +341,13 @@ class _ScriptedBoxes:
         return out
 
 
-def _numbered_video(tmp_path, n):
-    """An image folder of ``n`` 64x64 frames, frame ``k`` holding ``k`` in its first pixel."""
+def _numbered_video(tmp_path, n, other_shot=()):
+    """An image folder of ``n`` 64x64 frames, frame ``k`` holding ``k`` in its first pixel; black
+    but for that, and light gray for ``k`` in ``other_shot``."""
     folder = tmp_path / "numbered"
     folder.mkdir()
     for k in range(n):
-        frame = np.zeros((64, 64, 3), np.uint8)
+        frame = np.full((64, 64, 3), 200 if k in other_shot else 0, np.uint8)
         frame[0, 0] = k
         cv2.imwrite(str(folder / f"{k:03d}.png"), frame)
     return folder
@@ -374,6 +375,19 @@ def test_frames_between_detections_that_disagree_are_detected_one_by_one(candide
     centre = lambda i: found[i][1][2]  # noqa: E731  the scripted points' third row: the box's centre
     np.testing.assert_allclose(centre(1), [20.0, 20.0])  # between two equal boxes: the same box
     np.testing.assert_allclose(centre(5), [30.0, 20.0])  # detected: the moved box
+
+
+def test_frames_across_a_shot_cut_are_detected_one_by_one(candide, tmp_path):
+    """Two detections that agree but have a shot cut between them (frames 4 and 5 from another
+    shot, a flash or a cut away and back) do not stand for the frames between: those are
+    detected themselves; the runs without a cut still take boxes between."""
+    boxes = [(10.0, 10.0, 30.0, 30.0)] * 10
+    teacher = _ScriptedBoxes(boxes)
+    settings = tm.TeacherSettings(candidates=10, detect_interval=3 / 25)
+    _, _, found = tm.label_video(_numbered_video(tmp_path, 10, other_shot={4, 5}), teacher, settings, candide)
+    # detections on 0, 3, 6, 9: 4 and 5 are cuts from 3 and back at 6, so 4 and 5 are detected
+    assert teacher.detected == [0, 3, 6, 4, 5, 9]
+    assert sorted(found) == list(range(10))
 
 
 def test_boxes_between_move_linearly_and_grow_geometrically():

@@ -1,6 +1,6 @@
 """A person model trained on frames a landmark detector labelled: the landmark teacher.
 
-The self-bootstrap (:mod:`glaam.training.bootstrap`) can only learn the
+The self-bootstrap (:mod:`glaam.person.bootstrap`) can only learn the
 expressions the generic model already tracks: its labels are its own fits.
 Here another source of labels, a 68-point landmark detector (the
 *teacher*), marks frames of the video itself; the landmark fit
@@ -35,7 +35,7 @@ Steps (:func:`teach_person_model`):
    texture variation that a mean texture cannot give).
 5. Optionally (:attr:`TeacherSettings.refine`) track the video with that
    model and retrain on its well-converged frames
-   (:func:`glaam.training.bootstrap.select_frames`) together with the
+   (:func:`glaam.person.bootstrap.select_frames`) together with the
    teacher's.
 
 The default teacher (:class:`DlibTeacher`) is dlib's 68-point shape
@@ -78,6 +78,7 @@ from glaam.io.video import VideoSource, open_video
 from glaam.numerics import median
 from glaam.person.bootstrap import frame_sources, read_frames, select_frames, track_fits
 from glaam.person.cascade import cascade_for
+from glaam.tracking.tracker import TrackerSettings, shot_cut_thumbnail, thumbnail_change
 from glaam.training.faces import reduction_for
 from glaam.training.trainer import train_active_model
 from glaam.warp.base import WarpBackend
@@ -584,6 +585,8 @@ LABEL_AHEAD = 2
 #: move between crops of it (0.07-0.09), and a tenth more than a step of its pyramid (6/5)
 BETWEEN_OFFSET = 0.2
 BETWEEN_RATIO = 1.32
+#: ... and no shot cut between them: the tracker's threshold on the thumbnails' change
+SHOT_CUT = TrackerSettings().shot_cut
 
 
 def face_frame_points(points: np.ndarray) -> np.ndarray:
@@ -692,14 +695,15 @@ def boxes_agree(a, b, offset: float = BETWEEN_OFFSET, ratio: float = BETWEEN_RAT
     return min(wa, wb) > 0 and shift <= offset * wide and wide <= ratio * min(wa, wb)
 
 
-def _between(steps, before, after, waiting):
+def _between(steps, before, after, waiting, cut: bool):
     """The faces of the ``waiting`` frames ``[(index, frame)]``, labelled between the detections
     ``before`` and ``after`` (``(image, box)`` or ``None``): boxes between theirs where the two
-    agree (:func:`boxes_agree`), else each frame's own detection (frames without a face left out).
+    agree (:func:`boxes_agree`) and no frame from ``before``'s to ``after``'s is a shot ``cut``
+    from the one before it, else each frame's own detection (frames without a face left out).
     Returns ``[(index, frame, (image, box))]``."""
     if not waiting:
         return []
-    if before is not None and after is not None and boxes_agree(before[1], after[1]):
+    if before is not None and after is not None and not cut and boxes_agree(before[1], after[1]):
         return [(i, f, (steps.image(f), box))
                 for (i, f), box in zip(waiting, boxes_between(before[1], after[1], len(waiting)))]
     found = [(i, f, steps.detect(f)) for i, f in waiting]
@@ -715,7 +719,9 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
     :attr:`TeacherSettings.detect_interval` seconds apart); the frames
     between two detections that agree (:func:`boxes_agree`) take boxes
     between theirs (:func:`boxes_between`), and are detected one by one where
-    the two do not, or one found no face.  The detector took half of a
+    the two do not, where one found no face, or where a shot cut lies between
+    them (the tracker's test: :func:`~glaam.tracking.tracker.thumbnail_change`
+    above :attr:`~glaam.tracking.tracker.TrackerSettings.shot_cut`).  The detector took half of a
     labelled frame's time, and the predictor needs its box only roughly: the
     tracks of person models so labelled score as those with a box on every
     frame (docs/expressions.md, "Boxes between detections").
@@ -775,17 +781,23 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
                             predict(batch)
                         batch = []
 
-            last, waiting = None, []  # the last detection; the frames labelled since it
+            # the last detection, the frames labelled since it, whether one of those or this
+            # frame is a shot cut from the labelled frame before it
+            last, waiting, cut, thumb = None, [], False, None
             for n, (index, _, frame, _) in enumerate(frames):
                 labelled += 1
+                if every > 1:
+                    thumb, previous = shot_cut_thumbnail(frame), thumb
+                    change = thumbnail_change(thumb, previous)
+                    cut = cut or (change is not None and change > SHOT_CUT)
                 if n % every:
                     waiting.append((index, frame))
                     continue
                 detected = steps.detect(frame)
-                add(_between(steps, last, detected, waiting))
+                add(_between(steps, last, detected, waiting, cut))
                 add([(index, frame, detected)] if detected is not None else [])
-                last, waiting = detected, []
-            add(_between(steps, last, None, waiting))
+                last, waiting, cut = detected, [], False
+            add(_between(steps, last, None, waiting, cut))
             if batch:
                 predict(batch)
             while pending:
