@@ -236,6 +236,34 @@ def test_track_adapt_trains_on_the_teachers_frames(candide, sequence, generic, t
     assert len((out / "params.csv").read_text().splitlines()) == 1 + 40
 
 
+def test_a_short_video_is_decoded_once(candide, sequence, generic, tmp_path, monkeypatch):
+    """``glaam track`` with the teacher on a video whose frames fit ``HOLD_BYTES``: the labelling's
+    pass holds them and the tracking pass reads them from memory, decoding nothing; the outputs
+    are those of a run that decodes the video twice (``HOLD_BYTES`` 0), byte for byte."""
+    import json
+
+    monkeypatch.setattr(pipeline_track, "teacher_available", lambda: True)
+    monkeypatch.setattr(tm, "DlibTeacher", lambda **options: SequenceTeacher(candide, sequence))
+    tracked = pipeline_track.track_video
+    held = []
+    monkeypatch.setattr(pipeline_track, "track_video",
+                        lambda tracker, source, **kw: held.append(source.held) or tracked(tracker, source, **kw))
+    path = tmp_path / "generic.npz"
+    generic.save(path)
+    files = {}
+    for name, budget in (("held", pipeline_track.HOLD_BYTES), ("decoded", 0)):
+        monkeypatch.setattr(pipeline_track, "HOLD_BYTES", budget)
+        out = tmp_path / name
+        assert main(["track", str(sequence.video_path), "--adapt", "--model", str(path), "--out", str(out),
+                     "--backend", "cpu"]) == 0
+        files[name] = {f: (out / f).read_bytes() for f in ("params.csv", "landmarks.csv", "track.fap")}
+        decode_ms = json.loads((out / "timing.json").read_text())["ms_decode"]
+        assert (decode_ms == 0.0) == (name == "held")
+    assert held == [True, False]
+    assert files["held"] == files["decoded"]
+    assert pipeline_track.hold_short(open_video(sequence.video_path), 0) is False
+
+
 @pytest.mark.skipif(not tm.teacher_available(), reason="dlib and its 68-point predictor are not installed "
                     "(pip install 'glaam[teacher]')")
 def test_dlib_teacher_labels_a_real_clip(candide, generic):

@@ -125,6 +125,97 @@ def test_a_second_pass_opens_the_file_again_where_the_seek_misses(tmp_path, monk
     assert all(np.array_equal(a, b) for a, b in zip(first, again)) and len(again) == 4
 
 
+def _counting_reads(monkeypatch, src):
+    """The decoder calls of ``src``'s passes, counted: wraps the capture each pass takes up."""
+    from glaam.io import video as video_module
+
+    reads = []
+    real = video_module._capture
+
+    class Counted:
+        def __init__(self, cap):
+            self._cap = cap
+
+        def read(self):
+            reads.append("read")
+            return self._cap.read()
+
+        def grab(self):
+            reads.append("grab")
+            return self._cap.grab()
+
+        def __getattr__(self, name):
+            return getattr(self._cap, name)
+
+    src._cap = Counted(src._cap)
+    monkeypatch.setattr(video_module, "_capture", lambda path: Counted(real(path)))
+    return reads
+
+
+def test_a_held_pass_keeps_the_frames_for_the_passes_after_it(tmp_path, monkeypatch):
+    """``hold``: the next pass reads every frame, those it skips too, and the passes after it give
+    the same frames, read-only, from memory: nothing decoded, ``last_decode_ms`` 0, any ``every``;
+    closing the source lets them go."""
+    path = _write_video(tmp_path / "six.avi", _frames(6))
+    with open_video(path) as plain:
+        decoded = [frame for _, _, frame in plain]
+    with open_video(path) as src:
+        reads = _counting_reads(monkeypatch, src)
+        src.hold(10 ** 6)
+        assert not src.held
+        first = list(src.frames(2))  # the labelling's pass: every other frame
+        assert reads == ["read"] * 6  # the first frame was read at the opening, then five more and the end
+        assert src.held and [i for i, _, _ in first] == [0, 2, 4]
+        reads.clear()
+        again = list(src)
+        third = list(src.frames(3))
+        assert reads == [] and src.last_decode_ms == 0.0 and src.frames_read == 6
+        assert [i for i, _, _ in again] == list(range(6)) and [i for i, _, _ in third] == [0, 3]
+        assert [t for _, t, _ in again] == pytest.approx([i / 25.0 for i in range(6)])
+        for (i, _, frame), expected in zip(again, decoded):
+            np.testing.assert_array_equal(frame, expected)
+            assert not frame.flags.writeable
+        assert again[2][2] is first[1][2]
+        with pytest.raises(ValueError):
+            again[0][2][0, 0, 0] = 1
+    assert not src.held
+
+
+@pytest.mark.parametrize("case", ["over its bytes", "left early"])
+def test_a_pass_that_cannot_hold_its_frames_keeps_none(tmp_path, case):
+    """A pass whose frames come to more than ``hold``'s bytes, or one left before the video's
+    end, keeps nothing: the next pass decodes again, the same frames."""
+    path = _write_video(tmp_path / "six.avi", _frames(6))
+    with open_video(path) as src:
+        src.hold(5 * 64 * 48 * 3 if case == "over its bytes" else 10 ** 6)
+        first = []
+        for index, _, frame in src:
+            first.append(frame)
+            if case == "left early" and index == 2:
+                break
+        assert not src.held
+        again = [frame for _, _, frame in src]
+        assert not src.held  # the request was for one pass
+    assert len(again) == 6 and all(np.array_equal(a, b) for a, b in zip(first, again))
+    with pytest.raises(ValueError, match="max_bytes"):
+        open_video(path).hold(-1)
+
+
+def test_a_held_image_folder(tmp_path):
+    """An image folder's holding pass reads every image, the skipped ones too; the later passes
+    give the same frames from memory."""
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i, f in enumerate(_frames(5)):
+        cv2.imwrite(os.fspath(folder / f"f{i}.png"), f)
+    with open_video(folder) as src:
+        src.hold(10 ** 6)
+        assert [i for i, _, _ in src.frames(4)] == [0, 4] and src.held
+        (folder / "f3.png").unlink()  # read from memory, not from the folder
+        again = [frame for _, _, frame in src]
+    assert [float(f.mean()) for f in again] == [30.0 + 40 * i for i in range(5)]
+
+
 def test_fps_override_and_bad_fps(tmp_path):
     path = _write_video(tmp_path / "two.avi", _frames(2), fps=30.0)
     assert open_video(path, fps=12.5).fps == 12.5

@@ -17,7 +17,9 @@ Convention:
     by a few frames), ``None`` when unknown.  ``n_frames_exact`` says which.
 
     Frames are decoded one at a time; nothing keeps more than the current
-    frame, so any length of video streams in constant memory.
+    frame, so any length of video streams in constant memory, unless
+    :meth:`VideoSource.hold` asks to keep a short video's frames for the
+    passes after the next (they are then read-only arrays).
 """
 
 from __future__ import annotations
@@ -177,6 +179,8 @@ class VideoSource:
         self._cap = None
         self._closed = False
         self._first = None  # (frame, ms) read while validating, yielded first
+        self._hold_bytes: int | None = None  # keep the next pass's frames, up to this many bytes
+        self._held: list | None = None  # every frame of the video, read by the later passes
         if self.path.is_dir():
             self._init_folder(fps)
         else:
@@ -271,12 +275,61 @@ class VideoSource:
         """``(index, timestamp, frame)`` of every frame whose index is a multiple of ``every``.
 
         The frames between are decoded but not converted (a video's decoder
-        must go through them; an image folder's files are not read).
+        must go through them; an image folder's files are not read), but in
+        a pass that holds its frames (:meth:`hold`).
         """
         if every < 1:
             raise ValueError(f"every must be >= 1, got {every}")
         self.frames_read = 0
+        if self._held is not None:
+            return self._iter_held(every)
+        if self._hold_bytes is not None:
+            return self._holding(every)
         return self._iter_folder(every) if self.is_folder else self._iter_file(every)
+
+    def hold(self, max_bytes: int) -> None:
+        """Keep the frames of the next pass in memory where they come to at most ``max_bytes``:
+        the passes after it read them from there, decoding nothing (``last_decode_ms`` 0).
+
+        A pass that holds its frames reads every one of them, those it does not
+        yield included, and keeps them once it reached the video's end; one
+        left before the end, or past ``max_bytes``, keeps none.  The held
+        frames are read-only: every pass yields the same arrays.
+        """
+        if max_bytes < 0:
+            raise ValueError(f"max_bytes must be >= 0, got {max_bytes}")
+        self._hold_bytes = max_bytes
+
+    @property
+    def held(self) -> bool:
+        """Whether the passes read the video's frames from memory (:meth:`hold`)."""
+        return self._held is not None
+
+    def _holding(self, every: int):
+        kept, size, limit = [], 0, self._hold_bytes
+        self._hold_bytes = None  # this pass alone
+        for index, timestamp, frame in (self._iter_folder(1) if self.is_folder else self._iter_file(1)):
+            if kept is not None:
+                size += frame.nbytes
+                if size > limit:
+                    kept = None
+                else:
+                    frame.flags.writeable = False
+                    kept.append(frame)
+            if index % every == 0:
+                yield index, timestamp, frame
+        if kept is not None:  # the whole video: the decoder is no longer needed
+            self._held = kept
+            if self._cap is not None:
+                self._cap.release()
+                self._cap = None
+
+    def _iter_held(self, every: int):
+        for index in range(0, len(self._held), every):
+            self.frames_read = index + 1
+            self.last_decode_ms = 0.0
+            yield index, index / self.fps, self._held[index]
+        self.frames_read = len(self._held)
 
     def _take_first(self):
         first, self._first = self._first, None
@@ -362,7 +415,7 @@ class VideoSource:
         if self._cap is not None:
             self._cap.release()
             self._cap = None
-        self._first = None
+        self._first = self._held = None
 
     def __enter__(self):
         return self

@@ -25,7 +25,7 @@ from glaam.candide.model import CandideModel
 from glaam.errors import GlaamError, TooFewFitsError
 from glaam.io import signals
 from glaam.io.atomic import output_folder
-from glaam.io.video import open_video
+from glaam.io.video import VideoSource, open_video
 from glaam.outputs.files import TrackOutputs
 from glaam.person.bootstrap import BootstrapSettings, bootstrap_person_model
 from glaam.person.teacher import (LandmarkStarts, TeacherSettings, teach_person_model, teacher_available,
@@ -44,6 +44,11 @@ from glaam.warp.base import WarpBackend
 #: first quarter of a clip alone loses the frames whose pose or expression the
 #: rest holds (skyreels_2: half its frames; jocker: a quarter).
 ADAPT_FRAMES = 1500
+#: a video whose frames come to at most this many bytes is decoded once: the labelling's pass
+#: keeps them and the tracking pass reads them from memory (:func:`hold_short`): a 512x512 clip
+#: of 13 s at 25 frames a second, 720p of 3.6 s; a second decoding costs a 512x512 HEVC clip
+#: about 4 ms a frame and a reader thread beside the tracker, where the tracker alone takes 1
+HOLD_BYTES = 256 << 20
 
 
 def _stderr(message: str) -> None:
@@ -235,6 +240,18 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
                 warp.close()
 
 
+def hold_short(source: VideoSource, max_bytes: int | None = None) -> bool:
+    """Have ``source`` keep its frames in its next pass (:meth:`~glaam.io.video.VideoSource.hold`)
+    where the video's declared frames come to at most ``max_bytes`` (default :data:`HOLD_BYTES`);
+    whether it was asked to."""
+    max_bytes = HOLD_BYTES if max_bytes is None else max_bytes
+    w, h = source.frame_size
+    if not source.n_frames or source.n_frames * w * h * 3 > max_bytes:
+        return False
+    source.hold(max_bytes)
+    return True
+
+
 def _search_for_length(settings: TrackerSettings | None, n_frames: int | None, max_frames: int | None):
     """``settings`` with an ``"auto"`` search resolved for the video's length
     (:func:`glaam.tracking.kernel.kernel_for`: short videos are searched with NumPy, which needs no loading)."""
@@ -302,6 +319,9 @@ def _adapted(video, generic: ActiveModel, candide: CandideModel, backend, out: P
     if out is not None and (cached := _cached_person(out / "model.npz", key)) is not None:
         log(f"{out / 'model.npz'}: the person model made from this video and generic model before, reused")
         return cached
+    if source is not None and isinstance(settings, TeacherSettings) and adapt_frames is None \
+            and max_frames is None:
+        hold_short(source)
     try:
         person, report = person_model(video, generic, candide, backend, settings, log, source, layout)
     except TooFewFitsError as exc:

@@ -223,8 +223,10 @@ def track_video(tracker: Tracker, video: str | os.PathLike | VideoSource, *, max
         only (:meth:`~glaam.tracking.tracker.Tracker.preparer`: the gray
         conversion, the shot-cut thumbnail and its change from the frame
         before; its time counts as decoding);
-        ``False`` decodes each frame in turn and leaves the conversion to
-        the windows' crops.  The results are the same.
+        ``False``, or a source that holds its frames in memory
+        (:meth:`~glaam.io.video.VideoSource.hold`: nothing to decode), reads
+        each frame in turn and leaves the conversion to the windows' crops.
+        The results are the same.
     decode_batch
         Decode and prepare (:meth:`~glaam.tracking.tracker.Tracker.preparer`)
         this many frames at a time in this thread, then track them, in place
@@ -257,7 +259,7 @@ def track_video(tracker: Tracker, video: str | os.PathLike | VideoSource, *, max
     t0 = time.perf_counter()
     if decode_batch is not None:
         frames = _in_batches(source, max_frames, tracker.preparer(), decode_batch)
-    elif read_ahead:
+    elif read_ahead and not source.held:
         frames = ReadAhead(source, max_frames, prepare=tracker.preparer())
     else:
         frames = _in_turn(source, max_frames, lambda f: tracker.prepare(f, convert=False))
