@@ -18,7 +18,7 @@ def test_shrink_is_the_block_mean(shape, n):
     assert np.abs(out.astype(int) - ref.astype(int)).max() <= 1  # rounding only
 
 
-@pytest.mark.parametrize("n", [2, 3, 4, 5, 6, 7, 8, 9])
+@pytest.mark.parametrize("n", [2, 3, 4, 5, 6, 7, 8, 9, 10, 12, 16])
 @pytest.mark.parametrize("channels", [1, 3])
 def test_shrink_has_the_box_filters_bits(n, channels):
     """Every n takes the box filter's rounding, whichever path computes it (the tracks must not change)."""
@@ -29,6 +29,18 @@ def test_shrink_has_the_box_filters_bits(n, channels):
     out = shrink(img, n)
     assert out.dtype == np.uint8 and out.flags.c_contiguous
     np.testing.assert_array_equal(out, box[::n, ::n])
+
+
+@pytest.mark.parametrize("n", [2, 4, 6, 8, 12, 16])
+def test_even_shrinks_give_every_block_sums_mean(n):
+    """The halvings and the odd rest of an even n round nothing: a probe with a block of every
+    sum 0 .. 255 n^2 has the box filter's mean for each."""
+    from glaam.warp.window import _every_sum_probe, area_means, box_means
+
+    probe = _every_sum_probe(n)
+    np.testing.assert_array_equal(area_means(probe, n), box_means(probe, n))
+    both = np.ascontiguousarray(np.dstack([probe, probe[:, ::-1], probe]))
+    np.testing.assert_array_equal(area_means(both, n), box_means(both, n))
 
 
 @pytest.mark.parametrize("n", [2, 16])

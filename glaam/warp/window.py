@@ -76,21 +76,30 @@ def box_means(image: np.ndarray, n: int) -> np.ndarray:
 
 
 def area_means(image: np.ndarray, n: int) -> np.ndarray:
-    """:func:`box_means`'s bits from an area resize of the pixels times ``n^2`` (``box_rounding(n)`` not None).
+    """:func:`box_means`'s bits from area resizes of the pixels times ``n^2`` (``box_rounding(n)`` not None).
 
-    Scaled by ``n^2`` into ``uint16`` (``255 n^2`` fits for ``n <= 16``), each
-    block's area mean is its exact integer sum ``s``; the rounding of
-    :func:`box_rounding` then runs on the shrunk image.  Half the bytes of a
-    float copy, and OpenCV has a vectorised 2x2 path for ``uint16`` (a
-    320x230 BGR crop at ``n = 2``: 68 against 165 us; ``benchmarks/shrink.py``).
+    Scaled by ``N = n^2`` into ``uint16`` (``255 n^2`` fits for ``n <= 16``),
+    every value is a multiple of ``N``; each factor 2 of ``n`` is then one
+    halving (OpenCV's vectorised 2x2 path for ``uint16``) and the odd rest
+    ``m`` one resize, and each of those area means is a whole number (four
+    multiples of ``(2k)^2`` over four, ``m^2`` multiples of ``m^2`` over
+    ``m^2``), so no step rounds and the last holds each block's exact sum
+    ``s``; the rounding of :func:`box_rounding` then runs on the shrunk
+    image.  Half the bytes of a float copy; a 512x416 crop at ``n = 4``: 65
+    against 127 us for one resize by 4, BGR 206 against 365
+    (``benchmarks/shrink.py --height 512 --width 416``).
 
     Convention: ``image`` ``uint8`` ``(H, W[, C])`` with sides whole multiples
     of ``n``, ``2 <= n <= 16``; the result ``(H // n, W // n[, C])`` ``uint8``.
     """
-    h, w = image.shape[:2]
     N = n * n
-    sums = cv2.resize(np.multiply(image, np.uint16(N), dtype=np.uint16), (w // n, h // n),
-                      interpolation=cv2.INTER_AREA)
+    sums = np.multiply(image, np.uint16(N), dtype=np.uint16)
+    m = n
+    while m % 2 == 0:
+        m //= 2
+        sums = cv2.resize(sums, (sums.shape[1] // 2, sums.shape[0] // 2), interpolation=cv2.INTER_AREA)
+    if m > 1:
+        sums = cv2.resize(sums, (sums.shape[1] // m, sums.shape[0] // m), interpolation=cv2.INTER_AREA)
     return cv2.convertScaleAbs(sums, alpha=1.0 / N, beta=box_rounding(n))
 
 
