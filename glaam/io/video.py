@@ -293,8 +293,9 @@ class VideoSource:
 
         A pass that holds its frames reads every one of them, those it does not
         yield included, and keeps them once it reached the video's end; one
-        left before the end, or past ``max_bytes``, keeps none.  The held
-        frames are read-only: every pass yields the same arrays.
+        left before the end, or past ``max_bytes``, keeps none.  The frames it
+        yields within ``max_bytes`` are read-only: every later pass yields the
+        same arrays.
         """
         if max_bytes < 0:
             raise ValueError(f"max_bytes must be >= 0, got {max_bytes}")
