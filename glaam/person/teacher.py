@@ -757,13 +757,14 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
                                                         interpolation=cv2.INTER_AREA)
                 found[index] = (image, (pts + 0.5) / n - 0.5, n)
 
-        # decoded in a thread of their own (OpenCV releases the GIL), beside the teacher; a
-        # two-step teacher's batches predicted in another while it detects the next ones (dlib's
-        # detector releases the GIL too), up to LABEL_AHEAD batches behind, and a batch that finds
-        # them all waiting, or the last, predicted here; any other teacher in turn
+        # decoded in a thread of their own (OpenCV releases the GIL), up to a batch ahead of the
+        # teacher, so that it decodes while a batch is predicted here; a two-step teacher's
+        # batches predicted in another while it detects the next ones (dlib's detector releases
+        # the GIL too), up to LABEL_AHEAD batches behind, and a batch that finds them all
+        # waiting, or the last, predicted here; any other teacher in turn
         batch, pending = [], collections.deque()
         every = detection_stride(settings.detect_interval, v.fps, stride) if hasattr(steps, "image") else 1
-        with ReadAhead(v, settings.max_frames, every=stride) as frames, \
+        with ReadAhead(v, settings.max_frames, depth=LABEL_BATCH, every=stride) as frames, \
                 ThreadPoolExecutor(1, thread_name_prefix="glaam-landmarks") if two_steps \
                 else contextlib.nullcontext() as pool:
 
