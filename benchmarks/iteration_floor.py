@@ -20,9 +20,9 @@ true parameters, every call a tracked frame makes is timed alone, warm (each
   and residual (:class:`~glaam.tracking.kernel.CompiledResidual`) in place of the NumPy ones;
 - per frame: the working window (the face's extent, crop, shrink, and for
   RGB the channel swap: ``Tracker.window``) and its upload (``set_frame``).
-  The window is cut from the frame as ``glaam track``'s reader thread hands
-  it over (``Tracker.prepare``: a gray model's frame already gray), so the
-  gray conversion, done beside the tracker, is in neither sum.
+  The window is cut from the frame as Table 1 prepares it (``Tracker.prepare``:
+  a gray model's frame converted whole, before the timings), so the gray
+  conversion is in neither sum.
 
 Their sum per iteration, the per-frame calls spread over Table 1's
 iterations per frame, is what an iteration would cost if the search loop
@@ -98,7 +98,7 @@ def time_column(model, active, backend_name: str, frame: np.ndarray, p: np.ndarr
         residual = CpuResidual(active.texture, active.update)
         settings = TrackerSettings(search=SearchSettings(kernel=search))
         tracker = Tracker(model, active, backend, detector=lambda f: [], residual=residual, settings=settings)
-        image = tracker.prepare(frame).image  # what the reader thread hands the tracker
+        image = tracker.prepare(frame).image  # as Table 1 prepares its frames
         window = tracker.window(image, p)
         backend.set_frame(window.image)
         q = window.to_window(p)

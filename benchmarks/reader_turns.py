@@ -5,9 +5,11 @@
 Tracks ``VIDEO`` with the person model ``MODEL.npz`` (for example a
 ``command_times.py`` folder's ``CLIP/model.npz``) through
 :func:`glaam.tracking.video.track_video` on the CPU backend, ``N`` times each
-way, alternating: ``read_ahead=True`` (the reader thread decodes and converts
-the next frames while the tracker works, as ``glaam track`` runs) and
-``read_ahead=False`` (each frame decoded, then tracked).  Prints, per run, the
+way, alternating: ``read_ahead=True`` (the reader thread decodes the next
+frames while the tracker works, as ``glaam track`` runs; a gray model's windows
+convert their crops), the same with the reader converting each whole frame to
+gray instead (``Tracker.preparer(convert=True)``, as Table 1 prepares its
+frames), and ``read_ahead=False`` (each frame decoded, then tracked).  Prints, per run, the
 tracker's median and mean milliseconds a frame (``Tracker.process``, decode
 excluded) and the loop's wall seconds.  The two give the same tracks; what
 differs is where the time goes: a NumPy search makes a couple of dozen library
@@ -46,16 +48,23 @@ def main(argv=None) -> int:
     active = load_active_model(args.model)
     warp = make_backend("cpu", NormalisedLayout(candide))
     settings = TrackerSettings(search=SearchSettings(kernel=args.kernel))
+    class ReaderConverts(Tracker):
+        """The tracker whose reader thread converts each whole frame to gray."""
+
+        def preparer(self, convert: bool = True):
+            return super().preparer(convert=True)
+
+    ways = {"beside (reader thread)": (Tracker, True), "beside, the reader converting": (ReaderConverts, True),
+            "in turn": (Tracker, False)}
     print("| run | decoding | median ms/frame | mean ms/frame | wall s |\n|---:|---|---:|---:|---:|")
     for run in range(1, args.runs + 1):
-        for read_ahead in (True, False):
-            tracker = Tracker(candide, active, warp, settings=settings)
+        for name, (kind, read_ahead) in ways.items():
+            tracker = kind(candide, active, warp, settings=settings)
             t0 = time.perf_counter()
             result = track_video(tracker, args.video, read_ahead=read_ahead)
             wall = time.perf_counter() - t0
             ms = result.ms_frame
-            print(f"| {run} | {'beside (reader thread)' if read_ahead else 'in turn'} | "
-                  f"{np.median(ms):.2f} | {ms.mean():.2f} | {wall:.2f} |", flush=True)
+            print(f"| {run} | {name} | {np.median(ms):.2f} | {ms.mean():.2f} | {wall:.2f} |", flush=True)
     warp.close()
     return 0
 

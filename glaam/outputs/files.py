@@ -253,8 +253,9 @@ def timing_summary(timing: _Timing, info: TrackInfo) -> dict:
             "ms_per_iteration": "ms per iteration, whole search / iterations",
             "ms_delta_p": "ms per iteration, residual + error + dp = U r",
             "ms_warp": "ms per iteration, warp (sample positions, sampling, readback)",
-            "ms_window": "ms per iteration, working windows (crop, conversion where the reader did not, shrink, upload)",
-            "ms_decode": "ms per frame, video decode and the reader thread's conversion of the frame",
+            "ms_window": "ms per iteration, working windows (crop, conversion, shrink, upload)",
+            "ms_decode": "ms per frame, video decode and the reader thread's shot-cut thumbnail (0 for frames "
+                         "held in memory)",
             "fps": "frames per second: decoding alone, tracking alone (search + detection), and overall "
                    "(frames written per second of the run; decoding runs beside tracking)",
         },

@@ -231,8 +231,8 @@ class PreparedFrame:
     :meth:`Tracker.prepare` makes it; :func:`~glaam.tracking.video.track_video`
     has the reader thread do so beside the tracker.  ``image`` is what the
     working windows are cropped from: the whole frame converted to gray for
-    a gray model when the reader converts it (``convert``), else the frame
-    itself (each window then converts its crop only).  ``thumb`` is the
+    a gray model where it was prepared so (``convert``: Table 1's frames), else
+    the frame itself (each window then converts its crop only).  ``thumb`` is the
     shot-cut thumbnail (:func:`shot_cut_thumbnail`); ``change`` its
     difference (:func:`thumbnail_change`) from ``previous``, the thumbnail of
     the frame before, when the preparer saw that frame (:meth:`Tracker.preparer`).
@@ -265,12 +265,12 @@ class FramePreparer:
     thumbnails itself.
     """
 
-    def __init__(self, tracker: Tracker):
-        self._prepare, self._thumb = tracker.prepare, None
+    def __init__(self, tracker: Tracker, convert: bool = True):
+        self._prepare, self._convert, self._thumb = tracker.prepare, convert, None
 
     def __call__(self, frame_bgr: np.ndarray) -> PreparedFrame:
         """Convention: ``frame_bgr`` an OpenCV BGR (or gray) ``uint8`` frame, the video's next."""
-        prepared = self._prepare(frame_bgr)
+        prepared = self._prepare(frame_bgr, convert=self._convert)
         previous, self._thumb = self._thumb, prepared.thumb
         return PreparedFrame(prepared.bgr, prepared.image, prepared.thumb, previous,
                              thumbnail_change(prepared.thumb, previous))
@@ -381,11 +381,13 @@ class Tracker:
     def prepare(self, frame_bgr: np.ndarray, convert: bool = True) -> PreparedFrame:
         """``frame_bgr`` with the per-frame work that does not depend on the track done (:class:`PreparedFrame`).
 
-        ``convert``: convert the whole frame for a gray model (what a reader
-        thread beside the tracker does: the tracker then only crops); else
-        the windows convert their crops, a quarter of the frame's pixels or
-        fewer (what one thread doing both should do).  Either way the
-        windows hold the same pixels: the gray conversion is per pixel.
+        ``convert``: convert the whole frame for a gray model (Table 1's
+        frames, prepared before its timings: the tracker then only crops);
+        else the windows convert their crops, a quarter of the frame's pixels
+        or fewer (``glaam track``: less work in all, and a reader thread that
+        decodes a large video's frames keeps up with the tracker sooner).
+        Either way the windows hold the same pixels: the gray conversion is
+        per pixel.
 
         Convention: ``frame_bgr`` an OpenCV BGR (or gray) ``uint8`` frame.
         """
@@ -394,9 +396,10 @@ class Tracker:
             image = to_mode(frame_bgr, "gray")
         return PreparedFrame(frame_bgr, image, shot_cut_thumbnail(frame_bgr))
 
-    def preparer(self) -> FramePreparer:
-        """A :class:`FramePreparer` for the frames of one video, in order (a reader thread's)."""
-        return FramePreparer(self)
+    def preparer(self, convert: bool = True) -> FramePreparer:
+        """A :class:`FramePreparer` for the frames of one video, in order (a reader thread's);
+        ``convert`` as :meth:`prepare`'s."""
+        return FramePreparer(self, convert)
 
     def process(self, frame: np.ndarray | PreparedFrame, index: int, timestamp: float) -> FrameResult:
         """Track one frame: an OpenCV BGR frame, or one :meth:`prepare` made of it."""

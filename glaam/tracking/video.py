@@ -220,15 +220,17 @@ def track_video(tracker: Tracker, video: str | os.PathLike | VideoSource, *, max
     read_ahead
         Decode in a thread beside the tracker (:class:`~glaam.io.reader.ReadAhead`),
         which also does the tracker's per-frame work that needs the frame
-        only (:meth:`~glaam.tracking.tracker.Tracker.preparer`: the gray
-        conversion, the shot-cut thumbnail and its change from the frame
-        before; its time counts as decoding);
-        ``False``, or a source that holds its frames in memory
+        only (:meth:`~glaam.tracking.tracker.Tracker.preparer`: the shot-cut
+        thumbnail and its change from the frame before; its time counts as
+        decoding); ``False``, or a source that holds its frames in memory
         (:meth:`~glaam.io.video.VideoSource.hold`: nothing to decode), reads
-        each frame in turn and leaves the conversion to the windows' crops.
-        The results are the same.
+        each frame in turn.  Either way a gray model's windows convert their
+        crops (a crop is less than the frame, and the reader of a large
+        video's frames is the slower of the two threads).  The results are
+        the same.
     decode_batch
-        Decode and prepare (:meth:`~glaam.tracking.tracker.Tracker.preparer`)
+        Decode and prepare (:meth:`~glaam.tracking.tracker.Tracker.preparer`,
+        a gray model's frames converted whole)
         this many frames at a time in this thread, then track them, in place
         of ``read_ahead``: no decoding runs while a frame is tracked, so each
         frame's ``ms_frame`` is the tracker's alone on one core too, where a
@@ -260,7 +262,7 @@ def track_video(tracker: Tracker, video: str | os.PathLike | VideoSource, *, max
     if decode_batch is not None:
         frames = _in_batches(source, max_frames, tracker.preparer(), decode_batch)
     elif read_ahead and not source.held:
-        frames = ReadAhead(source, max_frames, prepare=tracker.preparer())
+        frames = ReadAhead(source, max_frames, prepare=tracker.preparer(convert=False))
     else:
         frames = _in_turn(source, max_frames, lambda f: tracker.prepare(f, convert=False))
     if progress and sys.stderr.isatty():
