@@ -307,6 +307,7 @@ class VideoSource:
         return self._held is not None
 
     def _holding(self, every: int):
+        """A pass over every frame that keeps them (:meth:`hold`), yielding every ``every``-th."""
         kept, size, limit = [], 0, self._hold_bytes
         self._hold_bytes = None  # this pass alone
         for index, timestamp, frame in (self._iter_folder(1) if self.is_folder else self._iter_file(1)):
@@ -326,6 +327,7 @@ class VideoSource:
                 self._cap = None
 
     def _iter_held(self, every: int):
+        """A pass over the held frames, decoding nothing."""
         for index in range(0, len(self._held), every):
             self.frames_read = index + 1
             self.last_decode_ms = 0.0

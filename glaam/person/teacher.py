@@ -71,7 +71,7 @@ import numpy as np
 from glaam.activemodel import ActiveModel
 from glaam.adapt.fit import FitOptions, fit_landmarks, fit_landmarks_many
 from glaam.candide.model import CandideModel
-from glaam.detect.finder import DLIB_WINDOW, FaceFinder, hog_detector
+from glaam.detect.finder import DLIB_WINDOW, FaceBox, FaceFinder, hog_detector
 from glaam.errors import GlaamError, TooFewFitsError
 from glaam.io.reader import ReadAhead
 from glaam.io.video import VideoSource, open_video
@@ -685,14 +685,14 @@ def boxes_between(before, after, count: int) -> list[tuple[float, float, float, 
 
 def boxes_agree(a, b, offset: float = BETWEEN_OFFSET, ratio: float = BETWEEN_RATIO) -> bool:
     """Whether two boxes of a face lie close enough for :func:`boxes_between` to stand for the
-    detector between them: centres within ``offset`` of the wider one's width, widths within ``ratio``.
+    detector between them: :meth:`FaceBox.matches <glaam.detect.finder.FaceBox.matches>` with
+    ``offset`` and ``ratio`` (centres within ``offset`` of the wider one's width, widths within
+    ``ratio``), and neither box empty.
 
     Convention: boxes ``(x0, y0, x1, y1)`` in one frame's pixels.
     """
-    wa, wb = a[2] - a[0], b[2] - b[0]
-    wide = max(wa, wb)
-    shift = math.hypot((a[0] + a[2] - b[0] - b[2]) / 2, (a[1] + a[3] - b[1] - b[3]) / 2)
-    return min(wa, wb) > 0 and shift <= offset * wide and wide <= ratio * min(wa, wb)
+    fa, fb = (FaceBox(x0, y0, x1 - x0, y1 - y0, "dlib") for x0, y0, x1, y1 in (a, b))
+    return min(fa.w, fb.w) > 0 and fa.matches(fb, offset, ratio)
 
 
 def _between(steps, before, after, waiting, cut: bool):

@@ -242,8 +242,8 @@ def track(video, model: ActiveModel | str | os.PathLike | None = None, *, out=No
 
 def hold_short(source: VideoSource, max_bytes: int | None = None) -> bool:
     """Have ``source`` keep its frames in its next pass (:meth:`~glaam.io.video.VideoSource.hold`)
-    where the video's declared frames come to at most ``max_bytes`` (default :data:`HOLD_BYTES`);
-    whether it was asked to."""
+    where the video's declared frames, as BGR ``uint8`` arrays (``n_frames x H x W x 3`` bytes),
+    come to at most ``max_bytes`` (default :data:`HOLD_BYTES`); whether it was asked to."""
     max_bytes = HOLD_BYTES if max_bytes is None else max_bytes
     w, h = source.frame_size
     if not source.n_frames or source.n_frames * w * h * 3 > max_bytes:
