@@ -8,6 +8,7 @@ so the labels are exact and the tests need neither dlib nor ../shared.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import itertools
 from pathlib import Path
@@ -301,7 +302,8 @@ def test_dlib_teacher_labels_in_batches_as_one_by_one(candide):
     if not GRID_CLIP.is_file():
         pytest.skip(f"{GRID_CLIP} not found (../shared/data/video is absent)")
     n = 4 * tm.LABEL_BATCH + 3  # batches ahead of the landmark thread, and a part batch at the end
-    settings = tm.TeacherSettings(candidates=n, max_frames=n, detect_interval=0.0)  # a box on every frame
+    # a box on every frame, every face's mirror image predicted as it is labelled
+    settings = tm.TeacherSettings(candidates=n, max_frames=n, detect_interval=0.0, mirror_all=True)
     teacher = tm.DlibTeacher()
     read, labelled, batched = tm.label_video(GRID_CLIP, teacher, settings, candide)
     teacher.reset()
@@ -310,6 +312,37 @@ def test_dlib_teacher_labels_in_batches_as_one_by_one(candide):
     for i in batched:
         np.testing.assert_array_equal(batched[i][1], alone[i][1])
         assert batched[i][2] == alone[i][2]
+
+
+@pytest.mark.skipif(not tm.teacher_available(), reason="dlib and its 68-point predictor are not installed "
+                    "(pip install 'glaam[teacher]')")
+def test_mirror_images_predicted_for_the_frames_picked_give_the_same_labels(candide):
+    """By default label_video leaves each face's mirror image for later: its points are the face's
+    own (a teacher without ``mirror``'s, exactly), and mirror_labels turns the frames picked into
+    the labels of every mirror image predicted at once, to rounding (the two sum the same terms in
+    another order: 1e-9 pixels is a million times the rounding of coordinates of a few hundred
+    pixels), leaving the others as they were."""
+    if not GRID_CLIP.is_file():
+        pytest.skip(f"{GRID_CLIP} not found (../shared/data/video is absent)")
+    n = 2 * tm.LABEL_BATCH + 5
+    settings = tm.TeacherSettings(candidates=n, max_frames=n)
+    _, _, deferred = tm.label_video(GRID_CLIP, tm.DlibTeacher(), settings, candide)
+    _, _, own = tm.label_video(GRID_CLIP, tm.DlibTeacher(mirror=False), settings, candide)
+    _, _, whole = tm.label_video(GRID_CLIP, tm.DlibTeacher(), dataclasses.replace(settings, mirror_all=True), candide)
+    assert sorted(deferred) == sorted(own) == sorted(whole) == list(range(n))
+    for i in deferred:
+        np.testing.assert_array_equal(deferred[i].points, own[i].points)
+        assert deferred[i].mirror is not None and own[i].mirror is None and whole[i].mirror is None
+    picked = list(range(0, n, 3))
+    before = {i: deferred[i] for i in deferred}
+    tm.mirror_labels(tm.DlibTeacher(), deferred, picked)
+    for i in deferred:
+        if i in picked:
+            assert deferred[i].mirror is None
+            np.testing.assert_allclose(deferred[i].points, whole[i].points, rtol=0, atol=1e-9)
+            assert not np.array_equal(deferred[i].points, own[i].points)
+        else:
+            assert deferred[i] is before[i]
 
 
 @pytest.mark.skipif(not tm.teacher_available(), reason="dlib and its 68-point predictor are not installed "
@@ -588,6 +621,41 @@ def test_dlib_teacher_labels_a_rolled_face_upright():
             errors[name].append(np.linalg.norm(pts - ref, axis=1).mean() / np.linalg.norm(ref[45] - ref[36]))
     assert np.median(errors["upright"]) < 0.012
     assert np.median(errors["upright"]) < 0.75 * np.median(errors["as is"])
+
+
+@pytest.mark.skipif(not tm.teacher_available(), reason="dlib and its 68-point predictor are not installed "
+                    "(pip install 'glaam[teacher]')")
+def test_deferred_mirror_images_come_back_through_every_crop():
+    """A face's mirror image predicted later (``landmarks_deferred`` then ``mirrored``) gives the
+    points ``landmarks`` gives at once, to rounding (1e-9 pixels), on a face read as it is and on
+    one stretched to the predictor's contrast (a contrast crop: an offset); on a face rolled by
+    25 degrees (an upright crop: an affine map back), alone and stretched, the upright crop turns
+    by the face's own points' roll rather than by their mean with the mirror image's, and the two
+    agree within the predictor's noise (a hundredth of the eye distance).  The faces' own points
+    are those of the teacher without ``mirror``, exactly."""
+    if not GRID_CLIP.is_file():
+        pytest.skip(f"{GRID_CLIP} not found (../shared/data/video is absent)")
+    from glaam.io.video import open_video
+
+    with open_video(GRID_CLIP) as v:
+        frame = next(iter(v))[2]
+    h, w = frame.shape[:2]
+    turn = cv2.getRotationMatrix2D(((w - 1) / 2, (h - 1) / 2), 25.0, 1.0)
+    rolled = cv2.warpAffine(frame, turn, (w, h), flags=cv2.INTER_LINEAR)
+    flat = [cv2.convertScaleAbs(f, alpha=0.3, beta=60) for f in (frame, rolled)]
+    teacher, single = tm.DlibTeacher(), tm.DlibTeacher(mirror=False)
+    found = [teacher.detect(f) for f in [frame, rolled] + flat]
+    assert all(f is not None for f in found)
+    grays, boxes = [f[0] for f in found], [f[1] for f in found]
+    assert tm.face_crop(grays[2], tuple(int(round(b)) for b in boxes[2]), teacher.contrast) is not None
+    points, views = teacher.landmarks_deferred(grays, boxes)
+    np.testing.assert_array_equal(points, single.landmarks(grays, boxes))
+    assert views[1].to_frame is not None and views[2].offset != (0.0, 0.0)
+    later, at_once = (points + teacher.mirrored(views)) / 2, teacher.landmarks(grays, boxes)
+    np.testing.assert_allclose(later[[0, 2]], at_once[[0, 2]], rtol=0, atol=1e-9)
+    for i in (1, 3):
+        iod = np.linalg.norm(at_once[i, 45] - at_once[i, 36])
+        assert 0 < np.linalg.norm(later[i] - at_once[i], axis=1).mean() < 0.01 * iod
 
 
 def test_eye_roll_turns_as_opencv_turns():

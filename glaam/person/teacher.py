@@ -64,6 +64,7 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -137,6 +138,10 @@ class TeacherSettings:
     ``refine``: one round of tracking with the teacher's model and
     retraining on its well-converged frames with the teacher's;
     ``max_frames``: only the first frames of the video;
+    ``mirror_all``: a teacher with a ``mirror`` step (:class:`DlibTeacher`) predicts every
+    labelled face's mirror image (``False``: only the selected frames', :func:`mirror_labels`:
+    the selection's spread needs no hundredth of the eye distance, and a mirror image is a
+    prediction, a fifth of the labelling);
     ``detect_interval``: the face detector's boxes at most this many seconds
     of video apart (:func:`label_video`; 0: a box on every labelled frame);
     ``action_unit_scale``: the perturbation steps of the action units, as a
@@ -160,6 +165,7 @@ class TeacherSettings:
 
     frames: int = 60
     candidates: int = 200
+    mirror_all: bool = False
     components: int | float = 16
     max_fit_error: float = 0.05
     shape_frames: int = 15
@@ -364,45 +370,68 @@ class DlibTeacher:
         With :attr:`max_roll` set, a face whose points are rolled by more is
         labelled again in a crop turned upright about it (:meth:`_upright`).
         """
-        points = self._predict(grays, boxes)
+        return self._landmarks(grays, boxes, defer=False)[0]
+
+    def landmarks_deferred(self, grays, boxes) -> tuple[np.ndarray, list]:
+        """:meth:`landmarks` with the mirror images left for later: ``(points, views)``, the
+        points of each face as it is and, with :attr:`mirror`, a :class:`MirrorView` of each
+        (``None`` entries without it); ``(points + mirrored(views)) / 2`` are the faces' landmarks,
+        for the faces picked: :meth:`landmarks`' to rounding, except that the roll test and a
+        rolled face's upright crop read the face's own points, not their mean with the mirror
+        image's.
+        """
+        return self._landmarks(grays, boxes, defer=True)
+
+    def _landmarks(self, grays, boxes, defer: bool):
+        points, views = self._predict(grays, boxes, defer)
         if self.max_roll is not None:
             rolled = [i for i, pts in enumerate(points) if abs(eye_roll(pts)) > self.max_roll]
             if rolled:
                 upright = [self._upright(grays[i], points[i]) for i in rolled]
                 found = [(i, u) for i, u in zip(rolled, upright) if u is not None]
                 if found:
-                    again = self._predict([u[0] for _, u in found], [u[1] for _, u in found])
-                    for (i, (_, _, back)), pts in zip(found, again):
+                    again, seen = self._predict([u[0] for _, u in found], [u[1] for _, u in found], defer)
+                    for (i, (_, _, back)), pts, view in zip(found, again, seen):
                         points[i] = pts @ back[:, :2].T + back[:, 2]
-        return points
+                        views[i] = view and view.then(back)
+        return points, views
 
-    def _predict(self, grays, boxes) -> np.ndarray:
-        """The predictor's points ``(n, 68, 2)`` in ``grays[i]``'s pixels for the face in ``boxes[i]``
-        (stretched to :attr:`contrast` where it holds less; with :attr:`mirror`, the mean of the face's
-        and its mirror image's points).
+    def mirrored(self, views) -> np.ndarray:
+        """The points ``(n, 68, 2)`` of the faces of ``views`` (:meth:`landmarks_deferred`) read
+        from their mirror images, mapped back to the frames' pixels and paired by :data:`IBUG_MIRROR`."""
+        if not views:
+            return np.zeros((0, 68, 2))
+        pts = self._points([v.crop for v in views], [v.box for v in views])
+        return np.stack([v.back(p) for v, p in zip(views, pts)])
+
+    def _predict(self, grays, boxes, defer: bool = False):
+        """``(points, views)``: the predictor's points ``(n, 68, 2)`` in ``grays[i]``'s pixels for
+        the face in ``boxes[i]`` (stretched to :attr:`contrast` where it holds less; with
+        :attr:`mirror`, the mean of the face's and its mirror image's points, or with ``defer``
+        the face's alone and each mirror image's :class:`MirrorView` in ``views``, else
+        ``views`` ``None`` each).
 
         Convention: ``grays`` ``uint8`` ``(H, W)`` each; boxes ``(x0, y0, x1, y1)`` as :meth:`detect`
         gives them (rounded to whole pixels here); points ``float64`` ``(x, y)``.
         """
         boxes = [tuple(int(round(v)) for v in box) for box in boxes]  # as dlib's rectangle holds them
-        offsets = np.zeros((len(boxes), 1, 2))
+        n = len(boxes)
+        offsets = np.zeros((n, 1, 2))
         if self.contrast is not None:
             grays, boxes = list(grays), list(boxes)
             for i, (g, b) in enumerate(zip(grays, boxes)):
                 crop = face_crop(g, b, self.contrast)
                 if crop is not None:
                     grays[i], offsets[i, 0], boxes[i] = crop
-        if self.mirror:
-            # each face once as it is and once flipped left to right, its points mapped back
-            mirrored = [mirror_crop(g, b) for g, b in zip(grays, boxes)]
-            both = self._points(list(grays) + [m[0] for m in mirrored], list(boxes) + [m[1] for m in mirrored])
-            n = len(boxes)
-            back = both[n:][:, IBUG_MIRROR]
-            flip = np.array([m[2] for m in mirrored], float)[:, None, :]  # (n, 1, 2): (u, v) of each map
-            back[..., 0] = flip[..., 0] - back[..., 0]
-            back[..., 1] += flip[..., 1]
-            return (both[:n] + back) / 2 + offsets
-        return self._points(grays, boxes) + offsets
+        if not self.mirror:
+            return self._points(grays, boxes) + offsets, [None] * n
+        # each face once as it is and once flipped left to right, its points mapped back
+        views = [MirrorView(*mirror_crop(g, b), offset=tuple(o[0])) for g, b, o in zip(grays, boxes, offsets)]
+        if defer:
+            return self._points(grays, boxes) + offsets, views
+        both = self._points(list(grays) + [v.crop for v in views], list(boxes) + [v.box for v in views])
+        back = np.stack([v.back(p, offset=False) for v, p in zip(views, both[n:])])
+        return (both[:n] + back) / 2 + offsets, [None] * n
 
     def _points(self, grays, boxes) -> np.ndarray:
         """The shape predictor's points ``(n, 68, 2)`` for whole-pixel ``boxes`` of ``grays``."""
@@ -557,6 +586,41 @@ def mirror_crop(gray: np.ndarray, box, margin: float = 0.5):
     crop = cv2.flip(gray[b:d, a:c], 1)
     last = c - a - 1  # the crop's last column: x -> last - x flips it
     return crop, (last - (x1 - a), y0 - b, last - (x0 - a), y1 - b), (float(a + last), float(b))
+
+
+@dataclass(frozen=True)
+class MirrorView:
+    """A face's mirror image as the predictor reads it (:func:`mirror_crop`), kept to predict later
+    (:meth:`DlibTeacher.mirrored`): ``crop`` ``uint8`` flipped left to right, ``box`` the face's
+    box in it (whole pixels), ``flip`` ``(u, v)`` (a point ``(x, y)`` of the crop is ``(u - x,
+    v + y)`` in the image it was cut from), ``offset`` that image's corner in the frame's gray
+    image (a contrast crop's), ``to_frame`` ``(2, 3)`` an affine map applied last (an upright
+    crop's back to the frame; ``None``: none).
+    """
+
+    crop: np.ndarray
+    box: tuple[int, int, int, int]
+    flip: tuple[float, float]
+    offset: tuple[float, float] = (0.0, 0.0)
+    to_frame: np.ndarray | None = None
+
+    def then(self, affine: np.ndarray) -> "MirrorView":
+        """This view with ``affine`` ``(2, 3)`` applied after its own maps."""
+        m = np.asarray(affine, float)
+        if self.to_frame is not None:
+            m = np.hstack([m[:, :2] @ self.to_frame[:, :2], (m[:, :2] @ self.to_frame[:, 2] + m[:, 2])[:, None]])
+        return dataclasses.replace(self, to_frame=m)
+
+    def back(self, points: np.ndarray, offset: bool = True) -> np.ndarray:
+        """The predictor's ``points`` ``(68, 2)`` on :attr:`crop` as the face's own iBUG-68 points in
+        the frame (``offset=False``: in the image the crop was cut from, before any map)."""
+        out = points[IBUG_MIRROR]
+        out[:, 0] = self.flip[0] - out[:, 0]
+        out[:, 1] += self.flip[1]
+        if not offset:
+            return out
+        out += self.offset
+        return out if self.to_frame is None else out @ self.to_frame[:, :2].T + self.to_frame[:, 2]
 
 
 class _OneByOne:
@@ -726,10 +790,14 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
     tracks of person models so labelled score as those with a box on every
     frame (docs/expressions.md, "Boxes between detections").
 
-    Returns ``(frames read, labelled count, {index: (image, landmarks, factor)})``:
-    each found face's frame shrunk by ``factor`` (1, 2, 4 or 8: the working
-    window shrinks large faces anyway, and the frames are kept in memory)
-    with its landmarks in the shrunk frame's pixels.
+    Returns ``(frames read, labelled count, {index: Label})``: each found
+    face's frame shrunk by ``factor`` (1, 2, 4 or 8: the working window
+    shrinks large faces anyway, and the frames are kept in memory) with its
+    landmarks in the shrunk frame's pixels.  Unless
+    :attr:`TeacherSettings.mirror_all`, a teacher with a mirror step
+    (:class:`DlibTeacher`) leaves each face's mirror image in its
+    :attr:`Label.mirror` and its points in :attr:`Label.points` the face's own:
+    :func:`mirror_labels` finishes the frames picked.
     """
 
     eyes = model.standard_shape[[53, 20], :2]  # CANDIDE-3 outer eye corners (model units)
@@ -743,10 +811,14 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
         two_steps = hasattr(teacher, "detect") and hasattr(teacher, "landmarks")
         steps = teacher if two_steps else _OneByOne(teacher)
 
+        defer = not settings.mirror_all and getattr(steps, "mirror", False) and hasattr(steps, "mirrored")
+
         def predict(batch):
             """The landmarks of ``batch`` ``[(index, frame, detected)]`` into ``found``."""
-            points = steps.landmarks([d[0] for _, _, d in batch], [d[1] for _, _, d in batch])
-            for (index, frame, _), pts in zip(batch, points):
+            grays, boxes = [d[0] for _, _, d in batch], [d[1] for _, _, d in batch]
+            points, views = steps.landmarks_deferred(grays, boxes) if defer else \
+                (steps.landmarks(grays, boxes), [None] * len(batch))
+            for (index, frame, _), pts, view in zip(batch, points, views):
                 if pts is None:
                     continue
                 pts = np.asarray(pts, float)
@@ -755,7 +827,7 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
                 n = reduction_for(np.linalg.norm(pts[EYE_CORNERS[1]] - pts[EYE_CORNERS[0]]) / iod_model)
                 image = frame if n == 1 else cv2.resize(frame, None, fx=1 / n, fy=1 / n,
                                                         interpolation=cv2.INTER_AREA)
-                found[index] = (image, (pts + 0.5) / n - 0.5, n)
+                found[index] = Label(image, shrunk(pts, n), n, view)
 
         # decoded in a thread of their own (OpenCV releases the GIL), up to a batch ahead of the
         # teacher, so that it decodes while a batch is predicted here; a two-step teacher's
@@ -805,6 +877,37 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
                 pending.popleft().result()
         read = v.frames_read if settings.max_frames is None else min(v.frames_read, settings.max_frames)
     return read, labelled, found
+
+
+class Label(NamedTuple):
+    """A frame :func:`label_video` found a face on: ``image`` the frame shrunk by ``factor``,
+    ``points`` its iBUG-68 landmarks ``(68, 2)`` in ``image``'s pixels, and ``mirror`` the
+    face's :class:`MirrorView` where its mirror image is still to be predicted
+    (:func:`mirror_labels`), else ``None``."""
+
+    image: np.ndarray
+    points: np.ndarray
+    factor: int
+    mirror: MirrorView | None = None
+
+
+def shrunk(points: np.ndarray, factor: int) -> np.ndarray:
+    """Frame-pixel ``points`` ``(..., 2)`` in the pixels of the frame shrunk ``factor`` times
+    (``cv2.resize`` by ``1 / factor``: pixel centres at integers)."""
+    return (points + 0.5) / factor - 0.5
+
+
+def mirror_labels(teacher, labels: dict, indexes) -> None:
+    """Finish the labels ``labels[i]`` (:class:`Label`, from :func:`label_video`) for ``i`` in
+    ``indexes`` that still hold a mirror image: each face's points become the mean of its own and
+    its mirror image's (:meth:`DlibTeacher.mirrored`, predicted together), as
+    :meth:`DlibTeacher.landmarks` gives them; in place."""
+    todo = [i for i in indexes if labels[i].mirror is not None]
+    if not todo:
+        return
+    for i, pts in zip(todo, teacher.mirrored([labels[i].mirror for i in todo])):
+        label = labels[i]
+        labels[i] = Label(label.image, (label.points + shrunk(pts, label.factor)) / 2, label.factor)
 
 
 def fit_frames(model: CandideModel, labels: dict, indexes, settings: TeacherSettings):
@@ -903,6 +1006,11 @@ def teach_person_model(model: CandideModel, generic: ActiveModel, backend: WarpB
     feats = face_frame_points(points)[:, 17:].reshape(len(order), -1)  # brows, nose, eyes, mouth
     feats = feats[:, np.isfinite(feats).all(axis=0)]  # points a teacher leaves out
     report.selected = [int(order[j]) for j in select_spread(feats, order, settings.frames)]
+    mirrors = time.perf_counter()
+    mirror_labels(teacher, labels, report.selected)
+    mirrors = time.perf_counter() - mirrors
+    report.timings["label"] += mirrors  # the labelling's last predictions
+    t += mirrors
     shape, params, errors = fit_frames(model, labels, report.selected, settings)
     report.kept = sorted(params)
     report.shape_levels = shape.tolist()
