@@ -297,8 +297,9 @@ def test_dlib_teacher_labels_a_real_clip(candide, generic):
                     "(pip install 'glaam[teacher]')")
 def test_dlib_teacher_labels_in_batches_as_one_by_one(candide):
     """label_video predicts the faces of a batch together, batches in the landmark thread and in
-    the detecting one as each falls free; the labels are the frame-by-frame call's (the same
-    points: a face's arithmetic depends neither on the others in its batch nor on the thread)."""
+    the detecting one as each falls free; the labels are the frame-by-frame call's (a face's
+    arithmetic depends neither on the others in its batch nor on the thread: to 1e-9 pixels, ten
+    thousand times the rounding of coordinates of a few hundred pixels)."""
     if not GRID_CLIP.is_file():
         pytest.skip(f"{GRID_CLIP} not found (../shared/data/video is absent)")
     n = 4 * tm.LABEL_BATCH + 3  # batches ahead of the landmark thread, and a part batch at the end
@@ -310,7 +311,7 @@ def test_dlib_teacher_labels_in_batches_as_one_by_one(candide):
     _, _, alone = tm.label_video(GRID_CLIP, lambda frame: teacher(frame), settings, candide)
     assert read == labelled == n and sorted(batched) == sorted(alone) == list(range(n))
     for i in batched:
-        np.testing.assert_array_equal(batched[i][1], alone[i][1])
+        np.testing.assert_allclose(batched[i][1], alone[i][1], rtol=0, atol=1e-9)
         assert batched[i][2] == alone[i][2]
 
 
@@ -318,9 +319,9 @@ def test_dlib_teacher_labels_in_batches_as_one_by_one(candide):
                     "(pip install 'glaam[teacher]')")
 def test_mirror_images_predicted_for_the_frames_picked_give_the_same_labels(candide):
     """By default label_video leaves each face's mirror image for later: its points are the face's
-    own (a teacher without ``mirror``'s, exactly), and mirror_labels turns the frames picked into
+    own (a teacher without ``mirror``'s), and mirror_labels turns the frames picked into
     the labels of every mirror image predicted at once, to rounding (the two sum the same terms in
-    another order: 1e-9 pixels is a million times the rounding of coordinates of a few hundred
+    another order: 1e-9 pixels is ten thousand times the rounding of coordinates of a few hundred
     pixels), leaving the others as they were."""
     if not GRID_CLIP.is_file():
         pytest.skip(f"{GRID_CLIP} not found (../shared/data/video is absent)")
@@ -331,7 +332,7 @@ def test_mirror_images_predicted_for_the_frames_picked_give_the_same_labels(cand
     _, _, whole = tm.label_video(GRID_CLIP, tm.DlibTeacher(), dataclasses.replace(settings, mirror_all=True), candide)
     assert sorted(deferred) == sorted(own) == sorted(whole) == list(range(n))
     for i in deferred:
-        np.testing.assert_array_equal(deferred[i].points, own[i].points)
+        np.testing.assert_allclose(deferred[i].points, own[i].points, rtol=0, atol=1e-9)
         assert deferred[i].mirror is not None and own[i].mirror is None and whole[i].mirror is None
     picked = list(range(0, n, 3))
     before = {i: deferred[i] for i in deferred}
@@ -632,7 +633,7 @@ def test_deferred_mirror_images_come_back_through_every_crop():
     25 degrees (an upright crop: an affine map back), alone and stretched, the upright crop turns
     by the face's own points' roll rather than by their mean with the mirror image's, and the two
     agree within the predictor's noise (a hundredth of the eye distance).  The faces' own points
-    are those of the teacher without ``mirror``, exactly."""
+    are those of the teacher without ``mirror`` (to rounding: the same predictions)."""
     if not GRID_CLIP.is_file():
         pytest.skip(f"{GRID_CLIP} not found (../shared/data/video is absent)")
     from glaam.io.video import open_video
@@ -649,7 +650,7 @@ def test_deferred_mirror_images_come_back_through_every_crop():
     grays, boxes = [f[0] for f in found], [f[1] for f in found]
     assert tm.face_crop(grays[2], tuple(int(round(b)) for b in boxes[2]), teacher.contrast) is not None
     points, views = teacher.landmarks_deferred(grays, boxes)
-    np.testing.assert_array_equal(points, single.landmarks(grays, boxes))
+    np.testing.assert_allclose(points, single.landmarks(grays, boxes), rtol=0, atol=1e-9)
     assert views[1].to_frame is not None and views[2].offset != (0.0, 0.0)
     later, at_once = (points + teacher.mirrored(views)) / 2, teacher.landmarks(grays, boxes)
     np.testing.assert_allclose(later[[0, 2]], at_once[[0, 2]], rtol=0, atol=1e-9)

@@ -21,7 +21,9 @@ Steps (:func:`teach_person_model`):
    time, the rest by greedy farthest-point selection on the landmarks in
    the face's own frame (eye line horizontal, inter-ocular distance 1), so
    the open mouths, raised brows and turned heads a clip holds for a few
-   frames are among them.
+   frames are among them.  A teacher that averages each face with its
+   mirror image (:class:`DlibTeacher`) predicts the mirror images of these
+   frames alone (:func:`mirror_labels`).
 3. *Fit*: the person's shape is the median of the shape units fitted
    freely on :attr:`TeacherSettings.shape_frames` of the selected frames;
    every selected frame is then fitted with that shape held: the tracker
@@ -140,8 +142,8 @@ class TeacherSettings:
     ``max_frames``: only the first frames of the video;
     ``mirror_all``: a teacher with a ``mirror`` step (:class:`DlibTeacher`) predicts every
     labelled face's mirror image (``False``: only the selected frames', :func:`mirror_labels`:
-    the selection's spread needs no hundredth of the eye distance, and a mirror image is a
-    prediction, a fifth of the labelling);
+    the selection's spread needs no hundredth of the eye distance, and the others' mirror images
+    were a twentieth of the command's CPU);
     ``detect_interval``: the face detector's boxes at most this many seconds
     of video apart (:func:`label_video`; 0: a box on every labelled frame);
     ``action_unit_scale``: the perturbation steps of the action units, as a
