@@ -318,23 +318,29 @@ def test_dlib_teacher_labels_in_batches_as_one_by_one(candide):
 @pytest.mark.skipif(not tm.teacher_available(), reason="dlib and its 68-point predictor are not installed "
                     "(pip install 'glaam[teacher]')")
 def test_mirror_images_predicted_for_the_frames_picked_give_the_same_labels(candide):
-    """By default label_video leaves each face's mirror image for later: its points are the face's
+    """By default label_video leaves each face's mirror image for later where it labels more than
+    ``DEFER_MIRRORS`` times the frames it will pick: its points are the face's
     own (a teacher without ``mirror``'s), and mirror_labels turns the frames picked into
     the labels of every mirror image predicted at once, to rounding (the two sum the same terms in
     another order: 1e-9 pixels is ten thousand times the rounding of coordinates of a few hundred
-    pixels), leaving the others as they were."""
+    pixels), leaving the others as they were.  Where it labels fewer, every mirror image is
+    predicted at once."""
     if not GRID_CLIP.is_file():
         pytest.skip(f"{GRID_CLIP} not found (../shared/data/video is absent)")
     n = 2 * tm.LABEL_BATCH + 5
-    settings = tm.TeacherSettings(candidates=n, max_frames=n)
+    picks = n // (tm.DEFER_MIRRORS + 1)  # labelled > DEFER_MIRRORS x picks: deferred
+    settings = tm.TeacherSettings(candidates=n, max_frames=n, frames=picks)
+    _, _, few = tm.label_video(GRID_CLIP, tm.DlibTeacher(), dataclasses.replace(settings, frames=-(-n // tm.DEFER_MIRRORS)), candide)
+    assert all(label.mirror is None for label in few.values())
     _, _, deferred = tm.label_video(GRID_CLIP, tm.DlibTeacher(), settings, candide)
     _, _, own = tm.label_video(GRID_CLIP, tm.DlibTeacher(mirror=False), settings, candide)
     _, _, whole = tm.label_video(GRID_CLIP, tm.DlibTeacher(), dataclasses.replace(settings, mirror_all=True), candide)
     assert sorted(deferred) == sorted(own) == sorted(whole) == list(range(n))
     for i in deferred:
         np.testing.assert_allclose(deferred[i].points, own[i].points, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(few[i].points, whole[i].points, rtol=0, atol=1e-9)
         assert deferred[i].mirror is not None and own[i].mirror is None and whole[i].mirror is None
-    picked = list(range(0, n, 3))
+    picked = list(range(0, n, 3))[:picks]
     before = {i: deferred[i] for i in deferred}
     tm.mirror_labels(tm.DlibTeacher(), deferred, picked)
     for i in deferred:

@@ -141,9 +141,10 @@ class TeacherSettings:
     retraining on its well-converged frames with the teacher's;
     ``max_frames``: only the first frames of the video;
     ``mirror_all``: a teacher with a ``mirror`` step (:class:`DlibTeacher`) predicts every
-    labelled face's mirror image (``False``: only the selected frames', :func:`mirror_labels`:
-    the selection's spread needs no hundredth of the eye distance, and the others' mirror images
-    were a twentieth of the command's CPU);
+    labelled face's mirror image (``False``: only the selected frames' where more than
+    :data:`DEFER_MIRRORS` times ``frames`` are labelled, :func:`mirror_labels`: the selection's
+    spread needs no hundredth of the eye distance, and the others' mirror images were a
+    twentieth of the command's CPU);
     ``detect_interval``: the face detector's boxes at most this many seconds
     of video apart (:func:`label_video`; 0: a box on every labelled frame);
     ``action_unit_scale``: the perturbation steps of the action units, as a
@@ -646,6 +647,12 @@ LABEL_BATCH = 16
 #: batches whose landmarks may wait to be predicted while the teacher detects the next faces: the
 #: two steps' times vary from batch to batch, and neither waits for the other on each
 LABEL_AHEAD = 2
+#: :func:`label_video` leaves the mirror images for the frames picked (:func:`mirror_labels`) only
+#: where it labels more than this many times :attr:`TeacherSettings.frames`: a mirror image left
+#: is predicted after the labelling, in turn, where the others are predicted in the landmark
+#: thread beside the detector, so leaving them saves time only where most are never predicted
+#: (the labelling of 75-97 frames took 2-9% longer so, of 150-200 frames 9-15% less)
+DEFER_MIRRORS = 2
 #: how far apart two detections of a face may lie for the frames between them to take boxes
 #: between theirs (:func:`boxes_agree`): a tenth of a box width more than dlib's boxes of one face
 #: move between crops of it (0.07-0.09), and a tenth more than a step of its pyramid (6/5)
@@ -797,9 +804,10 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
     shrinks large faces anyway, and the frames are kept in memory) with its
     landmarks in the shrunk frame's pixels.  Unless
     :attr:`TeacherSettings.mirror_all`, a teacher with a mirror step
-    (:class:`DlibTeacher`) leaves each face's mirror image in its
-    :attr:`Label.mirror` and its points in :attr:`Label.points` the face's own:
-    :func:`mirror_labels` finishes the frames picked.
+    (:class:`DlibTeacher`) labelling more than :data:`DEFER_MIRRORS` times
+    :attr:`TeacherSettings.frames` frames leaves each face's mirror image in
+    its :attr:`Label.mirror` and its points in :attr:`Label.points` the
+    face's own: :func:`mirror_labels` finishes the frames picked.
     """
 
     eyes = model.standard_shape[[53, 20], :2]  # CANDIDE-3 outer eye corners (model units)
@@ -813,7 +821,11 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
         two_steps = hasattr(teacher, "detect") and hasattr(teacher, "landmarks")
         steps = teacher if two_steps else _OneByOne(teacher)
 
-        defer = not settings.mirror_all and getattr(steps, "mirror", False) and hasattr(steps, "mirrored")
+        # the mirror images left for the frames picked where that saves predictions: each one left
+        # is predicted after the labelling, alone, where the others share the landmark thread
+        # with the detector's (docs/expressions.md, "Mirrored labels")
+        defer = (not settings.mirror_all and getattr(steps, "mirror", False) and hasattr(steps, "mirrored")
+                 and math.ceil(total / stride) > DEFER_MIRRORS * settings.frames)
 
         def predict(batch):
             """The landmarks of ``batch`` ``[(index, frame, detected)]`` into ``found``."""
