@@ -653,6 +653,10 @@ LABEL_AHEAD = 2
 #: thread beside the detector, so leaving them saves time only where most are never predicted
 #: (the labelling of 75-97 frames took 2-9% longer so, of 150-200 frames 9-15% less)
 DEFER_MIRRORS = 2
+#: the mirror images :func:`label_video` keeps for later, at most this many bytes in all: a face
+#: whose crop (twice its box each way, at the frame's resolution) is more than its share, this
+#: over the frames it labels, is mirrored at once (at 200 frames, a box wider than 410 pixels)
+MIRROR_BYTES = 128 << 20
 #: how far apart two detections of a face may lie for the frames between them to take boxes
 #: between theirs (:func:`boxes_agree`): a tenth of a box width more than dlib's boxes of one face
 #: move between crops of it (0.07-0.09), and a tenth more than a step of its pyramid (6/5)
@@ -824,14 +828,23 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
         # the mirror images left for the frames picked where that saves predictions: each one left
         # is predicted after the labelling, alone, where the others share the landmark thread
         # with the detector's (docs/expressions.md, "Mirrored labels")
+        to_label = math.ceil(total / stride)
         defer = (not settings.mirror_all and getattr(steps, "mirror", False) and hasattr(steps, "mirrored")
-                 and math.ceil(total / stride) > DEFER_MIRRORS * settings.frames)
+                 and to_label > DEFER_MIRRORS * settings.frames)
+        view_bytes = MIRROR_BYTES / to_label  # each face's share of the mirror images kept
 
         def predict(batch):
             """The landmarks of ``batch`` ``[(index, frame, detected)]`` into ``found``."""
             grays, boxes = [d[0] for _, _, d in batch], [d[1] for _, _, d in batch]
-            points, views = steps.landmarks_deferred(grays, boxes) if defer else \
-                (steps.landmarks(grays, boxes), [None] * len(batch))
+            if defer:
+                points, views = steps.landmarks_deferred(grays, boxes)
+                large = [i for i, view in enumerate(views) if view is not None and view.crop.nbytes > view_bytes]
+                if large:  # mirrored now: their crops would take more than their share
+                    points[large] = (points[large] + steps.mirrored([views[i] for i in large])) / 2
+                    for i in large:
+                        views[i] = None
+            else:
+                points, views = steps.landmarks(grays, boxes), [None] * len(batch)
             for (index, frame, _), pts, view in zip(batch, points, views):
                 if pts is None:
                     continue
