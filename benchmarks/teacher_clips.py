@@ -3,7 +3,7 @@
     python benchmarks/teacher_clips.py [--mode gray|rgb] [--model GENERIC.npz] [--clip NAME]...
                                        [--frames N] [--candidates N] [--components K]
                                        [--max-fit-error E] [--refine] [--step S] [--near-side PX] [--no-mirror]
-                                       [--out DIR]
+                                       [--mirror-all] [--out DIR]
 
 For each clip of ``../shared/data/video`` (names as ``glaam eval --clips``;
 ``--clip`` takes names or shell patterns), in this process:
@@ -69,6 +69,8 @@ def main(argv=None) -> int:
                    help="the teacher's face width in its search crops (DlibTeacher's near_side)")
     p.add_argument("--no-mirror", action="store_true", help="the teacher predicts each face once, without "
                    "averaging its points with its mirror image's (DlibTeacher's mirror)")
+    p.add_argument("--mirror-all", action="store_true", help="every labelled face's mirror image "
+                   "predicted, not only the selected frames' (TeacherSettings.mirror_all)")
     p.add_argument("--out")
     args = p.parse_args(argv)
 
@@ -76,7 +78,8 @@ def main(argv=None) -> int:
     model = load_default_model()
     settings = TeacherSettings(frames=args.frames, candidates=args.candidates, components=args.components,
                                max_fit_error=args.max_fit_error, refine=args.refine,
-                               action_unit_scale=args.au_scale, perturbation_step=args.step or None, ridge=args.ridge)
+                               action_unit_scale=args.au_scale, perturbation_step=args.step or None, ridge=args.ridge,
+                               mirror_all=args.mirror_all)
     clips = [c for c in discover_clips(DATA) if not args.clip or any(fnmatch.fnmatchcase(c[0], g) for g in args.clip)]
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="teacher-clips-"))
     train_backend = make_backend(None, NormalisedLayout(model))

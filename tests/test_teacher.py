@@ -330,7 +330,8 @@ def test_mirror_images_predicted_for_the_frames_picked_give_the_same_labels(cand
     n = 2 * tm.LABEL_BATCH + 5
     picks = n // (tm.DEFER_MIRRORS + 1)  # labelled > DEFER_MIRRORS x picks: deferred
     settings = tm.TeacherSettings(candidates=n, max_frames=n, frames=picks)
-    _, _, few = tm.label_video(GRID_CLIP, tm.DlibTeacher(), dataclasses.replace(settings, frames=-(-n // tm.DEFER_MIRRORS)), candide)
+    not_enough = dataclasses.replace(settings, frames=-(-n // tm.DEFER_MIRRORS))  # labelled <= twice these
+    _, _, few = tm.label_video(GRID_CLIP, tm.DlibTeacher(), not_enough, candide)
     assert all(label.mirror is None for label in few.values())
     _, _, deferred = tm.label_video(GRID_CLIP, tm.DlibTeacher(), settings, candide)
     _, _, own = tm.label_video(GRID_CLIP, tm.DlibTeacher(mirror=False), settings, candide)
