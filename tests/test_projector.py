@@ -41,6 +41,21 @@ def test_sample_points_are_the_layout_combinations_of_the_vertices(candide):
         np.testing.assert_allclose(rows, expected, atol=1e-4 * max(p[3:6]))  # float32 pixels
 
 
+def test_rows_of_many_parameter_rows_are_each_rows(candide):
+    """``rows_many`` (one product for a batch, what training samples at) gives each row's
+    ``rows`` to float32 rounding (1e-4 of the largest pixel value): x planes, then y."""
+    layout = NormalisedLayout(candide)
+    rng = np.random.default_rng(6)
+    levels = rng.uniform(-0.5, 0.5, len(candide.shape_unit_keys))
+    samples = PersonGeometry(candide, layout, levels).samples
+    params = np.stack([_random_params(candide, rng) for _ in range(9)])
+    many = samples.rows_many(params)
+    assert many.shape == (2, 9, layout.n_pixels) and many.dtype == np.float32
+    assert many[0].flags.c_contiguous and many[1].flags.c_contiguous
+    for k, p in enumerate(params):
+        np.testing.assert_allclose(many[:, k], samples.rows(p), atol=1e-4 * max(p[3:6]))
+
+
 def test_barycentric_rows_sum_to_one(candide):
     B = NormalisedLayout(candide).barycentric_matrix
     np.testing.assert_allclose(B.sum(axis=1), 1.0, atol=1e-6)

@@ -184,6 +184,37 @@ def test_cpu_batch_positions_are_the_barycentric_combinations(layout):
     w.close()
 
 
+@pytest.mark.parametrize("mode", ["gray", "rgb"])
+def test_cpu_batch_sampled_at_positions_is_the_batch_warped_from_vertices(candide, layout, mode):
+    """``sample_many`` at a batch's positions from ``p`` (``Projector.rows_many``, training's path)
+    gives ``warp_many``'s textures from the projected vertices: the two positions agree to
+    float32 rounding, and ``cv2.remap`` rounds both to 1/32 pixel, so a sample differs only where
+    they fall on either side of a 32nd (a bilinear step of at most 1/32 of a neighbour
+    difference: 0.03), the median not at all; the same validity."""
+    from glaam.candide import pose_points
+    from glaam.candide.projector import Projector
+
+    w = make_backend("cpu", layout)
+    rng = np.random.default_rng(12)
+    frame = rng.integers(0, 256, (240, 320) if mode == "gray" else (240, 320, 3), dtype=np.uint8)
+    w.set_frame(frame)
+    params = np.zeros((6, 6 + candide.n_action_units))
+    params[:, :3] = rng.uniform(-0.3, 0.3, (6, 3))
+    params[:, 3:6] = np.c_[rng.uniform(120, 200, 6), rng.uniform(100, 140, 6), rng.uniform(60, 120, 6)]
+    params[:, 6:] = rng.uniform(-0.5, 1.0, (6, candide.n_action_units))
+    params[0, 3] = 300.0  # off the frame's right edge: invalid samples
+    vertices = pose_points(candide.shape(params[:, 6:]), params)[..., :2]
+    tex_v, valid_v = w.warp_many(vertices)
+    xy = Projector(candide, weights=layout.barycentric_matrix, dtype=np.float32).rows_many(params)
+    tex_p, valid_p = w.sample_many(xy)
+    assert tex_p.shape == tex_v.shape and tex_p.dtype == np.float32
+    assert not valid_p[0].all() and (valid_p == valid_v).mean() > 0.999
+    both = valid_p & valid_v
+    diff = np.abs(tex_p - tex_v)[both]
+    assert np.median(diff) == 0.0 and diff.max() <= 0.04
+    w.close()
+
+
 @pytest.mark.parametrize("backend", ["gl-compute", "gl-raster"])
 def test_gl_samples_are_bilinear_to_a_fraction_of_a_gray_level(layout, backend, request):
     """The float frame texture: GL's filter is bilinear in float, not in 8 bits.

@@ -28,7 +28,7 @@ import numpy as np
 
 from glaam.candide.lips import LipContact
 from glaam.candide.model import CandideModel
-from glaam.candide.pose import rotation_entries
+from glaam.candide.pose import rotation_entries, rotation_matrix
 
 
 class Projector:
@@ -50,10 +50,12 @@ class Projector:
 
     def __init__(self, model: CandideModel, shape_levels=None, weights=None, dtype=np.float64):
         base = model.person_shape(shape_levels)  # (n, 3)
-        basis = np.moveaxis(model.action_basis, -1, 0)  # (k, n, 3)
+        basis = model.action_basis  # (n, 3, k)
         if weights is not None:
             W = np.asarray(weights, float)
-            base, basis = W @ base, W @ basis
+            # one product for all units (a stack of k products of 3 columns each took 15 times as long)
+            base, basis = W @ base, (W @ basis.reshape(basis.shape[0], -1)).reshape(len(W), *basis.shape[1:])
+        basis = np.moveaxis(basis, -1, 0)  # (k, m, 3)
         k, m = basis.shape[0], base.shape[0]
         terms = np.zeros((1 + k, m, 4))  # (term l, point, coordinate j): (x, y, z, 1)
         terms[0, :, :3], terms[0, :, 3], terms[1:, :, :3] = base, 1.0, basis
@@ -78,6 +80,20 @@ class Projector:
                       [-s * r[3], -s * r[4], -s * r[5], ty]], self.dtype)  # image y points down
         self._w[1:] = p[6:]
         return np.ascontiguousarray((self._CT @ np.multiply.outer(M, self._w).reshape(2, -1).T).T)
+
+    def rows_many(self, params: np.ndarray) -> np.ndarray:
+        """``(2, K, m)``: :meth:`rows` of each of ``params`` ``(K, 6 + k)``, the x of every row of
+        parameters, then the y (each plane contiguous, as ``cv2.remap`` reads them): one product
+        of the ``(2 K, 4 (1 + k))`` coefficients by ``C``."""
+        P = np.asarray(params, float)
+        R = rotation_matrix(P[:, :3])  # (K, 3, 3)
+        s = P[:, 5, None]
+        M = np.empty((2, len(P), 4))
+        M[0, :, :3], M[0, :, 3] = s * R[:, 0], P[:, 3]
+        M[1, :, :3], M[1, :, 3] = -s * R[:, 1], P[:, 4]  # image y points down
+        w = np.concatenate([np.ones((len(P), 1)), P[:, 6:]], axis=1)  # (K, 1 + k)
+        X = (M[..., None] * w[None, :, None, :]).reshape(2 * len(P), -1).astype(self.dtype)
+        return (X @ self._C).reshape(2, len(P), -1)
 
     def __call__(self, p: np.ndarray) -> np.ndarray:
         return self.rows(p).T

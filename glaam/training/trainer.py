@@ -14,6 +14,7 @@ import numpy as np
 from glaam.activemodel import ActiveModel
 from glaam.candide.model import CandideModel
 from glaam.candide.pose import POSE_KEYS
+from glaam.candide.projector import Projector
 from glaam.errors import GlaamError
 from glaam.numerics import median
 from glaam.texture.model import TextureModel
@@ -54,11 +55,39 @@ def training_views(model: CandideModel, face: TrainingFace, mirror: bool) -> lis
     return [face, mirror_face(model, face)] if mirror else [face]
 
 
-def warp_face(model: CandideModel, backend: WarpBackend, face: TrainingFace, rows_fn):
-    """Warp ``face`` at the parameter rows ``rows_fn(p_window)`` inside its working window."""
+class SamplePoints:
+    """The layout's sample points of each person (:class:`~glaam.candide.projector.Projector`,
+    what the tracker's search projects), made once per shape and shared between threads."""
+
+    def __init__(self, model: CandideModel, layout):
+        self.model, self.layout = model, layout
+        self._made: dict[bytes, Projector] = {}
+        self._lock = threading.Lock()
+
+    def __call__(self, shape_levels: np.ndarray) -> Projector:
+        key = np.asarray(shape_levels, np.float64).tobytes()
+        with self._lock:
+            projector = self._made.get(key)
+            if projector is None:
+                projector = self._made[key] = Projector(self.model, shape_levels, dtype=np.float32,
+                                                        weights=self.layout.barycentric_matrix)
+        return projector
+
+
+def warp_face(model: CandideModel, backend: WarpBackend, face: TrainingFace, rows_fn,
+              points: SamplePoints | None = None):
+    """Warp ``face`` at the parameter rows ``rows_fn(p_window)`` inside its working window.
+
+    A backend that samples batches at positions (:attr:`~glaam.warp.base.WarpBackend.samples_batches`)
+    gets them straight from the rows (``points``, else made here: the tracker's formula, a
+    fifth of the gathers' time); another warps the projected vertices.
+    """
     win = working_window(face.image, face.params)
     rows = rows_fn(win.to_window(face.params))
     backend.set_frame(win.image)
+    if backend.samples_batches:
+        points = points or SamplePoints(model, backend.layout)
+        return backend.sample_many(points(face.shape_levels).rows_many(rows))
     return backend.warp_many(face_vertices(model, rows, face.shape_levels))
 
 
@@ -138,6 +167,7 @@ def train_active_model(
             on_skip(name, reason)
 
     backends = _ThreadBackends(backend)
+    points = SamplePoints(model, backend.layout)
 
     def work(src: FaceSource):
         """One source's faces (loaded, mirrored, warped, their slopes): thread-safe."""
@@ -148,7 +178,7 @@ def train_active_model(
         flip = src.kind != "synthetic" if mirror is None else mirror
         done = []
         for view in training_views(model, face, flip):
-            tex, valid = warp_face(model, backends.get(), view, lambda p: perturbed_params(p, protocol))
+            tex, valid = warp_face(model, backends.get(), view, lambda p: perturbed_params(p, protocol), points)
             slopes = face_slopes(tex, valid, protocol, len(names)) if valid[0].mean() >= MIN_VALID_FRACTION \
                 else None
             done.append((view, slopes))

@@ -91,6 +91,18 @@ class WarpBackend(ABC):
     def warp_many(self, frame_vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``j`` for ``(K, n, 2)`` vertex sets: textures ``(K, N[, 3])``, valid ``(K, N)``."""
 
+    #: whether :meth:`sample_many` works (else a batch warps from vertices)
+    samples_batches: bool = False
+
+    def sample_many(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``j`` of a batch from its sample positions (training's perturbed copies).
+
+        Convention: ``xy`` ``(2, K, N)`` float32, the frame x of every copy's samples, then their
+        y (:meth:`glaam.candide.projector.Projector.rows_many` over the layout's points);
+        returns ``(textures, valid)`` as :meth:`warp_many`.
+        """
+        raise NotImplementedError(f"the {self.name} backend warps batches from vertices only")
+
     def close(self) -> None:
         """Release what the backend holds (GL objects); idempotent."""
 

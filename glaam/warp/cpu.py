@@ -31,6 +31,7 @@ class CpuWarp(WarpBackend):
     name = "cpu"
     samples_positions = True
     samples_frame = True
+    samples_batches = True
 
     def __init__(self, layout: NormalisedLayout):
         super().__init__(layout)
@@ -94,6 +95,9 @@ class CpuWarp(WarpBackend):
     def warp_many(self, frame_vertices):
         x, y = self._positions(frame_vertices)
         return self._sample(x, y)
+
+    def sample_many(self, xy):
+        return self._sample(np.ascontiguousarray(xy[0], np.float32), np.ascontiguousarray(xy[1], np.float32))
 
     def _all_valid(self, shape) -> np.ndarray:
         """A shared read-only all-True validity array of ``shape``."""
