@@ -5,9 +5,14 @@ of three projected vertices, so all of them are ``B @ V`` for a constant
 ``(N, n)`` matrix ``B`` (three non-zeros a row).  A dense float32 ``B``
 multiplies faster here than any gather (NumPy call overhead dominates at
 N = 1280), and one ``cv2.remap`` on the float frame interpolates a whole
-batch at once.  A batch (training's perturbed copies, 241 a face) instead
+batch at once.  A batch of vertex sets (:meth:`CpuWarp.warp_many`) instead
 gathers each pixel's three vertices: a dense ``B`` multiplies 113 vertices
 a pixel where three count, and took 7-28 ms a face against 1-5 ms.
+Training's perturbed copies (121 a face) skip the vertices: their
+positions come from the parameters in one product of 28 terms a pixel
+(:meth:`glaam.candide.projector.Projector.rows_many`, the search's formula)
+and :meth:`CpuWarp.sample_many` samples them, in a fifth of the time of
+projecting the vertices and gathering.
 
 ``cv2.remap`` rounds every sample position to 1/32 pixel (its interpolation
 table), even for a float frame; the float frame keeps the interpolated
