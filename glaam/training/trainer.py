@@ -79,8 +79,8 @@ def warp_face(model: CandideModel, backend: WarpBackend, face: TrainingFace, row
     """Warp ``face`` at the parameter rows ``rows_fn(p_window)`` inside its working window.
 
     A backend that samples batches at positions (:attr:`~glaam.warp.base.WarpBackend.samples_batches`)
-    gets them straight from the rows (``points``, else made here: the tracker's formula, a
-    fifth of the gathers' time); another warps the projected vertices.
+    gets them straight from the rows (``points``, else made here: the search's formula,
+    :meth:`~glaam.candide.projector.Projector.rows_many`); another warps the projected vertices.
     """
     win = working_window(face.image, face.params)
     rows = rows_fn(win.to_window(face.params))

@@ -11,8 +11,8 @@ a pixel where three count, and took 7-28 ms a face against 1-5 ms.
 Training's perturbed copies (121 a face) skip the vertices: their
 positions come from the parameters in one product of 28 terms a pixel
 (:meth:`glaam.candide.projector.Projector.rows_many`, the search's formula)
-and :meth:`CpuWarp.sample_many` samples them, in a fifth of the time of
-projecting the vertices and gathering.
+and :meth:`CpuWarp.sample_many` samples them (1.6-1.9 ms a face against
+2.4 ms for projecting the vertices and gathering).
 
 ``cv2.remap`` rounds every sample position to 1/32 pixel (its interpolation
 table), even for a float frame; the float frame keeps the interpolated
