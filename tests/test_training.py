@@ -194,3 +194,19 @@ def test_bad_training_inputs(candide, tmp_path, shared_dir, capsys):
     empty.mkdir()
     assert main(["train", str(empty), "--out", str(out), "--backend", "cpu"]) == 2
     assert "no training faces" in capsys.readouterr().err
+
+
+def test_sample_points_are_made_once_a_shape_and_few_are_kept(candide, layout):
+    """Training's projectors: one per person shape, reused for every face of it, and only the
+    last ``KEPT`` shapes' kept (a generic model's faces each have their own)."""
+    from glaam.training.trainer import SamplePoints
+
+    points = SamplePoints(candide, layout)
+    rng = np.random.default_rng(8)
+    shapes = [rng.uniform(-0.5, 0.5, candide.n_shape_units) for _ in range(SamplePoints.KEPT + 3)]
+    first = points(shapes[0])
+    assert points(shapes[0].copy()) is first and first.n_points == layout.n_pixels
+    for s in shapes[1:]:
+        points(s)
+    assert len(points._made) == SamplePoints.KEPT
+    assert points(shapes[-1]) is points(shapes[-1]) and points(shapes[0]) is not first

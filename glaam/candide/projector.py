@@ -86,8 +86,9 @@ class Projector:
         parameters, then the y (each plane contiguous, as ``cv2.remap`` reads them): one product
         of the ``(2 K, 4 (1 + k))`` coefficients by ``C``, in :func:`numpy.einsum`'s own loops
         rather than BLAS: training calls it from several threads at once, where a threaded BLAS
-        adds its threads to theirs (121 copies: 1.5 ms a face, against 0.4 ms for one BLAS thread
-        and 2-4 ms with two threads each running two), and its bits then depend on no BLAS."""
+        adds its threads to theirs (121 copies: 1.6-1.9 ms a face, 1.5-1.6 in each of two threads,
+        against OpenBLAS's 0.6 ms alone and 3-4 ms in each of two), and its bits then depend on
+        no BLAS."""
         P = np.asarray(params, float)
         R = rotation_matrix(P[:, :3])  # (K, 3, 3)
         s = P[:, 5, None]

@@ -57,7 +57,11 @@ def training_views(model: CandideModel, face: TrainingFace, mirror: bool) -> lis
 
 class SamplePoints:
     """The layout's sample points of each person (:class:`~glaam.candide.projector.Projector`,
-    what the tracker's search projects), made once per shape and shared between threads."""
+    what the tracker's search projects), shared between threads: the last :attr:`KEPT` shapes'
+    are kept (a person model's faces share one shape; a generic model's each have their own,
+    and a projector holds 0.3 MB)."""
+
+    KEPT = 4
 
     def __init__(self, model: CandideModel, layout):
         self.model, self.layout = model, layout
@@ -68,9 +72,12 @@ class SamplePoints:
         key = np.asarray(shape_levels, np.float64).tobytes()
         with self._lock:
             projector = self._made.get(key)
-            if projector is None:
-                projector = self._made[key] = Projector(self.model, shape_levels, dtype=np.float32,
-                                                        weights=self.layout.barycentric_matrix)
+        if projector is None:
+            projector = Projector(self.model, shape_levels, dtype=np.float32, weights=self.layout.barycentric_matrix)
+            with self._lock:
+                self._made[key] = projector
+                while len(self._made) > self.KEPT:
+                    del self._made[next(iter(self._made))]  # the oldest
         return projector
 
 
