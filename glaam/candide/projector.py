@@ -84,11 +84,9 @@ class Projector:
     def rows_many(self, params: np.ndarray) -> np.ndarray:
         """``(2, K, m)``: :meth:`rows` of each of ``params`` ``(K, 6 + k)``, the x of every row of
         parameters, then the y (each plane contiguous, as ``cv2.remap`` reads them): one product
-        of the ``(2 K, 4 (1 + k))`` coefficients by ``C``, in :func:`numpy.einsum`'s own loops
-        rather than BLAS: training calls it from several threads at once, where a threaded BLAS
-        adds its threads to theirs (121 copies: 1.6-1.9 ms a face, 1.5-1.6 in each of two threads,
-        against OpenBLAS's 0.6 ms alone and 3-4 ms in each of two), and its bits then depend on
-        no BLAS."""
+        of the ``(2 K, 4 (1 + k))`` coefficients by ``C`` (BLAS: a caller that runs it in
+        several threads at once limits BLAS to one thread each, as the trainer does, else BLAS's
+        threads add to theirs)."""
         P = np.asarray(params, float)
         R = rotation_matrix(P[:, :3])  # (K, 3, 3)
         s = P[:, 5, None]
@@ -97,7 +95,7 @@ class Projector:
         M[1, :, :3], M[1, :, 3] = -s * R[:, 1], P[:, 4]  # image y points down
         w = np.concatenate([np.ones((len(P), 1)), P[:, 6:]], axis=1)  # (K, 1 + k)
         X = (M[..., None] * w[None, :, None, :]).reshape(2 * len(P), -1).astype(self.dtype)
-        return np.einsum("ij,jk->ik", X, self._C).reshape(2, len(P), -1)
+        return (X @ self._C).reshape(2, len(P), -1)
 
     def __call__(self, p: np.ndarray) -> np.ndarray:
         return self.rows(p).T

@@ -10,6 +10,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from glaam.activemodel import ActiveModel
 from glaam.candide.model import CandideModel
@@ -195,20 +196,25 @@ def train_active_model(
     threads = training_threads(backend)
     pool = ThreadPoolExecutor(threads, thread_name_prefix="glaam-train") if threads > 1 else None
     try:
-        # summed in the sources' order whichever thread warped them: the model is the same
-        for src, (flip, done) in zip(sources, pool.map(work, sources) if pool else map(work, sources)):
-            if flip is None:
-                skip(src.name, done)
-            else:
-                mirrored += flip
-                for view, slopes in done:
-                    if slopes is None:
-                        skip(view.name, "face mostly outside the image")
-                        continue
-                    acc.add_slopes(view.name, slopes)
-                    shape_sum += view.shape_levels
-            if progress:
-                progress()
+        # the faces' BLAS calls on one BLAS thread, however many threads warp them: BLAS's own
+        # threads on top of the training's would oversubscribe the cores (Projector.rows_many:
+        # 0.6 ms a face alone, 3-4 ms in each of two threads with OpenBLAS's two, 1 ms with one),
+        # and one BLAS thread gives the same bits with any number of training threads; summed in
+        # the sources' order whichever thread warped them: the model is the same
+        with threadpool_limits(1, user_api="blas"):
+            for src, (flip, done) in zip(sources, pool.map(work, sources) if pool else map(work, sources)):
+                if flip is None:
+                    skip(src.name, done)
+                else:
+                    mirrored += flip
+                    for view, slopes in done:
+                        if slopes is None:
+                            skip(view.name, "face mostly outside the image")
+                            continue
+                        acc.add_slopes(view.name, slopes)
+                        shape_sum += view.shape_levels
+                if progress:
+                    progress()
     finally:
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)  # an error or Ctrl-C: the faces not begun are dropped
