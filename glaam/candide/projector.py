@@ -32,12 +32,13 @@ from glaam.candide.pose import rotation_entries, rotation_matrix
 
 
 class Projector:
-    """``pose_points(model.shape(p[6:], shape_levels), p)[:, :2]`` (then ``weights @``) for single ``p``.
+    """``pose_points(model.shape(p[6:], shape_levels), p)[:, :2]`` (then ``weights @``) for one ``p`` or a batch.
 
     Convention: ``p`` ``(6 + k,)`` as :mod:`glaam.candide.pose`;
     ``weights`` ``(m, n)`` (default: the identity, the vertices themselves),
     rows summing to 1.  :meth:`__call__` returns ``(m, 2)`` frame pixels,
-    :meth:`rows` the same as ``(2, m)`` x and y rows, both in ``dtype``.
+    :meth:`rows` the same as ``(2, m)`` x and y rows, :meth:`rows_many` those of
+    ``(K, 6 + k)`` parameter rows as ``(2, K, m)``, all in ``dtype``.
 
     >>> from glaam.candide.locate import load_default_model
     >>> from glaam.candide.pose import pose_points
