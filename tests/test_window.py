@@ -18,29 +18,39 @@ def test_shrink_is_the_block_mean(shape, n):
     assert np.abs(out.astype(int) - ref.astype(int)).max() <= 1  # rounding only
 
 
-@pytest.mark.parametrize("n", [2, 3, 4, 5, 6, 7, 8, 9, 10, 12, 16])
+def rounded_block_means(img: np.ndarray, n: int) -> np.ndarray:
+    """The block means rounded to nearest, halves up, from NumPy's integer sums."""
+    h, w = img.shape[0] // n * n, img.shape[1] // n * n
+    blocks = img[:h, :w].astype(np.int64).reshape(h // n, n, w // n, n, *img.shape[2:])
+    N = n * n
+    return ((blocks.sum(axis=(1, 3)) + N // 2) // N).astype(np.uint8)
+
+
+@pytest.mark.parametrize("n", [2, 3, 4, 5, 6, 7, 8, 9, 10, 12, 16, 17])
 @pytest.mark.parametrize("channels", [1, 3])
-def test_shrink_has_the_box_filters_bits(n, channels):
-    """Every n takes the box filter's rounding, whichever path computes it (the tracks must not change)."""
+def test_shrink_rounds_block_means_to_nearest(n, channels):
+    """Every path (area resize, uint16 sums, box-filter sums) rounds each mean to nearest, halves up."""
     shape = (n * 29 + n - 1, n * 17 + 1) + ((3,) if channels == 3 else ())
     img = np.random.default_rng(10 * n + channels).integers(0, 256, shape, dtype=np.uint8)
-    h, w = shape[0] // n * n, shape[1] // n * n
-    box = cv2.boxFilter(img[:h, :w], -1, (n, n), anchor=(0, 0), normalize=True, borderType=cv2.BORDER_REPLICATE)
     out = shrink(img, n)
     assert out.dtype == np.uint8 and out.flags.c_contiguous
-    np.testing.assert_array_equal(out, box[::n, ::n])
+    np.testing.assert_array_equal(out, rounded_block_means(img, n))
 
 
-@pytest.mark.parametrize("n", [2, 4, 6, 8, 12, 16])
-def test_even_shrinks_give_every_block_sums_mean(n):
-    """The halvings and the odd rest of an even n round nothing: a probe with a block of every
-    sum 0 .. 255 n^2 has the box filter's mean for each."""
-    from glaam.warp.window import _every_sum_probe, area_means, box_means
+@pytest.mark.parametrize("n", [2, 3, 4, 6, 7, 8, 12, 16, 17])
+def test_shrink_of_every_block_sum(n):
+    """A probe with a block of every sum 0 .. 255 n^2: each path's rounding, ties included, for every sum
+    (in gray and in BGR, each channel its own order of sums)."""
+    from glaam.warp.window import area_means, block_means, every_sum_probe
 
-    probe = _every_sum_probe(n)
-    np.testing.assert_array_equal(area_means(probe, n), box_means(probe, n))
+    probe = every_sum_probe(n)
     both = np.ascontiguousarray(np.dstack([probe, probe[:, ::-1], probe]))
-    np.testing.assert_array_equal(area_means(both, n), box_means(both, n))
+    for img in (probe, both):
+        want = rounded_block_means(img, n)
+        np.testing.assert_array_equal(shrink(img, n), want)
+        np.testing.assert_array_equal(block_means(img, n), want)
+        if n <= 16:  # the uint16 sums' range; odd n too, though shrink takes the uint8 resize there
+            np.testing.assert_array_equal(area_means(img, n), want)
 
 
 @pytest.mark.parametrize("n", [2, 16])

@@ -37,23 +37,20 @@ CROP_HALF = 1.3
 def shrink(image: np.ndarray, n: int) -> np.ndarray:
     """Means of ``n x n`` blocks: pixel ``(i, j)`` averages rows ``[n i, n i + n)``, columns likewise.
 
-    Rounded as OpenCV's box filter rounds them (:func:`box_rounding`):
-    the result is the box filter anchored at the block's corner, then every
-    ``n``-th pixel.  Incomplete blocks at the right and bottom edges are
-    dropped.  The box filter itself is the slowest way to get them (it
-    computes every pixel's mean, then keeps one in ``n^2``;
-    ``benchmarks/shrink.py``).  For odd ``n`` a mean of ``n^2`` integers is
-    never half-way between two, so ``cv2.resize`` with ``INTER_AREA`` on the
-    ``uint8`` crop rounds it as the box filter does (checked once per ``n``
-    up to 7, faces up to about 540 pixels wide: :func:`area_rounds_as_box`):
-    a 320x230 crop at ``n = 3`` in 43 against 78 µs (gray).  For even ``n``
-    it rounds ties differently, so the means come from ``cv2.resize`` on a
-    ``uint16`` copy (:func:`area_means`), rounded as the box filter rounds.
-    Either way the bits are the box filter's, so tracks and trained models
-    do not depend on the path; the
-    bootstrap is sensitive to a change of rounding (its frame choice
-    changes, and with it the person model: ``benchmarks/real_clips.py
-    --bootstrap``).
+    Each mean is rounded to the nearest integer, halves up: ``(s + N // 2) // N``
+    for a block sum ``s`` of ``N = n^2`` pixels (:func:`block_means`, the
+    reference).  Incomplete blocks at the right and bottom edges are
+    dropped.  The paths, fastest first (``benchmarks/shrink.py``), each
+    checked once per ``n`` on a probe with a block of every sum
+    (:func:`area_rounds_to_nearest`, :func:`every_sum_probe`):
+
+    - ``n = 2`` and odd ``n <= 7``: ``cv2.resize`` with ``INTER_AREA`` on the
+      ``uint8`` crop, which rounds these means so (an odd ``N`` has no
+      halves; at ``n = 2`` OpenCV's vectorised path adds 2 and shifts).  A
+      gray 360x224 crop at ``n = 2`` in 6 µs, 320x240 at ``n = 3`` in 45;
+    - other even ``n <= 16``: the exact sums from area resizes of a ``uint16``
+      copy (:func:`area_means`), then the rounding;
+    - beyond: :func:`block_means`.
 
     Convention: ``image`` ``(H, W)`` or ``(H, W, C)`` ``uint8``; the result
     ``(H // n, W // n[, C])`` ``uint8``, contiguous; ``n >= 1`` (1 returns
@@ -62,21 +59,28 @@ def shrink(image: np.ndarray, n: int) -> np.ndarray:
     if n == 1:
         return image
     h, w = (image.shape[0] // n) * n, (image.shape[1] // n) * n
-    if n % 2 == 1 and n <= 7 and area_rounds_as_box(n):
+    if (n == 2 or n % 2 == 1 and n <= 7) and area_rounds_to_nearest(n):
         return cv2.resize(image[:h, :w], (w // n, h // n), interpolation=cv2.INTER_AREA)
-    if n % 2 == 0 and n <= 16 and box_rounding(n) is not None:
+    if n % 2 == 0 and n <= 16:
         return area_means(image[:h, :w], n)
-    return box_means(image[:h, :w], n)
+    return block_means(image[:h, :w], n)
 
 
-def box_means(image: np.ndarray, n: int) -> np.ndarray:
-    """:func:`shrink`'s result by the box filter; ``image``'s sides are whole multiples of ``n``."""
-    box = cv2.boxFilter(image, -1, (n, n), anchor=(0, 0), normalize=True, borderType=cv2.BORDER_REPLICATE)
-    return np.ascontiguousarray(box[::n, ::n])
+def block_means(image: np.ndarray, n: int) -> np.ndarray:
+    """:func:`shrink`'s result from the blocks' exact sums (a box filter's, unnormalised) and
+    integer rounding: the reference, and the path for ``n`` the faster ones do not cover.
+
+    Convention: ``image`` ``uint8`` ``(H, W[, C])`` with sides whole multiples
+    of ``n``; the result ``(H // n, W // n[, C])`` ``uint8``.
+    """
+    N = n * n
+    sums = cv2.boxFilter(image, cv2.CV_32S, (n, n), anchor=(0, 0), normalize=False,
+                         borderType=cv2.BORDER_REPLICATE)[::n, ::n]
+    return np.ascontiguousarray((sums + N // 2) // N, np.uint8)
 
 
 def area_means(image: np.ndarray, n: int) -> np.ndarray:
-    """:func:`box_means`'s bits from area resizes of the pixels times ``n^2`` (``box_rounding(n)`` not None).
+    """:func:`shrink`'s result from area resizes of the pixels times ``n^2`` (its path for even ``n``).
 
     Scaled by ``N = n^2`` into ``uint16`` (``255 n^2`` fits for ``n <= 16``),
     every value is a multiple of ``N``; each factor 2 of ``n`` is then one
@@ -84,10 +88,13 @@ def area_means(image: np.ndarray, n: int) -> np.ndarray:
     ``m`` one resize, and each of those area means is a whole number (four
     multiples of ``(2k)^2`` over four, ``m^2`` multiples of ``m^2`` over
     ``m^2``), so no step rounds and the last holds each block's exact sum
-    ``s``; the rounding of :func:`box_rounding` then runs on the shrunk
-    image.  Half the bytes of a float copy; a 512x416 crop at ``n = 4``: 65
-    against 127 us for one resize by 4, BGR 206 against 365
-    (``benchmarks/shrink.py --height 512 --width 416``).
+    ``s``.  ``convertScaleAbs`` then rounds ``s / N + b`` to the nearest, with
+    ``b = (N // 2 + 1/2) / N - 1/2`` (``1 / (2 N)`` for even ``n``, 0 for odd):
+    a sum ``r`` above a multiple of ``N`` lands ``(r - N // 2 - 1/2) / N + 1/2``
+    above it, at least ``1 / (2 N)`` from the tie at ``1/2`` (far beyond the
+    float error), and on the upper side exactly when ``r > N // 2 - 1/2``:
+    ``(s + N // 2) // N``.  A 512x416 crop at ``n = 4``: 65 against 127 µs for
+    one resize by 4 (``benchmarks/shrink.py --height 512 --width 416``).
 
     Convention: ``image`` ``uint8`` ``(H, W[, C])`` with sides whole multiples
     of ``n``, ``2 <= n <= 16``; the result ``(H // n, W // n[, C])`` ``uint8``.
@@ -100,10 +107,10 @@ def area_means(image: np.ndarray, n: int) -> np.ndarray:
         sums = cv2.resize(sums, (sums.shape[1] // 2, sums.shape[0] // 2), interpolation=cv2.INTER_AREA)
     if m > 1:
         sums = cv2.resize(sums, (sums.shape[1] // m, sums.shape[0] // m), interpolation=cv2.INTER_AREA)
-    return cv2.convertScaleAbs(sums, alpha=1.0 / N, beta=box_rounding(n))
+    return cv2.convertScaleAbs(sums, alpha=1.0 / N, beta=(N // 2 + 0.5) / N - 0.5)
 
 
-def _every_sum_probe(n: int) -> np.ndarray:
+def every_sum_probe(n: int) -> np.ndarray:
     """A ``uint8`` image ``(n, n (255 n^2 + 1))`` whose ``n x n`` blocks have the sums ``0 .. 255 n^2``, in order."""
     N = n * n
     sums = np.arange(255 * N + 1)
@@ -113,37 +120,16 @@ def _every_sum_probe(n: int) -> np.ndarray:
 
 
 @lru_cache(maxsize=None)
-def area_rounds_as_box(n: int) -> bool:
-    """Whether ``cv2.resize`` with ``INTER_AREA`` by ``1 / n`` gives :func:`box_means`'s bits for every
+def area_rounds_to_nearest(n: int) -> bool:
+    """Whether ``cv2.resize`` with ``INTER_AREA`` by ``1 / n`` gives :func:`block_means`'s bits for every
     block sum (in gray and in BGR, as this OpenCV computes them)."""
-    probe = _every_sum_probe(n)
+    probe = every_sum_probe(n)
     for image in (probe, np.ascontiguousarray(np.dstack([probe, probe[:, ::-1], probe]))):
         h, w = image.shape[:2]
         area = cv2.resize(image, (w // n, h // n), interpolation=cv2.INTER_AREA)
-        if not np.array_equal(area, box_means(image, n)):
+        if not np.array_equal(area, block_means(image, n)):
             return False
     return True
-
-
-@lru_cache(maxsize=None)
-def box_rounding(n: int) -> float | None:
-    """The offset ``b`` with ``round(s / n^2 + b) == box filter's mean`` for every ``uint8`` block sum ``s``.
-
-    OpenCV's box filter does not round a mean of ``N = n^2`` pixels to the
-    nearest: it gives ``floor((s + c) / N)`` for a ``c`` of its own (``c =
-    3`` for ``n = 2``: the ceiling).  ``c`` is read off a probe image that
-    has a block of every sum ``0 .. 255 N``; then ``b = (c + 1/2) / N - 1/2``
-    keeps every ``s / N + b`` at least ``1 / (2 N)`` from a rounding tie, far
-    beyond the float error of the mean.  None when no such ``c`` exists
-    (then :func:`shrink` uses the box filter itself).
-    """
-    N = n * n
-    sums = np.arange(255 * N + 1)
-    box = box_means(_every_sum_probe(n), n)[0].astype(np.int64)
-    for c in range(N):
-        if np.array_equal(box, (sums + c) // N):
-            return (c + 0.5) / N - 0.5
-    return None
 
 
 @dataclass(frozen=True)
