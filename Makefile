@@ -85,9 +85,9 @@ PEER_VENV := .venv-peer
 bench-peer: sysdeps
 	@$(PYTHON) -c 'import ensurepip, venv' 2>/dev/null || $(MAKE) --no-print-directory _venv_pkg
 	@[ -x $(PEER_VENV)/bin/python ] || $(PYTHON) -m venv $(PEER_VENV)
-	$(PEER_VENV)/bin/python -m pip install --disable-pip-version-check -q "mediapipe==0.10.14" \
-	  "opencv-contrib-python>=4.8,<4.13" "moderngl>=5.10" "tqdm>=4.66" "scikit-image>=0.22" "matplotlib>=3.8" \
-	  "numba>=0.59" "dlib-bin>=19.24"
+	$(PEER_VENV)/bin/python -m pip install --disable-pip-version-check -q "mediapipe==0.10.14" "numpy>=1.26" \
+	  "opencv-contrib-python>=4.8,<4.13" "moderngl>=5.10" "tqdm>=4.66" "threadpoolctl>=3.1" \
+	  "scikit-image>=0.22" "matplotlib>=3.8" "numba>=0.59" "dlib-bin>=19.24"
 	$(PEER_VENV)/bin/python -m pip install --disable-pip-version-check -q --no-deps -e .
 	LP_NUM_THREADS=0 $(PEER_VENV)/bin/glaam bench --peer mediapipe
 

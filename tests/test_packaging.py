@@ -23,6 +23,21 @@ def wheel(tmp_path_factory) -> Path:
     return path
 
 
+def test_peer_venv_installs_every_dependency():
+    """``make bench-peer`` installs glaam with ``--no-deps`` beside MediaPipe (its contrib OpenCV in
+    place of the headless one), so its install line must name every other core dependency."""
+    import re
+    import tomllib
+
+    deps = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["project"]["dependencies"]
+    names = {re.match(r"[A-Za-z0-9_.-]+", d).group(0).lower() for d in deps} - {"opencv-python-headless"}
+    rule = re.search(r"^bench-peer:.*?(?=^\S)", (ROOT / "Makefile").read_text(encoding="utf-8"), re.M | re.S)
+    assert rule, "no bench-peer rule in the Makefile"
+    installed = {m.lower() for m in re.findall(r'"([A-Za-z0-9_.-]+)[<>=!~ ]', rule.group(0))}
+    assert "opencv-contrib-python" in installed
+    assert not names - installed, f"bench-peer's venv lacks {sorted(names - installed)}"
+
+
 def test_wheel_holds_every_package_and_its_data(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
     packages = {str(p.parent.relative_to(ROOT)) for p in (ROOT / "glaam").rglob("__init__.py")}
