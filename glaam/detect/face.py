@@ -58,6 +58,7 @@ import numpy as np
 from glaam.candide.pose import N_POSE
 from glaam.detect.skin import SkinModel, default_skin_model
 from glaam.errors import GlaamError
+from glaam.warp.window import shrink
 
 #: Skin stage working resolution: longer side, and the fewest pixels a
 #: ``min_size`` face may shrink to.
@@ -345,16 +346,17 @@ def _is_gray(img: np.ndarray) -> bool:
 
 
 def _shrink(img: np.ndarray, n: int) -> np.ndarray:
-    """Block-mean shrink by the integer ``n`` (the frame cropped to a multiple of ``n``).
+    """Block means by the integer ``n``, as the working window takes them (:func:`glaam.warp.window.shrink`:
+    the frame cropped to whole blocks); a frame thinner than ``n`` pixels is area-resized to one
+    block row or column.
 
     Pixel ``(x', y')`` of the result is centred on ``n x' + (n - 1) / 2`` of
     the frame: the mapping :func:`_to_frame` undoes.
     """
-    if n == 1:
-        return img
-    H, W = img.shape[:2]
-    H, W = max(n, H - H % n), max(n, W - W % n)
-    return cv2.resize(img[:H, :W], (W // n, H // n), interpolation=cv2.INTER_AREA)
+    h, w = img.shape[:2]
+    if min(h, w) < n:
+        return cv2.resize(img, (max(1, w // n), max(1, h // n)), interpolation=cv2.INTER_AREA)
+    return shrink(img, n)
 
 
 def _shrink_factor(long: int, min_size: int) -> int:
