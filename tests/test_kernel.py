@@ -23,6 +23,7 @@ from glaam.cli import main
 from glaam.errors import BackendUnavailableError, GlaamError
 from glaam.io.images import to_mode
 from glaam.texture import CpuResidual, TextureModel, normalise_textures
+from glaam.texture.structure import texture_structure
 from glaam.tracking import kernel
 from glaam.tracking.search import FixedUpdateSearch, SearchSettings
 from glaam.training.faces import collect_faces
@@ -139,8 +140,6 @@ def test_compiled_projections_match_the_projectors(scene):
 def test_compiled_structure_matches_texture_structure(scene, layout):
     """Contrast and sharpness of real warps, all valid and partly valid, gray and RGB: the same
     float64 sums in another order, 1e-9 relative."""
-    from glaam.texture.structure import texture_structure
-
     warp, geometry = scene["warp"], scene["geometry"]
     structure = kernel.CompiledStructure(layout)
     for poses in scene["poses"].values():
@@ -210,6 +209,11 @@ def test_compiled_search_follows_the_numpy_search(candide, clip, mode):
             truth_err[k].append(np.median(np.linalg.norm(v[k] - seq.landmarks[i], axis=1)))
         j, valid = b.sampled
         assert j.shape == a.sampled[0].shape and valid.all()
+        # the compiled search measures the structure of the sample it ends on; the NumPy one leaves it
+        ref = texture_structure(j, valid, warp.layout)
+        assert a.structure is None and ref.contrast > 0
+        assert b.structure.contrast == pytest.approx(ref.contrast, rel=1e-9)
+        assert b.structure.sharpness == pytest.approx(ref.sharpness, rel=1e-9)
     assert same >= 0.9 * len(starts)
     assert np.median(medians) < 1e-3 and max(worst) < 1.0  # one step more or less: under a pixel
     # and as far from the truth (each about 0.1 px), start by start

@@ -278,12 +278,13 @@ def _compose(p, dp, k):
 
 @_jit
 def _search(p0, frame, geometry, consts, lips, steps, max_iterations, min_improvement, lip_contact,
-            js, valids, d, z, ys, errors, clock):
-    """The loop of ``FixedUpdateSearch.run``.
+            js, valids, d, z, ys, errors, clock, pairs, gray):
+    """The loop of ``FixedUpdateSearch.run``, then the :func:`_structure` of the sample it ends on.
 
-    Returns ``(p, error, iterations, converged, slot, n_errors, warp ticks, dp ticks)``: ``slot``
-    indexes the buffers ``js``, ``valids``, ``ys`` that hold the sample at ``p``, ``errors[:n_errors]``
-    are the errors after each accepted step (the first at the start).
+    Returns ``(p, error, iterations, converged, slot, n_errors, warp ticks, dp ticks, contrast,
+    sharpness)``: ``slot`` indexes the buffers ``js``, ``valids``, ``ys`` that hold the sample at
+    ``p``, ``errors[:n_errors]`` are the errors after each accepted step (the first at the start);
+    ``pairs`` the texture's neighbour pairs ``(a, b)`` and ``gray`` a buffer, as :func:`_structure`'s.
     """
     clock[0] = clock[1] = 0
     p = _feasible(p0, lips) if lip_contact else p0
@@ -314,7 +315,8 @@ def _search(p0, frame, geometry, consts, lips, steps, max_iterations, min_improv
             converged = True
         if converged or not moved:
             break
-    return p, e, it, converged, cur, n_errors, clock[0], clock[1]
+    contrast, sharpness = _structure(js[cur], valids[cur], consts[7], pairs[0], pairs[1], gray)
+    return p, e, it, converged, cur, n_errors, clock[0], clock[1], contrast, sharpness
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"reassoc", "contract", "nsz"})

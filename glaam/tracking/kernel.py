@@ -232,6 +232,9 @@ class CompiledSearch:
         self._z = np.empty(rows, np.float32)
         self._ys = np.empty((2, rows))
         self._clock = np.zeros(2, np.int64)
+        a, b = neighbour_pairs(layout)
+        self._pairs = (np.ascontiguousarray(a, np.int64), np.ascontiguousarray(b, np.int64))
+        self._gray = np.empty(n)
         self._run_key = None
         self._warm_up()
 
@@ -293,15 +296,17 @@ class CompiledSearch:
 
     def run(self, frame: np.ndarray, p0: np.ndarray, steps, max_iterations: int, min_improvement: float,
             lip_contact: bool):
-        """``(p, error, iterations, converged, errors, ms_warp, ms_delta_p, (j, valid))`` of one search."""
+        """``(p, error, iterations, converged, errors, ms_warp, ms_delta_p, (j, valid), structure)`` of one
+        search: the last the :class:`~glaam.texture.structure.Structure` of the sample it ends on, as
+        :class:`CompiledStructure` measures it (in the same call: the tracker checks every fit's)."""
         key = (tuple(steps), int(max_iterations))
         if key != self._run_key:  # once per settings: the arrays the kernel takes
             self._run_key = key
             self._steps, self._errors = np.asarray(key[0], np.float64), np.empty(key[1] + 1)
-        p, e, it, converged, slot, n_errors, warp, dp = self._jit._search(
+        p, e, it, converged, slot, n_errors, warp, dp, contrast, sharpness = self._jit._search(
             np.array(p0, np.float64), self._frame(frame), self._geometry, self._consts, self._lips,
             self._steps, key[1], float(min_improvement), bool(lip_contact),
-            self._js, self._valids, self._d, self._z, self._ys, self._errors, self._clock)
+            self._js, self._valids, self._d, self._z, self._ys, self._errors, self._clock, self._pairs, self._gray)
         rate = CompiledSearch._ticks_per_ms
         return (p, e, it, converged, self._errors[:n_errors].tolist(), warp / rate if rate else 0.0,
-                dp / rate if rate else 0.0, self._texture(slot))
+                dp / rate if rate else 0.0, self._texture(slot), Structure(contrast, sharpness))

@@ -54,7 +54,8 @@ class SearchResult:
     #: the backend's sample at ``params`` (what the residual received: ``(j, valid)``
     #: on the CPU path, a GPU texture on the GL one)
     sampled: object = None
-    #: the sample's :class:`~glaam.texture.structure.Structure`, when the tracker measured it
+    #: the sample's :class:`~glaam.texture.structure.Structure`, when measured (the compiled
+    #: search's own; else the tracker's)
     structure: object = None
 
 
@@ -185,9 +186,9 @@ class FixedUpdateSearch:
         """Search from ``p0``; the backend must hold the frame (``set_frame``)."""
         s = self.settings
         if self.kernel == "compiled" and self.backend.samples_frame and self.bounds is None:
-            p, e, it, converged, errors, ms_warp, ms_dp, sampled = self.compiled(shape_levels).run(
+            p, e, it, converged, errors, ms_warp, ms_dp, sampled, structure = self.compiled(shape_levels).run(
                 self.backend.image, p0, s.steps, s.max_iterations, s.min_improvement, s.lip_contact)
-            return SearchResult(p, e, it, converged, errors, ms_warp, ms_dp, sampled)
+            return SearchResult(p, e, it, converged, errors, ms_warp, ms_dp, sampled, structure)
         self._ms_warp = self._ms_dp = 0.0
         geometry = self.geometry(shape_levels)
         if self._compiled_positions:

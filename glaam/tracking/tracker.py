@@ -699,10 +699,11 @@ class Tracker:
         self.backend.set_frame(window.image)
         stats["ms_window"] += (time.perf_counter() - t0) * 1e3
         result = self.search.run(window.to_window(p0), self.shape_levels)
-        sampled = result.sampled
-        if not isinstance(sampled, tuple):  # a GPU texture: sample the fit once more for the checks
-            sampled = self.backend.sample_at(self.search.geometry(self.shape_levels).samples.rows(result.params))
-        result.structure = self._structure(sampled[0], sampled[1])
+        if result.structure is None:  # the compiled search measures its own
+            sampled = result.sampled
+            if not isinstance(sampled, tuple):  # a GPU texture: sample the fit once more for the checks
+                sampled = self.backend.sample_at(self.search.geometry(self.shape_levels).samples.rows(result.params))
+            result.structure = self._structure(sampled[0], sampled[1])
         stats["ms_warp"] += result.ms_warp
         stats["ms_delta_p"] += result.ms_delta_p
         stats["iterations"] += result.iterations
