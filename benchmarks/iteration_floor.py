@@ -19,7 +19,11 @@ true parameters, every call a tracked frame makes is timed alone, warm (each
   (:meth:`CompiledSearch.positions <glaam.tracking.kernel.CompiledSearch.positions>`)
   and residual (:class:`~glaam.tracking.kernel.CompiledResidual`) in place of the NumPy ones;
 - per frame: the working window (the face's extent, crop, shrink, and for
-  RGB the channel swap: ``Tracker.window``) and its upload (``set_frame``).
+  RGB the channel swap: ``Tracker.window``) and its upload (``set_frame``);
+  and the detector's confirmations of the kept track
+  (``FaceFinder.confirm`` of the fit's box), each spread over the frames at
+  the column's rate (``table1.json``'s ``verify_frames``: every
+  ``verify_interval`` frames and after an error jump).
   The window is cut from the frame as Table 1 prepares it (``Tracker.prepare``:
   a gray model's frame converted whole, before the timings), so the gray
   conversion is in neither sum.
@@ -35,8 +39,9 @@ A second table times the library calls inside those (NumPy, OpenCV,
 moderngl, through glaam's few-line wrappers where it has them: ``to_mode``,
 ``shrink``, the gl ``sample_at``) on the same data: the positions
 product, the sampling (``cv2.remap`` on cpu), the residual's matrix product, the
-channel swap of the shrunk window (rgb; gray: none), the block mean, and the
-frame's conversion to float; in a compiled gl column the compiled
+channel swap of the shrunk window (rgb; gray: none), the block mean, the
+frame's conversion to float, and a confirmation's conversion of its crop to
+gray, its resize and the detector's run (dlib's, at the column's rate); in a compiled gl column the compiled
 positions and residual (one call each, nothing around them to strip) in
 place of the positions and matrix products; in a compiled cpu column the kernel's own evaluation called bare (``kernel._evaluate``: positions, sampling, residual),
 which is the only call the compiled search makes per iteration.  Their sum per
@@ -64,6 +69,7 @@ import numpy as np  # noqa: E402
 from glaam.activemodel import load_active_model  # noqa: E402
 from glaam.candide import load_default_model  # noqa: E402
 from glaam.candide.pose import compose  # noqa: E402
+from glaam.detect.detectors import params_box  # noqa: E402
 from glaam.errors import GlaamError  # noqa: E402
 from glaam.io.images import to_mode  # noqa: E402
 from glaam.synth.sequence import load_sequence  # noqa: E402
@@ -90,9 +96,10 @@ PER_ITERATION = ("positions", "sample_at", "residual", "step", "evaluation",
 
 
 def time_column(model, active, backend_name: str, frame: np.ndarray, p: np.ndarray, repeat: int,
-                search: str = "numpy"):
+                search: str = "numpy", confirmations: float = 0.0):
     """``(calls, library, dispatch)``: median µs of each of the tracker's calls, of the library calls
-    inside them, and the gl dispatch timings (None on cpu); ``search`` as ``table1.json`` names it."""
+    inside them, and the gl dispatch timings (None on cpu); ``search`` as ``table1.json`` names it;
+    ``confirmations`` the detector's confirmations per frame (their entries are per frame at that rate)."""
     backend = make_backend(backend_name, NormalisedLayout(model))
     try:
         residual = CpuResidual(active.texture, active.update)
@@ -114,6 +121,7 @@ def time_column(model, active, backend_name: str, frame: np.ndarray, p: np.ndarr
             "window": median_us(lambda: tracker.window(image, p), repeat),
             "upload": median_us(lambda: backend.set_frame(window.image), repeat),
         }
+        confirm = confirmation_us(tracker.finder, frame, p, max(1, repeat // 20)) if confirmations else None
 
         # the same data through the bare calls: the crop the window shrank (whole blocks), its
         # conversion, the block mean, the float frame; a product of the Projector's shapes
@@ -141,6 +149,9 @@ def time_column(model, active, backend_name: str, frame: np.ndarray, p: np.ndarr
             "block mean": median_us(lambda: shrink(crop, n), repeat),
             "to float": median_us(lambda: unit_floats(small), repeat),
         }
+        if confirm is not None:
+            calls["confirmation"] = confirm[0] * confirmations
+            library["detector"] = confirm[1] * confirmations
         if search == "compiled" and backend_name == "gl":  # positions and residual compiled, the rest as above
             compiled_residual = kernel.CompiledResidual(residual)
             compiled = tracker.search.compiled(tracker.shape_levels)
@@ -154,14 +165,29 @@ def time_column(model, active, backend_name: str, frame: np.ndarray, p: np.ndarr
             compiled = tracker.search.compiled(tracker.shape_levels)
             image = backend.image  # the kernel reads the uint8 window: no float copy
             calls = {"evaluation": median_us(lambda: compiled.evaluate(image, q), repeat),
-                     "window": calls["window"], "upload": calls["upload"]}
+                     **{k: calls[k] for k in ("window", "upload", "confirmation") if k in calls}}
             bare = compiled.bare_evaluation(image, q)
             library = {"kernel evaluation": median_us(bare, repeat),
-                       **{k: library[k] for k in ("conversion", "block mean")}}
+                       **{k: library[k] for k in ("conversion", "block mean", "detector") if k in library}}
         return calls, library, (dispatch_only_us(model, backend, window.image, xy, repeat)
                                 if backend_name == "gl" else None)
     finally:
         backend.close()
+
+
+def confirmation_us(finder, frame_bgr: np.ndarray, p: np.ndarray, repeat: int) -> tuple[float, float]:
+    """Median µs of the tracker's confirmation of the fit at ``p`` (``FaceFinder.confirm``), and the
+    sum of the library calls inside it: the crop's conversion to gray, its resize (through the
+    finder's ``_scaled``), the detector's run (through its few-line wrapper)."""
+    fit_box = params_box(p, finder.method)
+    x0, y0, x1, y1, factor = finder._crop_region(frame_bgr.shape, fit_box.center, fit_box.w)
+    crop = frame_bgr[y0:y1, x0:x1]
+    gray = np.ascontiguousarray(cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY))
+    scaled = finder._scaled(gray, factor)
+    library = (median_us(lambda: cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY), repeat)
+               + median_us(lambda: finder._scaled(gray, factor), repeat)
+               + median_us(lambda: finder._detect(scaled), repeat))
+    return median_us(lambda: finder.confirm(frame_bgr, fit_box), repeat), library
 
 
 def dispatch_only_us(model, backend, image, xy, repeat: int, blocks: int = 20) -> tuple[float, float]:
@@ -195,17 +221,23 @@ def table(title: str, rows: list[tuple[str, dict, float]], report_columns) -> No
         groups.setdefault(tuple(row[1]), []).append((row, col))
     for names, members in groups.items():
         print(title)
+        detector = next((k for k in ("confirmation", "detector") if k in names), None)
         print("| column | " + " | ".join(names) + " | per iteration (ms) | Table 1 mean (ms) | target (ms) "
-              "| per frame (ms) | Table 1 per frame (ms) | Table 1 / floor |")
-        print("|---|" + "---:|" * (len(names) + 6))
+              "| per frame (ms) | Table 1 per frame (ms) | Table 1 / floor |"
+              + (" the same, confirmations left out |" if detector else ""))
+        print("|---|" + "---:|" * (len(names) + 6 + bool(detector)))
         for (label, us, iterations), col in members:
             per_frame = sum(v for k, v in us.items() if k not in PER_ITERATION)
             per_iteration = (sum(v for k, v in us.items() if k in PER_ITERATION) + per_frame / iterations) / 1e3
             cells = " | ".join(f"{us[k]:.1f}" for k in names)
             measured = col["mean"]["ms_frame"]
+            floor = per_iteration * iterations
+            without = ""
+            if detector:  # both sides without the confirmations: Table 1's own time of them, the floor's entry
+                without = f" {(measured - col['ms_verify_mean']) / (floor - us[detector] / 1e3):.2f} |"
             print(f"| {label} | {cells} | {per_iteration:.3f} | {col['mean']['ms_iteration']:.3f} | "
-                  f"{TARGETS[(col['mode'], col['backend'])]:.2f} | {per_iteration * iterations:.3f} | "
-                  f"{measured:.3f} | {measured / (per_iteration * iterations):.2f} |")
+                  f"{TARGETS[(col['mode'], col['backend'])]:.2f} | {floor:.3f} | "
+                  f"{measured:.3f} | {measured / floor:.2f} |{without}")
         print()
 
 
@@ -240,13 +272,14 @@ def main(argv=None) -> int:
             print(f"iteration_floor.py: {col['label']} ran the compiled search; install numba (glaam[fast])",
                   file=sys.stderr)
             return 2
-        mine, theirs, dispatch = time_column(model, active, col["backend"], frame, p, args.repeat, search)
+        rate = col.get("verify_frames", 0) / max(col["frames"], 1)  # confirmations per frame
+        mine, theirs, dispatch = time_column(model, active, col["backend"], frame, p, args.repeat, search, rate)
         calls.append((col["label"], mine, iterations))
         library.append((col["label"], theirs, iterations))
         if dispatch is not None:
             bare.append((col["label"], *dispatch))
     table("The tracker's calls (per iteration: positions, sample_at, residual, step, or the compiled "
-          "evaluation; per frame: window, upload)", calls, columns)
+          "evaluation; per frame: window, upload, the confirmations at the column's rate)", calls, columns)
     table("The library calls inside them (per iteration: positions, sampling, matrix product, or the bare "
           "kernel evaluation; per frame: the rest)", library, columns)
     if bare:

@@ -123,12 +123,14 @@ def test_summary_leaves_out_the_warmup_frames():
         col.ms_delta_p.append(0.5)
         col.ms_window.append(0.25)
         col.ms_detect.append(0.0)
+        col.ms_verify.append(1.5 if i in (2, 5) else 0.0)  # a confirmation in the warm-up, one after
         col.ms_decode.append(1.0)
         col.success.append(True)
         col.reinit.append(i == 0)
         col.error_px.append(float("nan"))
     s = table1.summarise(col, warmup=3)
     assert s["frames"] == 5 and s["reinit_frames"] == 0
+    assert s["verify_frames"] == 1 and s["ms_verify_mean"] == pytest.approx(1.5 / 5)
     assert s["mean"]["iterations"] == 4
     assert s["mean"]["ms_frame"] == pytest.approx(np.mean([5, 6, 7, 8, 9]))
     assert s["mean"]["ms_iteration"] == pytest.approx(35 / 20)

@@ -187,6 +187,7 @@ class Column:
     ms_delta_p: list = field(default_factory=list)
     ms_window: list = field(default_factory=list)
     ms_detect: list = field(default_factory=list)
+    ms_verify: list = field(default_factory=list)  # the detector's confirmations of kept tracks
     ms_decode: list = field(default_factory=list)
     success: list = field(default_factory=list)
     reinit: list = field(default_factory=list)
@@ -215,7 +216,7 @@ def track_column(model: CandideModel, active: ActiveModel, backend_name: str, vi
         col.index.append(r.index)
         col.iterations.append(int(r.iterations))
         col.ms_frame.append(r.ms_frame)
-        for name in ("ms_warp", "ms_delta_p", "ms_window", "ms_detect", "ms_decode"):
+        for name in ("ms_warp", "ms_delta_p", "ms_window", "ms_detect", "ms_verify", "ms_decode"):
             getattr(col, name).append(float(getattr(r, name)))
         col.success.append(bool(r.success))
         col.reinit.append(bool(r.reinit))
@@ -232,8 +233,8 @@ def summarise(col: Column, warmup: int = WARMUP) -> dict:
     if not keep.any():
         raise GlaamError(f"only {len(col.index)} frames tracked; need more than the {warmup} warm-up frames")
     a = {k: np.asarray(getattr(col, k), float)[keep]
-         for k in ("iterations", "ms_frame", "ms_warp", "ms_delta_p", "ms_window", "ms_detect", "ms_decode",
-                  "error_px")}
+         for k in ("iterations", "ms_frame", "ms_warp", "ms_delta_p", "ms_window", "ms_detect", "ms_verify",
+                  "ms_decode", "error_px")}
     it = a["iterations"]
     total_it = max(float(it.sum()), 1.0)
     per_it = np.maximum(it, 1.0)
@@ -273,6 +274,8 @@ def summarise(col: Column, warmup: int = WARMUP) -> dict:
         "ms_decode_mean": float(a["ms_decode"].mean()),
         "ms_decode_median": float(np.median(a["ms_decode"])),
         "ms_detect_mean": float(a["ms_detect"].mean()),
+        "ms_verify_mean": float(a["ms_verify"].mean()),
+        "verify_frames": int((a["ms_verify"] > 0).sum()),
         "success_rate": float(success.mean()),
         "reinit_frames": int(np.asarray(col.reinit)[keep].sum()),
         "landmark_error_px_median": float(np.median(errors)) if len(errors) else None,
@@ -435,6 +438,8 @@ def format_table1(report: dict) -> str:
         *_table(["", *(c["label"] for c in cols)], [
             ["Decode per frame, gray conversion included (ms, mean; not in time per frame)", *(_f(c["ms_decode_mean"], 2) for c in cols)],
             ["Detection per frame (ms, mean; in time per frame)", *(_f(c["ms_detect_mean"], 3) for c in cols)],
+            ["The detector's confirmations: frames, ms per frame (mean; in time per frame)",
+             *(f"{c['verify_frames']}, {_f(c['ms_verify_mean'], 3)}" for c in cols)],
             ["Frames per second (1000 / mean time per frame)", *(_f(c["fps"], 0) for c in cols)],
             ["Frames tracked (success)", *(f"{100 * c['success_rate']:.1f}%" for c in cols)],
             ["Re-initialised frames", *(str(c["reinit_frames"]) for c in cols)],
@@ -496,13 +501,13 @@ def frames_csv(columns: list[Column]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["mode", "backend", "frame", "iterations", "ms_frame", "ms_warp", "ms_delta_p", "ms_window",
-                "ms_detect", "ms_decode", "success", "reinit", "error_px"])
+                "ms_detect", "ms_verify", "ms_decode", "success", "reinit", "error_px"])
     for c in columns:
         for row in zip(c.index, c.iterations, c.ms_frame, c.ms_warp, c.ms_delta_p, c.ms_window, c.ms_detect,
-                       c.ms_decode, c.success, c.reinit, c.error_px):
-            i, it, ms, wp, dp, win, det, dec, ok, ri, err = row
+                       c.ms_verify, c.ms_decode, c.success, c.reinit, c.error_px):
+            i, it, ms, wp, dp, win, det, ver, dec, ok, ri, err = row
             w.writerow([c.mode, c.backend, i, it, f"{ms:.4f}", f"{wp:.4f}", f"{dp:.4f}", f"{win:.4f}", f"{det:.4f}",
-                        f"{dec:.4f}", int(ok), int(ri), "" if not np.isfinite(err) else f"{err:.4f}"])
+                        f"{ver:.4f}", f"{dec:.4f}", int(ok), int(ri), "" if not np.isfinite(err) else f"{err:.4f}"])
     return buf.getvalue()
 
 

@@ -317,15 +317,22 @@ class FaceFinder:
 
         Convention: ``gray`` ``uint8`` ``(H, W)``; boxes ``(n, 5)`` ``(x, y, w, h, view)`` in its pixels.
         """
-        if factor != 1.0:
-            size = (max(1, round(gray.shape[1] * factor)), max(1, round(gray.shape[0] * factor)))
-            gray = cv2.resize(gray, size, interpolation=cv2.INTER_AREA if factor < 1 else cv2.INTER_LINEAR)
+        gray = self._scaled(gray, factor)
         w = self._detect.window
         if min(gray.shape[:2]) < w:
             return np.zeros((0, 5))
         boxes = self._detect(gray)
         boxes[:, :4] /= factor
         return boxes
+
+    @staticmethod
+    def _scaled(gray: np.ndarray, factor: float) -> np.ndarray:
+        """The image :meth:`_run` gives the detector: ``gray`` resized by ``factor`` (area averaging
+        down, bilinear up)."""
+        if factor == 1.0:
+            return gray
+        size = (max(1, round(gray.shape[1] * factor)), max(1, round(gray.shape[0] * factor)))
+        return cv2.resize(gray, size, interpolation=cv2.INTER_AREA if factor < 1 else cv2.INTER_LINEAR)
 
     def find(self, frame: np.ndarray) -> list[FaceBox]:
         """Every face found in ``frame``, most prominent first (:func:`prominent`).
@@ -374,20 +381,30 @@ class FaceFinder:
         return max(found, key=lambda b: b.w) if found else None
 
     def _crop(self, frame: np.ndarray, center, width: float, windows: float | None = None) -> list[FaceBox]:
-        """Faces found in the crop of ``CONFIRM_CROP`` widths around ``center``, scaled so that
-        ``width`` is ``windows`` detector windows (default the detector's ``confirm_windows``).
+        """Faces found in the crop of :meth:`_crop_region` (only the crop is converted to gray).
 
-        Convention: ``frame`` BGR or gray ``uint8`` (only the crop is converted).
+        Convention: ``frame`` BGR or gray ``uint8``; boxes in its pixels.
+        """
+        region = self._crop_region(frame.shape, center, width, windows)
+        if region is None:
+            return []
+        x0, y0, x1, y1, factor = region
+        found = self._run(np.ascontiguousarray(_gray(frame[y0:y1, x0:x1])), factor)
+        return [self._box(b + [x0, y0, 0, 0, 0]) for b in found]
+
+    def _crop_region(self, shape, center, width: float, windows: float | None = None):
+        """``(x0, y0, x1, y1, factor)``: the crop ``[y0:y1, x0:x1]`` of ``CONFIRM_CROP`` widths around
+        ``center`` in a frame of ``shape``, and the factor that makes ``width`` ``windows`` detector
+        windows (default the detector's ``confirm_windows``); ``None`` when under 4 pixels of it
+        lie on the frame.
         """
         half = 0.5 * CONFIRM_CROP * width
-        h, w = frame.shape[:2]
+        h, w = shape[:2]
         x0, y0 = int(max(0, center[0] - half)), int(max(0, center[1] - half))
         x1, y1 = int(min(w, center[0] + half + 1)), int(min(h, center[1] + half + 1))
         if x1 - x0 < 4 or y1 - y0 < 4:
-            return []
-        factor = (windows or self._detect.confirm_windows) * self._detect.window / max(width, 1.0)
-        found = self._run(np.ascontiguousarray(_gray(frame[y0:y1, x0:x1])), factor)
-        return [self._box(b + [x0, y0, 0, 0, 0]) for b in found]
+            return None
+        return x0, y0, x1, y1, (windows or self._detect.confirm_windows) * self._detect.window / max(width, 1.0)
 
     def _box(self, b) -> FaceBox:
         """Convention: ``b`` ``(x, y, w, h, view)``."""
