@@ -21,7 +21,9 @@ costs nothing per iteration:
   sample is valid, ``A d`` with the normalisation over the valid samples otherwise);
 - the loop of :meth:`FixedUpdateSearch.run <glaam.tracking.search.FixedUpdateSearch.run>`:
   ``compose``, the lip contact of :class:`~glaam.candide.lips.LipContact`, the
-  step sizes, the stopping rule.
+  step sizes, the stopping rule;
+- the texture structure of the sample it ends on (:class:`CompiledStructure`'s sums), which
+  the tracker checks on every fit.
 
 The NumPy path stays the reference (the tests compare the two) and the
 fallback: the compiled search runs wherever numba is installed (``pip install
@@ -34,8 +36,8 @@ On the gl backend the sample positions (:meth:`CompiledSearch.positions`) and
 the residual (:class:`CompiledResidual`, after the GL warp's read-back) run
 compiled, the loop in Python.  Beside either, the tracker's per-frame
 projections of the vertices (:meth:`CompiledSearch.vertex_rows`: the
-working window's extent, the landmarks) and each fit's texture structure
-(:class:`CompiledStructure`) are one compiled call each.
+working window's extent, the landmarks) are one compiled call each, and so is a
+gl fit's texture structure (:class:`CompiledStructure`).
 
 The numba functions live in :mod:`glaam.tracking._jit`, imported (with numba)
 on the first :class:`CompiledSearch` or :class:`CompiledResidual`.  Compilation:
