@@ -90,10 +90,9 @@ def area_means(image: np.ndarray, n: int) -> np.ndarray:
     ``m^2``), so no step rounds and the last holds each block's exact sum
     ``s``.  ``convertScaleAbs`` then rounds ``s / N + b`` to the nearest, with
     ``b = (N // 2 + 1/2) / N - 1/2`` (``1 / (2 N)`` for even ``n``, 0 for odd):
-    a sum ``r`` above a multiple of ``N`` lands ``(r - N // 2 - 1/2) / N + 1/2``
-    above it, at least ``1 / (2 N)`` from the tie at ``1/2`` (far beyond the
-    float error), and on the upper side exactly when ``r > N // 2 - 1/2``:
-    ``(s + N // 2) // N``.  A 512x416 crop at ``n = 4``: 65 against 127 µs for
+    for ``s = k N + r`` that is ``k + (r + N // 2 + 1/2) / N - 1/2``, whose
+    fraction lies at least ``1 / (2 N)`` from the tie at ``1/2`` (far beyond the
+    float error) and above it exactly when ``r + N // 2 >= N``: ``(s + N // 2) // N``.  A 512x416 crop at ``n = 4``: 65 against 127 µs for
     one resize by 4 (``benchmarks/shrink.py --height 512 --width 416``).
 
     Convention: ``image`` ``uint8`` ``(H, W[, C])`` with sides whole multiples
