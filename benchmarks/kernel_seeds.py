@@ -100,7 +100,8 @@ def main(argv=None) -> int:
     if not model.is_file():
         candide = load_default_model()
         sources = collect_faces(candide, [args.out / "seq1"], stride=1).sources
-        active, _ = train_active_model(candide, sources, "gray", CpuWarp(NormalisedLayout(candide)), components=0.95)
+        active, _ = train_active_model(candide, sources, "gray", CpuWarp(NormalisedLayout(candide)), components=0.95,
+                                       record_range=True)
         active.save(model)
     scores = {s: {} for s in searches}
     print("| seed | " + " | ".join(f"{s}: AU RMSE / px" for s in searches) + " |")

@@ -34,7 +34,7 @@ def sequences(tmp_path_factory):
 def trained(candide, sequences, tmp_path_factory):
     layout = NormalisedLayout(candide)
     sources = collect_faces(candide, [sequences[1]], stride=1).sources
-    active, _ = train_active_model(candide, sources, "gray", CpuWarp(layout), components=0.95)
+    active, _ = train_active_model(candide, sources, "gray", CpuWarp(layout), components=0.95, record_range=True)
     path = tmp_path_factory.mktemp("model") / "astronaut-gray.npz"
     active.save(path)
     return active, path
@@ -318,7 +318,9 @@ def test_a_person_models_label_range_bounds_its_action_units(candide, trained, s
     from glaam.tracking.tracker import Plausibility, action_unit_bounds
 
     active, _ = trained
-    assert active.is_person_model and action_unit_bounds(active, Plausibility()) is None  # no record
+    bare = copy.copy(active)
+    bare.training = {k: v for k, v in active.training.items() if k != "action_unit_range"}
+    assert bare.is_person_model and action_unit_bounds(bare, Plausibility()) is None  # no record
     person = copy.copy(active)
     k = len(active.action_units)
     examples = [[0.1] * k, [0.2] * k]

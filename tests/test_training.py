@@ -125,6 +125,40 @@ def test_model_file_round_trips_exactly(candide, layout, split, tmp_path):
     assert back.protocol == active.protocol and back.training == active.training
 
 
+def test_a_person_model_records_its_labels_range(candide, layout, split, sequence):
+    """With ``record_range``, a person model keeps its training labels' action-unit range (what the
+    tracker holds its fits within); a model with mirrored faces (many people's) or without the
+    flag keeps none, and the tracker then bounds nothing."""
+    from glaam.synth.sequence import load_sequence
+    from glaam.tracking.tracker import Plausibility, action_unit_bounds
+
+    train, _ = split
+    truth = load_sequence(sequence).params[0::2][:8, 6:]  # the labels of train[:8]
+    person, _ = train_active_model(candide, train[:8], "gray", CpuWarp(layout), components=3, mirror=False,
+                                   record_range=True)
+    low, high = (np.array(v) for v in person.training["action_unit_range"])
+    np.testing.assert_allclose(low, truth.min(axis=0), atol=5e-5)  # 4 decimals
+    np.testing.assert_allclose(high, truth.max(axis=0), atol=5e-5)
+    assert person.is_person_model and (high > low).any()
+    bounds = action_unit_bounds(person, Plausibility())
+    assert bounds is not None and (bounds[0] <= low).all() and (bounds[1] >= high).all()
+    for kwargs in ({"mirror": True, "record_range": True}, {"mirror": False}):
+        other, _ = train_active_model(candide, train[:8], "gray", CpuWarp(layout), components=3, **kwargs)
+        assert "action_unit_range" not in other.training and action_unit_bounds(other, Plausibility()) is None
+
+
+def test_glaam_train_records_a_person_models_range(sequence, tmp_path):
+    """``glaam train`` of one person's labelled frames (a synthetic sequence: not mirrored) records
+    the range; mirrored (``--mirror yes``: many people's faces) it does not."""
+    from glaam.activemodel import load_active_model
+
+    for mirror, recorded in (("auto", True), ("yes", False)):
+        path = tmp_path / f"{mirror}.npz"
+        assert main(["train", str(sequence), "--out", str(path), "--components", "3", "--stride", "8",
+                     "--mirror", mirror, "--backend", "cpu"]) == 0
+        assert ("action_unit_range" in load_active_model(path).training) == recorded
+
+
 def test_threads_train_the_model_one_thread_trains(candide, layout, split, monkeypatch):
     """Faces warped in several threads are summed in their order: the same model, bit for bit
     (sums in one order), as one thread makes; a bad GLAAM_THREADS is a clear error."""

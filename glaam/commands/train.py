@@ -86,7 +86,8 @@ def run(args) -> int:
         active, report = train_active_model(
             model, faces.sources, args.mode, backend, components,
             mirror={"auto": None, "yes": True, "no": False}[args.mirror],
-            progress=bar.update, on_skip=lambda name, why: bar.write(f"skipped {name}: {why}", file=sys.stderr))
+            progress=bar.update, on_skip=lambda name, why: bar.write(f"skipped {name}: {why}", file=sys.stderr),
+            record_range=True)  # kept by a person model (no face mirrored): its labels are annotations
     active.save(args.out)
     t = active.texture
     print(f"{args.out}: {report.faces_used} faces ({len(report.faces_skipped)} skipped), mode {args.mode}, "

@@ -83,7 +83,7 @@ from glaam.person.bootstrap import frame_sources, read_frames, select_frames, tr
 from glaam.person.cascade import cascade_for
 from glaam.tracking.tracker import TrackerSettings, shot_cut_thumbnail, thumbnail_change
 from glaam.training.faces import reduction_for
-from glaam.training.trainer import train_active_model
+from glaam.training.trainer import label_range, train_active_model
 from glaam.warp.base import WarpBackend
 
 #: ``teacher(frame_bgr) -> (68, 2) landmarks, or None where it finds no face``.
@@ -1095,5 +1095,4 @@ def label_record(params: np.ndarray) -> dict:
     """
     aus = np.asarray(params, float)[:, 6:]
     chosen = select_spread(aus, np.arange(len(aus)), EXAMPLES, time_fraction=0.0)
-    return {"action_unit_range": [aus.min(axis=0).round(4).tolist(), aus.max(axis=0).round(4).tolist()],
-            "action_unit_examples": aus[chosen].round(4).tolist()}
+    return label_range(params) | {"action_unit_examples": aus[chosen].round(4).tolist()}

@@ -127,7 +127,7 @@ def synthetic_tracks(model: CandideModel, out: Path, backend, trainer, log) -> d
     sources = collect_faces(model, [out / "synth-train"], stride=3).sources
     accuracy = {}
     for mode in ("gray", "rgb"):
-        active, report = train_active_model(model, sources, mode, trainer, components=0.95)
+        active, report = train_active_model(model, sources, mode, trainer, components=0.95, record_range=True)
         path = out / "models" / f"astronaut-{mode}.npz"
         active.save(path)
         log(f"[demo] {path}: {report.faces_used} faces, {active.texture.n_components} eigentextures, "

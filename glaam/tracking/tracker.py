@@ -82,7 +82,8 @@ class Plausibility:
     #: the lip stretcher down to about -2
     au_range: tuple[float, float] = (-2.0, 2.5)
     #: a person model whose training labels recorded their range
-    #: (``training["action_unit_range"]``, the landmark teacher's) keeps each
+    #: (``training["action_unit_range"]``: the landmark teacher's, and those of
+    #: ``glaam train`` on one person's labelled frames) keeps each
     #: unit within it, widened on each side by this fraction of its width plus
     #: ``person_pad`` units: the labels span the video's expressions, and a fit
     #: far outside them is a wrong minimum (a wide-open mouth fitted closed by
@@ -435,10 +436,7 @@ class Tracker:
             elif not keep or not face_like:
                 best, reinit = None, True
             elif self.finder is not None and self._verification_due(index, best[1].error):
-                t0 = time.perf_counter()
-                fit_box = params_box(best[0], self.finder.method)
-                confirmed = self.finder.confirm(frame_bgr, fit_box)
-                stats["ms_verify"] = (time.perf_counter() - t0) * 1e3
+                confirmed, fit_box = self._confirm(frame_bgr, best[0], stats)
                 if confirmed is None:
                     best, reinit = None, True
                 elif not self._agrees(confirmed, fit_box):
@@ -454,8 +452,16 @@ class Tracker:
             going_on = None
             if best is None and drifted is not None:
                 # no face the detector finds to start from: the track goes on from where it is,
-                # within the range where a fit there is plausible
+                # within the range where a fit there is plausible; confirmed where one is due, as a
+                # kept fit is (else a fit that leaves the range on every frame would never be)
                 going_on = self._into_range(image, frame_bgr.shape, drifted, stats) or outside
+                if going_on is not None and self.finder is not None \
+                        and self._verification_due(index, going_on[1].error):
+                    confirmed, fit_box = self._confirm(frame_bgr, going_on[0], stats)
+                    if confirmed is None or not self._agrees(confirmed, fit_box):
+                        going_on = None
+                    else:
+                        self._verified_at = index
             if going_on is not None:
                 best, reinit = going_on, False
             else:
@@ -482,6 +488,18 @@ class Tracker:
             ms_search=ms_total - stats["ms_detect"] - stats["ms_verify"], ms_detect=stats["ms_detect"],
             ms_verify=stats["ms_verify"], confidence=0.5 + 0.5 * margin if success else 0.0,
         )
+
+    def _confirm(self, frame_bgr: np.ndarray, p: np.ndarray, stats: dict):
+        """``(the detector's box of the face at p or None, the fit's box)``: one confirmation, its time
+        in ``stats["ms_verify"]``.
+
+        Convention: ``frame_bgr`` BGR ``uint8``; ``p`` ``(6 + k,)`` and the boxes in its pixels.
+        """
+        t0 = time.perf_counter()
+        fit_box = params_box(p, self.finder.method)
+        confirmed = self.finder.confirm(frame_bgr, fit_box)
+        stats["ms_verify"] += (time.perf_counter() - t0) * 1e3
+        return confirmed, fit_box
 
     def _jumped(self, error: float) -> bool:
         """Whether a kept fit's error ``|r|^2 / D`` jumped above the track's level (``verify_error_jump``,

@@ -17,7 +17,8 @@ def train_on_sequence(model: CandideModel, seq_dir, modes=("rgb", "gray"), strid
                         backend: str = "cpu", components=0.95, sources=None,
                         progress: bool = False) -> dict[str, ActiveModel]:
     """Person-specific models trained on a synthetic sequence itself (every ``stride``-th
-    frame, or the given ``sources``), no mirroring; one per mode."""
+    frame, or the given ``sources``), no mirroring, the truth's action-unit range recorded
+    (:func:`~glaam.training.trainer.train_active_model`'s ``record_range``); one per mode."""
     if sources is None:
         sources = collect_faces(model, [seq_dir], stride=stride).sources
     warp = make_backend(backend, NormalisedLayout(model))
@@ -29,7 +30,7 @@ def train_on_sequence(model: CandideModel, seq_dir, modes=("rgb", "gray"), strid
                 bar = tqdm(total=len(sources), unit="face", desc=f"train {mode}", disable=None)
             try:
                 out[mode], _ = train_active_model(model, sources, mode, warp, components, mirror=False,
-                                                  progress=bar.update if bar else None)
+                                                  progress=bar.update if bar else None, record_range=True)
             finally:
                 if bar:
                     bar.close()

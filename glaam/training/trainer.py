@@ -149,6 +149,7 @@ def train_active_model(
     progress: Callable[[], None] | None = None,
     on_skip: Callable[[str, str], None] | None = None,
     ridge: float = 0.0,
+    record_range: bool = False,
 ) -> tuple[ActiveModel, TrainingReport]:
     """Train on every face of ``sources`` (and its mirror image).
 
@@ -156,6 +157,13 @@ def train_active_model(
     people (landmarks, adaptations) but not a synthetic sequence: one
     person's face is rarely symmetric, and its mirror image is a second
     person the texture model would have to span.
+
+    ``record_range``: a person model (no face mirrored) records its labels'
+    action-unit range (:func:`label_range`), within which the tracker keeps
+    its fits (:func:`glaam.tracking.tracker.action_unit_bounds`): for labels
+    that are the truth or a landmark teacher's, not for a model trained on its
+    own fits (the self-bootstrap's rounds), whose labels are what it should
+    outgrow.
 
     Faces that fail to load, or that lie mostly outside their image, are
     skipped, passed to ``on_skip(name, reason)`` and listed in the report;
@@ -167,6 +175,7 @@ def train_active_model(
     report = TrainingReport()
     shape_sum = np.zeros(model.n_shape_units)
     mirrored = 0  # faces added mirrored: photos of many people
+    labels = []  # the faces' action units, for record_range
     t0 = time.perf_counter()
 
     def skip(name: str, reason: str) -> None:
@@ -213,6 +222,7 @@ def train_active_model(
                             continue
                         acc.add_slopes(view.name, slopes)
                         shape_sum += view.shape_levels
+                        labels.append(view.params)
                 if progress:
                     progress()
     finally:
@@ -248,4 +258,19 @@ def train_active_model(
         "error_median": float(median(train_errors)),
         "error_p90": float(np.percentile(train_errors, 90)),
     }
+    if record_range and not mirrored:
+        active.training |= label_range(np.array(labels))
     return active, report
+
+
+def label_range(params: np.ndarray) -> dict:
+    """A person model's record of its training labels' range: ``{"action_unit_range": [low, high]}``,
+    each action unit's least and greatest level (JSON-ready lists, 4 decimals).
+
+    Convention: ``params`` ``(n, 6 + k)`` the labels' parameters; ``low``, ``high`` ``(k,)``.
+
+    >>> label_range(np.array([[0.0] * 6 + [0.1, -1.0], [0.0] * 6 + [0.9, 0.5]]))
+    {'action_unit_range': [[0.1, -1.0], [0.9, 0.5]]}
+    """
+    aus = np.asarray(params, float)[:, 6:]
+    return {"action_unit_range": [aus.min(axis=0).round(4).tolist(), aus.max(axis=0).round(4).tolist()]}
