@@ -171,12 +171,13 @@ def test_tracking_a_synthetic_sequence(candide, sequences, trained, tmp_path, mo
     The AU RMSE criterion is the reference search's (``GLAAM_KERNEL=numpy``) on this sequence.
     One 90-frame track's worst AU RMSE is chaotic at float rounding: a track is a chain of
     searches whose choices flip on it, and the poorly determined units follow.  Over 36
-    sequences (seeds 0 and 2-36) the reference's ranges over 0.014-0.14 and exceeds 0.05 on 8;
-    the compiled search's (the default with numba) over 0.014-0.15, on 11, with means 0.041
-    and 0.043 (paired difference 0.0016 +- 0.0016), and the reference with only its float order
-    changed parts from itself as much (``benchmarks/kernel_seeds.py``).  So the compiled track
-    is held to the criteria that both searches met on all 36 (no frame lost, the vertex error
-    under 0.41 px), and the two are compared search by search in ``tests/test_kernel.py``.
+    sequences (seeds 0 and 2-36), the model holding its fits within its labels' range, the
+    reference's ranges over 0.015-0.071 and exceeds 0.05 on 1; the compiled search's (the
+    default with numba) over 0.015-0.065, on 1, with means 0.0316 and 0.0320 (paired
+    difference 0.0004 +- 0.0006), and the reference with only its float order changed parts
+    from itself as much (``benchmarks/kernel_seeds.py``).  So the compiled track is held to the
+    criteria that both searches met on all 36 (no frame lost, the vertex error under 0.3 px),
+    and the two are compared search by search in ``tests/test_kernel.py``.
     """
     if search == "compiled":
         pytest.importorskip("numba")
