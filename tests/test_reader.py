@@ -1,4 +1,5 @@
-"""ReadAhead: the frames of reading in turn, errors where they happen, a clean stop."""
+"""ReadAhead: the frames of reading in turn, errors where they happen, a clean stop; InTurn: the same items
+read in the caller's thread."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import numpy as np
 import pytest
 
 from glaam.errors import GlaamError
-from glaam.io.reader import ReadAhead
+from glaam.io.reader import InTurn, ReadAhead
 from glaam.io.video import open_video
 
 
@@ -119,3 +120,25 @@ def test_prepare_runs_in_the_reader_and_its_errors_arrive_in_order():
     assert got == [(i, ("prepared", i)) for i in range(5)]
     assert set(threads) == {"glaam-reader"}
     assert not _readers()
+
+
+def test_in_turn_yields_read_aheads_items_in_the_callers_thread():
+    """The same frames, every n-th, prepared, as ReadAhead's, read by no thread of its own; its
+    decode time is the decoding's alone (prepare runs in the caller's thread); an error arrives
+    after the frames before it."""
+    prepare = lambda f: f[:2, :2].copy()  # noqa: E731
+    with ReadAhead(_Source(10), every=3, prepare=prepare) as frames:
+        ahead = list(frames)
+    before = set(threading.enumerate())
+    with InTurn(_Source(10), every=3, prepare=prepare) as frames:
+        in_turn = list(frames)
+        assert set(threading.enumerate()) == before
+    assert [(i, t) for i, t, _, _ in in_turn] == [(i, t) for i, t, _, _ in ahead] == [(k, k / 25.0) for k in (0, 3, 6, 9)]
+    assert all(np.array_equal(a[2], b[2]) and a[2].shape == (2, 2, 3) for a, b in zip(in_turn, ahead))
+    assert [ms for *_, ms in in_turn] == [0.0, 3.0, 6.0, 9.0]  # the stand-in's decode times
+    got = []
+    with pytest.raises(GlaamError, match="frame 4"):
+        for item in InTurn(_Source(10, fail_at=4), max_frames=8):
+            got.append(item[0])
+    assert got == [0, 1, 2, 3]
+

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import importlib.util
 import itertools
+import threading
 from pathlib import Path
 
 import cv2
@@ -313,6 +314,29 @@ def test_dlib_teacher_labels_in_batches_as_one_by_one(candide):
     for i in batched:
         np.testing.assert_allclose(batched[i][1], alone[i][1], rtol=0, atol=1e-9)
         assert batched[i][2] == alone[i][2]
+
+
+@pytest.mark.skipif(not tm.teacher_available(), reason="dlib and its 68-point predictor are not installed "
+                    "(pip install 'glaam[teacher]')")
+def test_labelling_in_one_thread_gives_the_same_labels(candide, monkeypatch):
+    """With ``$GLAAM_THREADS`` 1 (glaam batch's workers) the labelling decodes in turn and predicts
+    every batch in its own thread, starting no thread: the labels are those of the threads, to
+    1e-9 pixels (as above), the frames kept the same."""
+    if not GRID_CLIP.is_file():
+        pytest.skip(f"{GRID_CLIP} not found (../shared/data/video is absent)")
+    settings = tm.TeacherSettings(candidates=40, max_frames=40)
+    teacher = tm.DlibTeacher()
+    threaded = tm.label_video(GRID_CLIP, teacher, settings, candide)
+    teacher.reset()
+    monkeypatch.setenv("GLAAM_THREADS", "1")
+    started, start = [], threading.Thread.start
+    monkeypatch.setattr(threading.Thread, "start", lambda self: (started.append(self.name), start(self))[1])
+    alone = tm.label_video(GRID_CLIP, teacher, settings, candide)
+    assert started == []
+    assert alone[:2] == threaded[:2] and sorted(alone[2]) == sorted(threaded[2])
+    for i, label in threaded[2].items():
+        np.testing.assert_allclose(alone[2][i].points, label.points, rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(alone[2][i].image, label.image)
 
 
 @pytest.mark.skipif(not tm.teacher_available(), reason="dlib and its 68-point predictor are not installed "

@@ -117,3 +117,32 @@ class ReadAhead:
     def __exit__(self, exc_type, exc, tb):
         self.close()
         return False
+
+
+class InTurn:
+    """:class:`ReadAhead`'s items read in the consumer's own thread, each as it is asked for.
+
+    For a process that runs glaam's work in one thread (``$GLAAM_THREADS`` 1:
+    :func:`glaam.io.threads.one_thread`, ``glaam batch``'s workers) and for a
+    source that holds its frames in memory (nothing to decode).  The same
+    arguments and items as :class:`ReadAhead`, but ``prepare`` runs in the
+    consumer's thread, so ``decode_ms`` is the decoding alone (0 for held
+    frames); an error is raised where its frame would come.
+    """
+
+    def __init__(self, source, max_frames: int | None = None, prepare: Callable | None = None, every: int = 1):
+        self._source, self._max_frames, self._prepare, self._every = source, max_frames, prepare, every
+
+    def __iter__(self):
+        for index, timestamp, frame in first_frames(self._source, self._max_frames, self._every):
+            yield index, timestamp, frame if self._prepare is None else self._prepare(frame), \
+                self._source.last_decode_ms
+
+    def close(self) -> None:
+        """Nothing to stop (:class:`ReadAhead`'s interface)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        return False

@@ -41,9 +41,9 @@ import numpy as np  # noqa: E402
 
 from glaam.errors import GlaamError, OutputError  # noqa: E402
 from glaam.io.cvpath import cv_path  # noqa: E402
+from glaam.io.suffixes import IMAGE_SUFFIXES  # noqa: E402
 
 DEFAULT_FPS = 25.0
-IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
 
 
 def first_frames(source, max_frames: int | None = None, every: int = 1):

@@ -65,6 +65,7 @@ import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import NamedTuple
 
@@ -76,7 +77,8 @@ from glaam.adapt.fit import FitOptions, fit_landmarks, fit_landmarks_many
 from glaam.candide.model import CandideModel
 from glaam.detect.finder import DLIB_WINDOW, FaceBox, FaceFinder, hog_detector
 from glaam.errors import GlaamError, TooFewFitsError
-from glaam.io.reader import ReadAhead
+from glaam.io.reader import InTurn, ReadAhead
+from glaam.io.threads import one_thread
 from glaam.io.video import VideoSource, open_video
 from glaam.numerics import median
 from glaam.person.bootstrap import frame_sources, read_frames, select_frames, track_fits
@@ -860,11 +862,14 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
         # teacher, so that it decodes while a batch is predicted here; a two-step teacher's
         # batches predicted in another while it detects the next ones (dlib's detector releases
         # the GIL too), up to LABEL_AHEAD batches behind, and a batch that finds them all
-        # waiting, or the last, predicted here; any other teacher in turn
+        # waiting, or the last, predicted here; any other teacher in turn; all of it in this
+        # thread where glaam runs in one (glaam batch's workers: the same labels)
         batch, pending = [], collections.deque()
         every = detection_stride(settings.detect_interval, v.fps, stride) if hasattr(steps, "image") else 1
-        with ReadAhead(v, settings.max_frames, depth=LABEL_BATCH, every=stride) as frames, \
-                ThreadPoolExecutor(1, thread_name_prefix="glaam-landmarks") if two_steps \
+        alone = one_thread()
+        with (InTurn if alone else partial(ReadAhead, depth=LABEL_BATCH))(
+                v, settings.max_frames, every=stride) as frames, \
+                ThreadPoolExecutor(1, thread_name_prefix="glaam-landmarks") if two_steps and not alone \
                 else contextlib.nullcontext() as pool:
 
             def add(faces):

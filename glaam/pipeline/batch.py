@@ -36,8 +36,7 @@ from tqdm import tqdm
 from glaam.errors import GlaamError
 from glaam.io import heap
 from glaam.io.atomic import atomic_write_text
-from glaam.io.video import IMAGE_SUFFIXES
-from glaam.pipeline.track import track
+from glaam.io.suffixes import IMAGE_SUFFIXES
 
 #: File suffixes a folder's videos are recognised by (a file named on the command line is
 #: taken whatever its suffix).
@@ -143,6 +142,10 @@ def track_job(video: str, out: str, options: dict) -> BatchRow:
 
     ``options`` are :func:`glaam.pipeline.track.track`'s keyword arguments.
     """
+    # imported by the job, in its worker: the batch's own process lists and schedules the inputs
+    # only, and starts without OpenCV, NumPy and the tracker (a rerun of a batch done is that alone)
+    from glaam.pipeline.track import track
+
     notes: list[str] = []
     t0 = time.perf_counter()
     try:
@@ -168,9 +171,11 @@ def summary_csv(rows: list[BatchRow]) -> str:
     return buf.getvalue()
 
 
-#: The BLAS and training thread counts every worker runs with: one, as Dask's workers do.  Several
-#: workers already fill the cores, and the person model's training then sums in the same order in
-#: every worker, local or on a cluster, so a job's files are the same whichever worker ran it.
+#: The threads every worker runs with: one, as Dask's workers do (BLAS's, and glaam's own:
+#: ``$GLAAM_THREADS``, :mod:`glaam.io.threads`: the training, and the labelling's and the tracker's
+#: decoding and landmark threads, which then run in turn).  Several workers already fill the
+#: cores, and the person model's training then sums in the same order in every worker, local or
+#: on a cluster, so a job's files are the same whichever worker ran it.
 WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "GLAAM_THREADS": "1"}
 
 

@@ -26,7 +26,8 @@ import numpy as np
 
 from glaam.errors import GlaamError
 from glaam.io import signals
-from glaam.io.reader import ReadAhead
+from glaam.io.reader import InTurn, ReadAhead
+from glaam.io.threads import one_thread
 from glaam.io.signals import signal_name
 from glaam.io.video import VideoSource, drawn_ahead, first_frames, open_video
 from glaam.tracking.result import FrameResult, TrackInfo
@@ -123,24 +124,7 @@ class TrackResult:
                 + (f" by {signal_name(self.signum)}" if self.signum is not None else ""))
 
 
-class _in_turn:
-    """The source's first frames read in this thread, as :class:`~glaam.io.reader.ReadAhead` yields them."""
-
-    def __init__(self, source, max_frames, prepare):
-        self._source, self._max_frames, self._prepare = source, max_frames, prepare
-
-    def __iter__(self):
-        for index, timestamp, frame in first_frames(self._source, self._max_frames):
-            yield index, timestamp, self._prepare(frame), self._source.last_decode_ms
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
-
-
-class _in_batches(_in_turn):
+class _in_batches(InTurn):
     """The source's first frames decoded and prepared ``size`` at a time in this thread, then yielded.
 
     Nothing decodes while a yielded frame is tracked (:func:`~glaam.io.video.drawn_ahead`):
@@ -222,9 +206,11 @@ def track_video(tracker: Tracker, video: str | os.PathLike | VideoSource, *, max
         which also does the tracker's per-frame work that needs the frame
         only (:meth:`~glaam.tracking.tracker.Tracker.preparer`: the shot-cut
         thumbnail and its change from the frame before; its time counts as
-        decoding); ``False``, or a source that holds its frames in memory
-        (:meth:`~glaam.io.video.VideoSource.hold`: nothing to decode), reads
-        each frame in turn.  Either way a gray model's windows convert their
+        decoding); ``False``, a source that holds its frames in memory
+        (:meth:`~glaam.io.video.VideoSource.hold`: nothing to decode), or a
+        process whose glaam work runs in one thread (``$GLAAM_THREADS`` 1:
+        :func:`glaam.io.threads.one_thread`) reads each frame in turn
+        (:class:`~glaam.io.reader.InTurn`).  Either way a gray model's windows convert their
         crops (a crop is less than the frame, and the reader of a large
         video's frames is the slower of the two threads).  The results are
         the same.
@@ -261,10 +247,10 @@ def track_video(tracker: Tracker, video: str | os.PathLike | VideoSource, *, max
     t0 = time.perf_counter()
     if decode_batch is not None:
         frames = _in_batches(source, max_frames, tracker.preparer(), decode_batch)
-    elif read_ahead and not source.held:
+    elif read_ahead and not source.held and not one_thread():
         frames = ReadAhead(source, max_frames, prepare=tracker.preparer(convert=False))
     else:
-        frames = _in_turn(source, max_frames, lambda f: tracker.prepare(f, convert=False))
+        frames = InTurn(source, max_frames, lambda f: tracker.prepare(f, convert=False))
     if progress and sys.stderr.isatty():
         from tqdm import tqdm  # only here: its import is 30 ms of a command's start
 

@@ -17,6 +17,7 @@ from glaam.candide.model import CandideModel
 from glaam.candide.pose import POSE_KEYS
 from glaam.candide.projector import Projector
 from glaam.errors import GlaamError
+from glaam.io.threads import thread_budget
 from glaam.numerics import median
 from glaam.texture.model import TextureModel
 from glaam.training.faces import FaceSource, TrainingFace, mirror_face
@@ -105,12 +106,9 @@ def training_threads(backend: WarpBackend) -> int:
     of a face's work); one on GL (a context is current on one thread)."""
     if backend.name != "cpu":
         return 1
-    wanted = os.environ.get("GLAAM_THREADS", "").strip()
-    if wanted:
-        try:
-            return max(1, int(wanted))
-        except ValueError:
-            raise GlaamError(f"GLAAM_THREADS must be a whole number, got {wanted!r}") from None
+    wanted = thread_budget()
+    if wanted is not None:
+        return wanted
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     return max(1, min(4, cores))
 
