@@ -1,9 +1,9 @@
 """The threads glaam's own work may use in this process: ``$GLAAM_THREADS``.
 
-Unset, each part of the work takes what suits it (the trainer up to four threads, the labelling
-and the tracker a reader thread and a landmark thread beside their own).  ``1`` runs all of it in
-the calling thread: ``glaam batch`` sets it in its workers, one per core, whose work then fills
-the cores without threads of their own contending for them.
+Unset, each part of the work takes what suits it (the trainer up to four threads; the labelling
+and the tracker a reader thread beside their own, the labelling a landmark thread too).  ``1``
+runs all of it in the calling thread: ``glaam batch`` sets it in its workers, one per core, whose
+work then fills the cores without threads of their own contending for them.
 """
 
 from __future__ import annotations

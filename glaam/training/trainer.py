@@ -173,7 +173,7 @@ def train_active_model(
     report = TrainingReport()
     shape_sum = np.zeros(model.n_shape_units)
     mirrored = 0  # faces added mirrored: photos of many people
-    labels = []  # the faces' action units, for record_range
+    labels = []  # the faces' parameters, for record_range
     t0 = time.perf_counter()
 
     def skip(name: str, reason: str) -> None:
