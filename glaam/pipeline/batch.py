@@ -281,8 +281,10 @@ def _run_jobs(pending, options: dict, jobs: int, dask: str | None):
         from distributed import Client, LocalCluster, as_completed as dask_completed
     except ImportError:
         raise GlaamError("--dask needs dask's distributed scheduler: pip install 'glaam[cluster]'") from None
-    cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
-                           dashboard_address=None) if dask == "local" else None
+    cluster = None
+    if dask == "local":  # its workers are this machine's processes, started with the local workers' environment
+        with _worker_environment():
+            cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None)
     try:
         with Client(cluster if cluster is not None else dask) as client:
             futures = {client.submit(track_job, video, target, options, pure=False): i
