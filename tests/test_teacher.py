@@ -158,8 +158,32 @@ def test_label_video_reads_an_open_source_from_its_start(candide, sequence):
         assert by_source[:2] == by_path[:2] == (40, 10)
         assert sorted(by_source[2]) == sorted(by_path[2])
         for i in by_path[2]:
-            np.testing.assert_allclose(by_source[2][i][1], by_path[2][i][1], atol=1e-9)
+            np.testing.assert_allclose(by_source[2][i].frame_points, by_path[2][i].frame_points, atol=1e-9)
         assert sum(1 for _ in source) == 40  # a second pass reads the whole video again
+
+
+def test_a_label_keeps_the_shrunk_frame_around_its_face():
+    """:func:`label_crop`: the crop reaches LABEL_CROP extents from the points' centre (within the
+    frame), its corner on the frame's block grid, so that shrinking it gives the shrunk frame's
+    own pixels there; :attr:`Label.frame_points` inverts :func:`shrunk`."""
+    from glaam.warp.window import shrink
+
+    rng = np.random.default_rng(3)
+    frame = rng.integers(0, 256, (1080, 1920, 3), np.uint8)
+    pts = np.c_[rng.uniform(900, 1150, 68), rng.uniform(400, 700, 68)]
+    pts[5] = np.nan  # a point the teacher leaves out
+    ok = pts[np.isfinite(pts).all(axis=1)]
+    for n in (1, 2, 4):
+        x0, y0, x1, y1 = tm.label_crop(pts, frame.shape, n)
+        assert x0 % n == 0 and y0 % n == 0
+        centre, half = (ok.min(0) + ok.max(0)) / 2, tm.LABEL_CROP * np.ptp(ok, axis=0).max()
+        assert x0 <= centre[0] - half and y0 <= max(0.0, centre[1] - half)
+        assert x1 >= centre[0] + half and y1 >= min(1080, centre[1] + half)
+        image = shrink(frame[y0:y1, x0:x1], n)
+        whole = shrink(frame, n)
+        np.testing.assert_array_equal(image, whole[y0 // n: y0 // n + image.shape[0], x0 // n: x0 // n + image.shape[1]])
+        label = tm.Label(image, tm.shrunk(pts, n, (x0, y0)), n, None, (x0, y0))
+        np.testing.assert_allclose(label.frame_points, pts, atol=1e-9)
 
 
 def test_label_record_spreads_its_examples():
@@ -312,7 +336,7 @@ def test_dlib_teacher_labels_in_batches_as_one_by_one(candide):
     _, _, alone = tm.label_video(GRID_CLIP, lambda frame: teacher(frame), settings, candide)
     assert read == labelled == n and sorted(batched) == sorted(alone) == list(range(n))
     for i in batched:
-        np.testing.assert_allclose(batched[i][1], alone[i][1], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(batched[i].frame_points, alone[i].frame_points, rtol=0, atol=1e-9)
         assert batched[i][2] == alone[i][2]
 
 
@@ -362,8 +386,8 @@ def test_mirror_images_predicted_for_the_frames_picked_give_the_same_labels(cand
     _, _, whole = tm.label_video(GRID_CLIP, tm.DlibTeacher(), dataclasses.replace(settings, mirror_all=True), candide)
     assert sorted(deferred) == sorted(own) == sorted(whole) == list(range(n))
     for i in deferred:
-        np.testing.assert_allclose(deferred[i].points, own[i].points, rtol=0, atol=1e-9)
-        np.testing.assert_allclose(few[i].points, whole[i].points, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(deferred[i].frame_points, own[i].frame_points, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(few[i].frame_points, whole[i].frame_points, rtol=0, atol=1e-9)
         assert deferred[i].mirror is not None and own[i].mirror is None and whole[i].mirror is None
     picked = list(range(0, n, 3))[:picks]
     before = {i: deferred[i] for i in deferred}
@@ -371,8 +395,8 @@ def test_mirror_images_predicted_for_the_frames_picked_give_the_same_labels(cand
     for i in deferred:
         if i in picked:
             assert deferred[i].mirror is None
-            np.testing.assert_allclose(deferred[i].points, whole[i].points, rtol=0, atol=1e-9)
-            assert not np.array_equal(deferred[i].points, own[i].points)
+            np.testing.assert_allclose(deferred[i].frame_points, whole[i].frame_points, rtol=0, atol=1e-9)
+            assert not np.allclose(deferred[i].frame_points, own[i].frame_points, rtol=0, atol=1e-9)
         else:
             assert deferred[i] is before[i]
 
@@ -397,9 +421,9 @@ def test_the_mirror_images_kept_for_later_stay_within_their_bytes(candide, monke
     assert 0 < len(views) < n and sum(v.crop.nbytes for v in views) <= budget
     for i, label in some.items():
         if label.mirror is None:
-            np.testing.assert_allclose(label.points, whole[i].points, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(label.frame_points, whole[i].frame_points, rtol=0, atol=1e-9)
         else:
-            np.testing.assert_allclose(label.points, kept[i].points, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(label.frame_points, kept[i].frame_points, rtol=0, atol=1e-9)
 
 
 @pytest.mark.skipif(not tm.teacher_available(), reason="dlib and its 68-point predictor are not installed "
@@ -428,7 +452,7 @@ def test_boxes_between_detections_label_as_a_box_on_every_frame(candide, monkeyp
     assert labelled == n and len(detected) == 14  # frames 0, 3, ..., 39
     assert sorted(between) == sorted(each) == list(range(n))
     for i in range(n):
-        a, b = each[i][1], between[i][1]
+        a, b = each[i].frame_points, between[i].frame_points
         iod = np.linalg.norm(a[45] - a[36])
         assert np.linalg.norm(a - b, axis=1).mean() < 0.02 * iod, i
 
@@ -490,7 +514,7 @@ def test_frames_between_detections_that_disagree_are_detected_one_by_one(candide
     # 13, after the last detection, detected
     assert teacher.detected == [0, 3, 6, 4, 5, 9, 7, 8, 12, 10, 11, 13]
     assert sorted(found) == [0, 1, 2, 3, 4, 5, 6, 7, 8, 10, 12, 13]
-    centre = lambda i: found[i][1][2]  # noqa: E731  the scripted points' third row: the box's centre
+    centre = lambda i: found[i].frame_points[2]  # noqa: E731  the scripted points' third row: the box's centre
     np.testing.assert_allclose(centre(1), [20.0, 20.0])  # between two equal boxes: the same box
     np.testing.assert_allclose(centre(5), [30.0, 20.0])  # detected: the moved box
 
@@ -544,12 +568,13 @@ def test_dlib_teacher_without_the_cascade_labels_with_dlibs_predictor(candide, m
     _, _, theirs = tm.label_video(GRID_CLIP, plain, settings, candide)
     assert sorted(ours) == sorted(theirs) == list(range(20))
     # the cascade keeps the fractions of a pixel that dlib rounds away
-    assert all(np.array_equal(theirs[i][1], np.round(theirs[i][1])) for i in theirs)
+    ours, theirs = ({i: label.frame_points for i, label in labels.items()} for labels in (ours, theirs))
+    assert all(np.array_equal(theirs[i], np.round(theirs[i])) for i in theirs)
     if with_cascade.cascade is not None:
-        assert not all(np.array_equal(ours[i][1], np.round(ours[i][1])) for i in ours)
-    same = sum(np.array_equal(np.floor(ours[i][1] + 0.5), theirs[i][1]) for i in ours)
+        assert not all(np.array_equal(ours[i], np.round(ours[i])) for i in ours)
+    same = sum(np.array_equal(np.floor(ours[i] + 0.5), theirs[i]) for i in ours)
     assert same >= 19  # a feature pixel within a rounding error of a pixel's edge may flip a split
-    assert max(np.abs(ours[i][1] - theirs[i][1]).max() for i in ours) <= 2.0
+    assert max(np.abs(ours[i] - theirs[i]).max() for i in ours) <= 2.0
 
 
 @pytest.mark.skipif(not tm.teacher_available(), reason="dlib and its 68-point predictor are not installed "

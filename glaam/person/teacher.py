@@ -87,6 +87,7 @@ from glaam.tracking.tracker import TrackerSettings, shot_cut_thumbnail, thumbnai
 from glaam.training.faces import reduction_for
 from glaam.training.trainer import label_range, train_active_model
 from glaam.warp.base import WarpBackend
+from glaam.warp.window import shrink
 
 #: ``teacher(frame_bgr) -> (68, 2) landmarks, or None where it finds no face``.
 Teacher = Callable[[np.ndarray], "np.ndarray | None"]
@@ -806,9 +807,10 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
     frame (docs/expressions.md, "Boxes between detections").
 
     Returns ``(frames read, labelled count, {index: Label})``: each found
-    face's frame shrunk by ``factor`` (1, 2, 4 or 8: the working window
-    shrinks large faces anyway, and the frames are kept in memory) with its
-    landmarks in the shrunk frame's pixels.  Unless
+    face's frame around the face (:func:`label_crop`: what training reads of it)
+    shrunk by ``factor`` (1, 2, 4 or 8: the working window shrinks large faces
+    anyway, and the labels are kept in memory) with its landmarks in that
+    image's pixels.  Unless
     :attr:`TeacherSettings.mirror_all`, a teacher with a mirror step
     (:class:`DlibTeacher`) labelling more than :data:`DEFER_MIRRORS` times
     :attr:`TeacherSettings.frames` frames leaves each face's mirror image in
@@ -854,9 +856,9 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
                 if pts.shape != (68, 2) or not np.isfinite(pts[list(EYE_CORNERS)]).all():
                     continue
                 n = reduction_for(np.linalg.norm(pts[EYE_CORNERS[1]] - pts[EYE_CORNERS[0]]) / iod_model)
-                image = frame if n == 1 else cv2.resize(frame, None, fx=1 / n, fy=1 / n,
-                                                        interpolation=cv2.INTER_AREA)
-                found[index] = Label(image, shrunk(pts, n), n, view)
+                x0, y0, x1, y1 = label_crop(pts, frame.shape, n)
+                image = np.ascontiguousarray(shrink(frame[y0:y1, x0:x1], n))  # a copy: not the frame kept
+                found[index] = Label(image, shrunk(pts, n, (x0, y0)), n, view, (x0, y0))
 
         # decoded in a thread of their own (OpenCV releases the GIL), up to a batch ahead of the
         # teacher, so that it decodes while a batch is predicted here; a two-step teacher's
@@ -912,21 +914,52 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
 
 
 class Label(NamedTuple):
-    """A frame :func:`label_video` found a face on: ``image`` the frame shrunk by ``factor``,
-    ``points`` its iBUG-68 landmarks ``(68, 2)`` in ``image``'s pixels, and ``mirror`` the
-    face's :class:`MirrorView` where its mirror image is still to be predicted
-    (:func:`mirror_labels`), else ``None``."""
+    """A frame :func:`label_video` found a face on: ``image`` the frame's pixels from ``origin``
+    around the face (:func:`label_crop`) shrunk by ``factor`` (block means,
+    :func:`glaam.warp.window.shrink`), ``points`` its iBUG-68 landmarks ``(68, 2)`` in ``image``'s
+    pixels, and ``mirror`` the face's :class:`MirrorView` where its mirror image is still to be
+    predicted (:func:`mirror_labels`), else ``None``."""
 
     image: np.ndarray
     points: np.ndarray
     factor: int
     mirror: MirrorView | None = None
+    origin: tuple[int, int] = (0, 0)  # (x, y) of the image's corner in the frame, frame pixels
+
+    @property
+    def frame_points(self) -> np.ndarray:
+        """:attr:`points` in the frame's pixels (the inverse of :func:`shrunk`), ``(68, 2)``."""
+        return (self.points + 0.5) * self.factor - 0.5 + np.asarray(self.origin, float)
 
 
-def shrunk(points: np.ndarray, factor: int) -> np.ndarray:
-    """Frame-pixel ``points`` ``(..., 2)`` in the pixels of the frame shrunk ``factor`` times
-    (``cv2.resize`` by ``1 / factor``: pixel centres at integers)."""
-    return (points + 0.5) / factor - 0.5
+#: The face around its labels that a label keeps of its frame (:func:`label_crop`): this many times
+#: the points' extent each way from their centre.  Training reads the square of
+#: :data:`glaam.warp.window.CROP_HALF` (1.3) model units around the model's origin; the points
+#: span about 1.5 units and their centre lies about 0.3 below the origin, so that square reaches
+#: about 1.1 extents from their centre: 1.5 leaves room for a turned or rolled face
+LABEL_CROP = 1.5
+
+
+def label_crop(points: np.ndarray, shape, factor: int) -> tuple[int, int, int, int]:
+    """``(x0, y0, x1, y1)``: the part of a frame of ``shape`` a label keeps, :data:`LABEL_CROP`
+    times the points' extent each way from their centre, its corner on the frame's grid of
+    ``factor``-pixel blocks (so that the shrunk crop holds the shrunk frame's pixels there).
+
+    Convention: ``points`` iBUG-68 ``(68, 2)`` frame pixels (NaN rows ignored); ``shape``
+    ``(H, W[, C])``; the crop ``[y0:y1, x0:x1]``.
+    """
+    ok = points[np.isfinite(points).all(axis=1)]
+    (cx, cy), half = (ok.min(axis=0) + ok.max(axis=0)) / 2, LABEL_CROP * float(np.ptp(ok, axis=0).max())
+    h, w = shape[:2]
+    x0, y0 = (max(0, math.floor((c - half) / factor) * factor) for c in (cx, cy))
+    x1, y1 = min(w, math.ceil(cx + half)), min(h, math.ceil(cy + half))
+    return x0, y0, max(x1, x0 + factor), max(y1, y0 + factor)
+
+
+def shrunk(points: np.ndarray, factor: int, origin=(0, 0)) -> np.ndarray:
+    """Frame-pixel ``points`` ``(..., 2)`` in the pixels of the frame cut at ``origin`` and shrunk
+    ``factor`` times (block means: pixel centres at integers)."""
+    return (points - np.asarray(origin, float) + 0.5) / factor - 0.5
 
 
 def mirror_labels(teacher, labels: dict, indexes) -> None:
@@ -939,7 +972,8 @@ def mirror_labels(teacher, labels: dict, indexes) -> None:
         return
     for i, pts in zip(todo, teacher.mirrored([labels[i].mirror for i in todo])):
         label = labels[i]
-        labels[i] = Label(label.image, (label.points + shrunk(pts, label.factor)) / 2, label.factor)
+        points = (label.points + shrunk(pts, label.factor, label.origin)) / 2
+        labels[i] = Label(label.image, points, label.factor, origin=label.origin)
 
 
 def fit_frames(model: CandideModel, labels: dict, indexes, settings: TeacherSettings):
