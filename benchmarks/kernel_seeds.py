@@ -85,9 +85,7 @@ def main(argv=None) -> int:
     from glaam.candide import load_default_model
     from glaam.cli import main as glaam
     from glaam.eval.synthetic import evaluate_synthetic
-    from glaam.training.faces import collect_faces
-    from glaam.training.trainer import train_active_model
-    from glaam.warp import CpuWarp, NormalisedLayout
+    from glaam.training.sequence import train_on_sequence
 
     args.out.mkdir(parents=True, exist_ok=True)
     quiet = contextlib.redirect_stdout(io.StringIO())
@@ -98,11 +96,7 @@ def main(argv=None) -> int:
                 assert glaam(["synth", "--out", str(d), "--frames", "90", "--seed", str(seed)]) == 0
     model = args.out / "model.npz"
     if not model.is_file():
-        candide = load_default_model()
-        sources = collect_faces(candide, [args.out / "seq1"], stride=1).sources
-        active, _ = train_active_model(candide, sources, "gray", CpuWarp(NormalisedLayout(candide)), components=0.95,
-                                       record_range=True)
-        active.save(model)
+        train_on_sequence(load_default_model(), args.out / "seq1", modes=("gray",), stride=1)["gray"].save(model)
     scores = {s: {} for s in searches}
     print("| seed | " + " | ".join(f"{s}: AU RMSE / px" for s in searches) + " |")
     print("|---:|" + "---:|" * len(searches))

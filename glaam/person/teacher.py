@@ -857,7 +857,8 @@ def label_video(video, teacher: Teacher, settings: TeacherSettings, model: Candi
                     continue
                 n = reduction_for(np.linalg.norm(pts[EYE_CORNERS[1]] - pts[EYE_CORNERS[0]]) / iod_model)
                 x0, y0, x1, y1 = label_crop(pts, frame.shape, n)
-                image = np.ascontiguousarray(shrink(frame[y0:y1, x0:x1], n))  # a copy: not the frame kept
+                # an array of its own where the crop is part of the frame: the frame is not kept
+                image = np.ascontiguousarray(shrink(frame[y0:y1, x0:x1], n))
                 found[index] = Label(image, shrunk(pts, n, (x0, y0)), n, view, (x0, y0))
 
         # decoded in a thread of their own (OpenCV releases the GIL), up to a batch ahead of the

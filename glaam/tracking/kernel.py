@@ -143,6 +143,13 @@ def _kernel_constants(c) -> tuple:
     return (c.A, c.stacked, c.sums, c.A_x, c.x, float(c.x_x), int(c.n_params), int(c.channels))
 
 
+def _structure_arrays(layout) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray]:
+    """What ``_jit._structure`` takes of a layout: its neighbour pairs ``(a, b)`` as ``int64`` texture
+    indices and an ``(N,)`` float64 buffer for the gray texture."""
+    a, b = neighbour_pairs(layout)
+    return (np.ascontiguousarray(a, np.int64), np.ascontiguousarray(b, np.int64)), np.empty(layout.n_pixels)
+
+
 class CompiledResidual:
     """:class:`~glaam.texture.residual.CpuResidual`'s ``(dp, error)`` in one compiled call.
 
@@ -183,9 +190,7 @@ class CompiledStructure:
 
     def __init__(self, layout):
         self._jit = _compiled()
-        a, b = neighbour_pairs(layout)
-        self._pairs = np.ascontiguousarray(a, np.int64), np.ascontiguousarray(b, np.int64)
-        self._gray = np.empty(layout.n_pixels)
+        self._pairs, self._gray = _structure_arrays(layout)
         self(np.full(layout.n_pixels, 0.5, np.float32), np.ones(layout.n_pixels, bool))  # compile or load
 
     def __call__(self, j: np.ndarray, valid: np.ndarray):
@@ -234,9 +239,7 @@ class CompiledSearch:
         self._z = np.empty(rows, np.float32)
         self._ys = np.empty((2, rows))
         self._clock = np.zeros(2, np.int64)
-        a, b = neighbour_pairs(layout)
-        self._pairs = (np.ascontiguousarray(a, np.int64), np.ascontiguousarray(b, np.int64))
-        self._gray = np.empty(n)
+        self._pairs, self._gray = _structure_arrays(layout)
         self._run_key = None
         self._warm_up()
 
