@@ -220,6 +220,57 @@ def test_compiled_search_follows_the_numpy_search(candide, clip, mode):
     assert np.median(np.abs(np.subtract(truth_err["compiled"], truth_err["numpy"]))) < 1e-3
 
 
+@needs_numba
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", ["gray", "rgb"])
+def test_compiled_search_keeps_bounds_and_takes_samples_from_elsewhere(candide, clip, mode):
+    """Held within action-unit bounds, the compiled search follows the NumPy one as unbounded
+    (above) and leaves no unit outside them (the lip contact, which may move a unit past a bound
+    after the clipping, is off here); driven one evaluation at a time by another sampler
+    (:meth:`CompiledSearch.run_sampled`, as on gl; here the kernel's own sampling) it is the same
+    search: the same arithmetic on the same samples, so the same iterations and points to 1e-12."""
+    seq, models = clip
+    active = models[mode]
+    warp = CpuWarp(NormalisedLayout(candide))
+    searches = {k: FixedUpdateSearch(candide, active, warp, SearchSettings(kernel=k, lip_contact=False))
+                for k in ("numpy", "compiled")}
+    k = candide.n_action_units
+    low, high = np.full(k, -0.15), np.full(k, 0.15)
+    rng = np.random.default_rng(11)
+    frames = list(seq.read_frames(rgb=False))
+    same, medians, clipped = 0, [], 0
+    starts = range(1, len(frames), 4)
+    s = searches["compiled"].settings
+    for i in starts:
+        start = compose(seq.params[i], np.r_[rng.uniform(-0.05, 0.05, 6), rng.uniform(-0.3, 0.3, 6)])
+        window = working_window(frames[i], start, mode=mode)
+        warp.set_frame(window.image)
+        q0 = window.to_window(start)
+        clipped += bool((q0[6:] < low).any() or (q0[6:] > high).any())
+        for search in searches.values():
+            search.bounds = (low, high)
+        a, b = (searches[k].run(q0, active.shape_levels) for k in ("numpy", "compiled"))
+        for r in (a, b):
+            assert (r.params[6:] >= low - 1e-12).all() and (r.params[6:] <= high + 1e-12).all()
+        same += a.iterations == b.iterations
+        v = [searches["numpy"].vertices(window.to_frame(r.params), active.shape_levels) for r in (a, b)]
+        medians.append(np.median(np.linalg.norm(v[0] - v[1], axis=1)))
+        compiled = searches["compiled"].compiled(active.shape_levels)
+        p, e, it, converged, errors, *_, (j, valid), structure = compiled.run_sampled(
+            lambda xy: kernel.sample(warp.image, xy), q0, s.steps, s.max_iterations, s.min_improvement,
+            s.lip_contact, (low, high))
+        assert it == b.iterations and converged == b.converged
+        np.testing.assert_allclose(p, b.params, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(errors, b.errors, rtol=1e-12)
+        np.testing.assert_array_equal(valid, b.sampled[1])
+        np.testing.assert_allclose(j, b.sampled[0], rtol=0, atol=1e-7)
+        assert structure.contrast == pytest.approx(b.structure.contrast, rel=1e-9)
+    assert clipped >= len(starts) // 2  # most starts begin outside the bounds
+    assert same >= 0.8 * len(starts) and np.median(medians) < 1e-3
+    for search in searches.values():
+        search.bounds = None
+
+
 # -- selection and fallback ----------------------------------------------------------------------
 
 def test_without_numba_the_numpy_search_runs(candide, layout, monkeypatch, scene):

@@ -276,47 +276,139 @@ def _compose(p, dp, k):
     return out
 
 
-@_jit
-def _search(p0, frame, geometry, consts, lips, steps, max_iterations, min_improvement, lip_contact,
-            js, valids, d, z, ys, errors, clock, pairs, gray):
-    """The loop of ``FixedUpdateSearch.run``, then the :func:`_structure` of the sample it ends on.
+#: the search's state between evaluations (``st``, int64): iterations so far, the step index of the
+#: point being evaluated (-1: the start), the slot of the best sample, errors recorded, converged
+_IT, _STEP, _CUR, _N_ERRORS, _CONVERGED = range(5)
 
-    Returns ``(p, error, iterations, converged, slot, n_errors, warp ticks, dp ticks, contrast,
-    sharpness)``: ``slot`` indexes the buffers ``js``, ``valids``, ``ys`` that hold the sample at
-    ``p``, ``errors[:n_errors]`` are the errors after each accepted step (the first at the start);
+
+@_jit
+def _decide(et, st, e_best, errors, n_steps, max_iterations, min_improvement):
+    """The loop of ``FixedUpdateSearch.run``, one evaluation at a time: ``et`` is the error of the point
+    being evaluated (``st[_STEP]`` says which); returns the step index of the next point to evaluate,
+    ``-1`` when the search ends.  ``e_best`` ``(1,)`` holds the best error; the point evaluated is in
+    slot ``1 - st[_CUR]`` (the start: ``st[_CUR]``), and taking it flips ``st[_CUR]``."""
+    if st[_STEP] < 0:  # the start
+        e_best[0] = errors[0] = et
+        st[_IT], st[_N_ERRORS] = 1, 1
+        if 1 < max_iterations and math.isfinite(et):
+            st[_STEP] = 0
+            return 0
+        return -1
+    st[_IT] += 1
+    it, e = st[_IT], e_best[0]
+    if et < e:
+        e_best[0] = errors[st[_N_ERRORS]] = et
+        st[_N_ERRORS] += 1
+        st[_CUR] = 1 - st[_CUR]
+        if e - et < min_improvement * e:
+            st[_CONVERGED] = 1
+            return -1
+        if it < max_iterations and math.isfinite(et):  # from the new point, the first step again
+            st[_STEP] = 0
+            return 0
+        return -1
+    if it < max_iterations and st[_STEP] + 1 < n_steps:
+        st[_STEP] += 1
+        return st[_STEP]
+    st[_CONVERGED] = 1  # no step lowered the error (or the iterations ran out on one that did not)
+    return -1
+
+
+@_jit
+def _begin(p0, lips, lip_contact, low, high, ps, st):
+    """Start a search at ``p0``: its feasible point in ``ps[0]``, the state reset (:func:`_decide`)."""
+    st[:] = 0
+    st[_STEP] = -1
+    ps[0] = _feasible(_within(p0, low, high), lips) if lip_contact else _within(p0, low, high)
+
+
+@_jit
+def _candidate(ps, st, k, ys, lips, lip_contact, low, high):
+    """``ps[1 - cur]``: the feasible ``compose(p, k dp)`` from the best point's ``p`` and ``dp``."""
+    cur = st[_CUR]
+    pt = _within(_compose(ps[cur], ys[cur], k), low, high)
+    ps[1 - cur] = _feasible(pt, lips) if lip_contact else pt
+
+
+@_jit
+def _within(p, low, high):
+    """``p`` with its action units clipped into ``[low, high]`` (a copy when any moves); empty bounds:
+    ``p`` itself (:meth:`FixedUpdateSearch._bounded`)."""
+    if low.shape[0] == 0:
+        return p
+    inside = True
+    for c in range(low.shape[0]):
+        inside &= low[c] <= p[6 + c] <= high[c]
+    if inside:
+        return p
+    q = p.copy()
+    for c in range(low.shape[0]):
+        q[6 + c] = min(max(p[6 + c], low[c]), high[c])
+    return q
+
+
+@_jit
+def _search(p0, frame, geometry, consts, lips, steps, max_iterations, min_improvement, lip_contact, low, high,
+            js, valids, d, z, ys, errors, clock, pairs, gray, ps, st, e_best):
+    """The loop of ``FixedUpdateSearch.run`` (:func:`_decide`), then the :func:`_structure` of the sample
+    it ends on.
+
+    Returns ``(contrast, sharpness)``; the rest is in the buffers: ``ps[st[_CUR]]`` the point found,
+    ``e_best[0]`` its error, ``js``, ``valids``, ``ys`` its sample in slot ``st[_CUR]``,
+    ``errors[:st[_N_ERRORS]]`` the errors after each accepted step (the first at the start);
+    ``clock`` the warp's and dp's ticks; ``low``, ``high`` the action units' bounds (empty: none);
     ``pairs`` the texture's neighbour pairs ``(a, b)`` and ``gray`` a buffer, as :func:`_structure`'s.
     """
     clock[0] = clock[1] = 0
-    p = _feasible(p0, lips) if lip_contact else p0
-    cur = 0
-    e = _evaluate(p, frame, geometry, js[cur], valids[cur], consts, d, z, ys[cur], clock)
-    it, n_errors, converged = 1, 1, False
-    errors[0] = e
-    while it < max_iterations and math.isfinite(e):
-        moved = False
-        for k in steps:
-            pt = _compose(p, ys[cur], k)
-            if lip_contact:
-                pt = _feasible(pt, lips)
-            other = 1 - cur
-            et = _evaluate(pt, frame, geometry, js[other], valids[other], consts, d, z, ys[other], clock)
-            it += 1
-            if et < e:
-                small = e - et < min_improvement * e
-                p, e, cur, moved = pt, et, other, True
-                errors[n_errors] = e
-                n_errors += 1
-                if small:
-                    converged = True
-                break
-            if it >= max_iterations:
-                break
-        if not moved:
-            converged = True
-        if converged or not moved:
+    _begin(p0, lips, lip_contact, low, high, ps, st)
+    slot = 0
+    while True:
+        et = _evaluate(ps[slot], frame, geometry, js[slot], valids[slot], consts, d, z, ys[slot], clock)
+        step = _decide(et, st, e_best, errors, steps.shape[0], max_iterations, min_improvement)
+        if step < 0:
             break
-    contrast, sharpness = _structure(js[cur], valids[cur], consts[7], pairs[0], pairs[1], gray)
-    return p, e, it, converged, cur, n_errors, clock[0], clock[1], contrast, sharpness
+        _candidate(ps, st, steps[step], ys, lips, lip_contact, low, high)
+        slot = 1 - st[_CUR]
+    cur = st[_CUR]
+    return _structure(js[cur], valids[cur], consts[7], pairs[0], pairs[1], gray)
+
+
+@_jit
+def _start_sampled(p0, geometry, lips, lip_contact, low, high, ps, st, clock):
+    """:func:`_begin` for a search whose samples come from elsewhere (the GL warp): the start's
+    positions into ``geometry``'s ``xy``."""
+    t0 = _ticks()
+    _begin(p0, lips, lip_contact, low, high, ps, st)
+    C, coef, V, corners, weights, xy = geometry
+    _positions(ps[0], C, coef, V, corners, weights, xy)
+    clock[0], clock[1] = _ticks() - t0, 0
+
+
+@_jit
+def _advance_sampled(j, valid, geometry, consts, lips, steps, max_iterations, min_improvement, lip_contact,
+                     low, high, js, valids, d, z, ys, errors, clock, pairs, gray, ps, st, e_best, structure):
+    """One step of :func:`_search`'s loop on the sample ``(j, valid)`` of the point being evaluated
+    (at the positions in ``geometry``'s ``xy``): its residual, the decision, and the next point's
+    positions into ``xy``.  Returns whether a next point is to be sampled; when not, ``structure``
+    ``(2,)`` holds the contrast and sharpness of the sample the search ends on."""
+    t0 = _ticks()
+    slot = st[_CUR] if st[_STEP] < 0 else 1 - st[_CUR]
+    jj, vv = js[slot], valids[slot]
+    jj[:] = j
+    vv[:] = valid
+    et = _solve(jj, vv, consts, d, z, ys[slot])
+    step = _decide(et, st, e_best, errors, steps.shape[0], max_iterations, min_improvement)
+    t1 = _ticks()
+    clock[1] += t1 - t0
+    if step < 0:
+        cur = st[_CUR]
+        structure[0], structure[1] = _structure(js[cur], valids[cur], consts[7], pairs[0], pairs[1], gray)
+        return False
+    _candidate(ps, st, steps[step], ys, lips, lip_contact, low, high)
+    C, coef, V, corners, weights, xy = geometry
+    _positions(ps[1 - st[_CUR]], C, coef, V, corners, weights, xy)
+    clock[0] += _ticks() - t1
+    return True
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"reassoc", "contract", "nsz"})

@@ -21,7 +21,7 @@ costs nothing per iteration:
   sample is valid, ``A d`` with the normalisation over the valid samples otherwise);
 - the loop of :meth:`FixedUpdateSearch.run <glaam.tracking.search.FixedUpdateSearch.run>`:
   ``compose``, the lip contact of :class:`~glaam.candide.lips.LipContact`, the
-  step sizes, the stopping rule;
+  action units' bounds, the step sizes, the stopping rule;
 - the texture structure of the sample it ends on (:class:`CompiledStructure`'s sums), which
   the tracker checks on every fit.
 
@@ -32,9 +32,12 @@ asks for the reference (:func:`default_kernel`).  The residual's matrix
 product is BLAS's sgemv (``np.dot`` inside the kernel: at 81 x 1280 it took
 5.2 µs where a vectorised loop took 7.7, the same 25 µs at 83 x 3840).
 
-On the gl backend the sample positions (:meth:`CompiledSearch.positions`) and
-the residual (:class:`CompiledResidual`, after the GL warp's read-back) run
-compiled, the loop in Python.  Beside either, the tracker's per-frame
+On the gl backend the same loop runs one evaluation at a time
+(:meth:`CompiledSearch.run_sampled`): the GL warp samples at the kernel's
+positions, and one compiled call takes the read-back sample through the
+residual, the loop's decision and the next point's positions (a GL without
+compute shaders samples by rasterising: the Python loop with the residual
+compiled, :class:`CompiledResidual`).  Beside either, the tracker's per-frame
 projections of the vertices (:meth:`CompiledSearch.vertex_rows`: the
 working window's extent, the landmarks) are one compiled call each, and so is a
 gl fit's texture structure (:class:`CompiledStructure`).
@@ -201,6 +204,10 @@ class CompiledStructure:
         return Structure(contrast, sharpness)
 
 
+#: no bounds on the action units, as the kernel takes them
+_NO_BOUNDS = (np.empty(0), np.empty(0))
+
+
 class CompiledSearch:
     """The compiled evaluation and search of one person on one residual.
 
@@ -208,6 +215,8 @@ class CompiledSearch:
     constants are read once); ``geometry``: the person's
     :class:`~glaam.candide.projector.PersonGeometry`.  Building one compiles
     (or loads from the cache) and warms up the kernel.
+
+    ``sampled``: warm up :meth:`run_sampled` too (a backend that samples elsewhere: gl).
 
     Convention: ``frame`` of :meth:`evaluate` and :meth:`run`: ``(H, W)`` or
     ``(H, W, 3)`` C-contiguous ``uint8``, what :attr:`glaam.warp.cpu.CpuWarp.image`
@@ -218,7 +227,7 @@ class CompiledSearch:
     #: cycle-counter ticks per millisecond, measured once per process
     _ticks_per_ms: float | None = None
 
-    def __init__(self, residual, geometry):
+    def __init__(self, residual, geometry, sampled: bool = False):
         self._jit = _compiled()
         c = residual.constants()
         self.channels = c.channels
@@ -240,17 +249,16 @@ class CompiledSearch:
         self._ys = np.empty((2, rows))
         self._clock = np.zeros(2, np.int64)
         self._pairs, self._gray = _structure_arrays(layout)
+        self._ps = np.empty((2, C.shape[0] // 4 + 5))  # each slot's p: 6 + k of C's 4 (1 + k) rows
+        self._st = np.zeros(5, np.int64)  # the loop's state between evaluations (_jit._decide)
+        self._e_best = np.empty(1)
+        self._structure = np.empty(2)
         self._run_key = None
-        self._warm_up()
+        self._warm_up(sampled)
 
-    def _warm_up(self) -> None:
-        """Compile or load the kernel (the search, the projections) on a dummy frame, and measure the
-        tick rate once per process."""
-        frame = np.full((8, 8, self.channels), 128, np.uint8)
-        p = np.zeros(self._geometry[0].shape[0] // 4 + 5)
-        p[3:6] = 4.0, 4.0, 2.0
-        self.run(frame, p, (1.0, 0.5), 3, 0.03, True)
-        self.extent(p), self.vertex_rows(p), self.positions(p)  # the tracker's projections too
+    def _warm_up(self, sampled: bool) -> None:
+        """Compile or load the kernel (the search, the projections, and where ``sampled`` the loop of
+        :meth:`run_sampled`) on a dummy frame, and measure the tick rate once per process."""
         if CompiledSearch._ticks_per_ms is None:
             self._jit._read_ticks()  # compiled or loaded outside the interval
             t0, k0 = time.perf_counter(), self._jit._read_ticks()
@@ -258,6 +266,13 @@ class CompiledSearch:
                 pass
             t1, k1 = time.perf_counter(), self._jit._read_ticks()
             CompiledSearch._ticks_per_ms = (k1 - k0) / ((t1 - t0) * 1e3) if k1 > k0 else 0.0
+        frame = np.full((8, 8, self.channels), 128, np.uint8)
+        p = np.zeros(self._geometry[0].shape[0] // 4 + 5)
+        p[3:6] = 4.0, 4.0, 2.0
+        self.run(frame, p, (1.0, 0.5), 3, 0.03, True)
+        if sampled:
+            self.run_sampled(lambda xy: sample(frame, xy), p, (1.0, 0.5), 3, 0.03, True)
+        self.extent(p), self.vertex_rows(p), self.positions(p)  # the tracker's projections too
 
     def _frame(self, frame: np.ndarray) -> np.ndarray:
         if frame.dtype != np.uint8 or not frame.flags.c_contiguous:
@@ -299,19 +314,58 @@ class CompiledSearch:
         evaluate = self._jit._evaluate
         return lambda: evaluate(*args)
 
-    def run(self, frame: np.ndarray, p0: np.ndarray, steps, max_iterations: int, min_improvement: float,
-            lip_contact: bool):
-        """``(p, error, iterations, converged, errors, ms_warp, ms_delta_p, (j, valid), structure)`` of one
-        search: the last the :class:`~glaam.texture.structure.Structure` of the sample it ends on, as
-        :class:`CompiledStructure` measures it (in the same call: the tracker checks every fit's)."""
+    def _loop_arrays(self, steps, max_iterations: int, bounds):
+        """The step sizes and errors buffer for these settings (made once per settings) and the
+        action units' bounds as the kernel takes them (empty: none)."""
         key = (tuple(steps), int(max_iterations))
-        if key != self._run_key:  # once per settings: the arrays the kernel takes
+        if key != self._run_key:
             self._run_key = key
             self._steps, self._errors = np.asarray(key[0], np.float64), np.empty(key[1] + 1)
-        p, e, it, converged, slot, n_errors, warp, dp, contrast, sharpness = self._jit._search(
-            np.array(p0, np.float64), self._frame(frame), self._geometry, self._consts, self._lips,
-            self._steps, key[1], float(min_improvement), bool(lip_contact),
-            self._js, self._valids, self._d, self._z, self._ys, self._errors, self._clock, self._pairs, self._gray)
+        if bounds is None:
+            return _NO_BOUNDS
+        return tuple(np.ascontiguousarray(b, np.float64) for b in bounds)
+
+    def _outcome(self, warp_ticks: float, dp_ticks: float, structure: tuple[float, float]):
+        jit, st = self._jit, self._st
+        cur = int(st[jit._CUR])
         rate = CompiledSearch._ticks_per_ms
-        return (p, e, it, converged, self._errors[:n_errors].tolist(), warp / rate if rate else 0.0,
-                dp / rate if rate else 0.0, self._texture(slot), Structure(contrast, sharpness))
+        return (self._ps[cur].copy(), float(self._e_best[0]), int(st[jit._IT]), bool(st[jit._CONVERGED]),
+                self._errors[: st[jit._N_ERRORS]].tolist(), warp_ticks / rate if rate else 0.0,
+                dp_ticks / rate if rate else 0.0, self._texture(cur), Structure(*structure))
+
+    def run(self, frame: np.ndarray, p0: np.ndarray, steps, max_iterations: int, min_improvement: float,
+            lip_contact: bool, bounds=None):
+        """``(p, error, iterations, converged, errors, ms_warp, ms_delta_p, (j, valid), structure)`` of one
+        search: the last the :class:`~glaam.texture.structure.Structure` of the sample it ends on, as
+        :class:`CompiledStructure` measures it (in the same call: the tracker checks every fit's).
+        ``bounds``: ``(low, high)`` ``(k,)`` arrays holding every point's action units (``None``: none)."""
+        low, high = self._loop_arrays(steps, max_iterations, bounds)
+        structure = self._jit._search(
+            np.asarray(p0, np.float64), self._frame(frame), self._geometry, self._consts, self._lips,
+            self._steps, self._run_key[1], float(min_improvement), bool(lip_contact), low, high,
+            self._js, self._valids, self._d, self._z, self._ys, self._errors, self._clock, self._pairs,
+            self._gray, self._ps, self._st, self._e_best)
+        return self._outcome(self._clock[0], self._clock[1], structure)
+
+    def run_sampled(self, sample_at, p0: np.ndarray, steps, max_iterations: int, min_improvement: float,
+                    lip_contact: bool, bounds=None):
+        """:meth:`run` with the samples taken by ``sample_at`` (a backend's
+        :meth:`~glaam.warp.base.WarpBackend.sample_at`: the GL warp's), the rest compiled: per
+        evaluation one ``sample_at`` of the kernel's positions and one compiled call (the residual,
+        the loop's decision, the next point's positions)."""
+        low, high = self._loop_arrays(steps, max_iterations, bounds)
+        jit, xy, clock = self._jit, self._xy, self._clock
+        jit._start_sampled(np.asarray(p0, np.float64), self._geometry, self._lips, bool(lip_contact), low, high,
+                           self._ps, self._st, clock)
+        args = (self._geometry, self._consts, self._lips, self._steps, self._run_key[1], float(min_improvement),
+                bool(lip_contact), low, high, self._js, self._valids, self._d, self._z, self._ys, self._errors,
+                clock, self._pairs, self._gray, self._ps, self._st, self._e_best, self._structure)
+        advance, clock_s, sampling = jit._advance_sampled, time.perf_counter, 0.0
+        while True:
+            t0 = clock_s()
+            j, valid = sample_at(xy)  # reads xy before the next advance rewrites it
+            sampling += clock_s() - t0
+            if not advance(j.reshape(-1), valid, *args):
+                break
+        return self._outcome(clock[0] + sampling * 1e3 * CompiledSearch._ticks_per_ms, clock[1],
+                             tuple(self._structure))

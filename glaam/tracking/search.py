@@ -14,9 +14,9 @@ lips touch when it would pass them through each other
 
 With numba installed (unless ``GLAAM_KERNEL=numpy`` or ``SearchSettings.kernel``
 says otherwise), the whole search on the cpu backend runs in one compiled
-call (:mod:`glaam.tracking.kernel`), and on gl the sample positions and the
-residual do; the Python loop below with the NumPy residual is the reference
-and the fallback, and runs whenever :attr:`FixedUpdateSearch.bounds` holds.
+call (:mod:`glaam.tracking.kernel`), and on gl all of it but the backend's
+sampling (one compiled call per evaluation beside each ``sample_at``); the
+Python loop below with the NumPy residual is the reference and the fallback.
 
 Convention: ``p`` ``(6 + k,)`` in the pixels of the image the backend holds
 (a working window, :mod:`glaam.warp.window`); ``shape_levels``
@@ -71,7 +71,7 @@ class SearchSettings:
     #: keep the inner lips from crossing (:mod:`glaam.candide.lips`)
     lip_contact: bool = True
     #: ``"compiled"`` (with the CPU residual): on the cpu backend the whole search in one numba
-    #: call, on gl the Python loop with the positions and the residual compiled
+    #: call, on gl one compiled call beside each of the backend's samplings
     #: (:mod:`glaam.tracking.kernel`); ``"numpy"``: the Python loop and the NumPy residual, the
     #: reference; ``"auto"``: what ``GLAAM_KERNEL`` names, else compiled where numba is installed
     #: (:func:`glaam.tracking.kernel.default_kernel`)
@@ -99,12 +99,14 @@ class FixedUpdateSearch:
         self._compiled: kernel.CompiledSearch | None = None  # for self._geometry
         # the residual of each evaluation: compiled too where the backend samples elsewhere (gl)
         self._solve = self.residual.solve
-        #: the sample positions compiled too (a backend that samples at positions elsewhere: gl)
+        #: the search compiled around the backend's sampling at positions (gl): :meth:`run` calls
+        #: :meth:`CompiledSearch.run_sampled <glaam.tracking.kernel.CompiledSearch.run_sampled>`
         self._compiled_positions = False
         if self.kernel == "compiled" and not self.backend.samples_frame:
-            compiled = kernel.CompiledResidual(self.residual)
-            self._solve = lambda sampled: compiled(*sampled)
             self._compiled_positions = self.backend.samples_positions
+            if not self._compiled_positions:  # the GL raster path: the Python loop, the residual compiled
+                compiled = kernel.CompiledResidual(self.residual)
+                self._solve = lambda sampled: compiled(*sampled)
 
     def _kernel_name(self) -> str:
         """Which search runs: ``"compiled"`` or ``"numpy"`` (see :attr:`SearchSettings.kernel`)."""
@@ -134,7 +136,7 @@ class FixedUpdateSearch:
         """The person's compiled search (built, and compiled or loaded, on first use)."""
         geometry = self.geometry(shape_levels)
         if self._compiled is None:
-            self._compiled = kernel.CompiledSearch(self.residual, geometry)
+            self._compiled = kernel.CompiledSearch(self.residual, geometry, sampled=self._compiled_positions)
         return self._compiled
 
     def vertex_rows(self, p: np.ndarray, shape_levels: np.ndarray) -> np.ndarray:
@@ -159,12 +161,7 @@ class FixedUpdateSearch:
     def evaluate(self, p: np.ndarray, geometry: PersonGeometry) -> tuple[np.ndarray, float]:
         """``(dp, error)`` at ``p`` on the backend's current frame (one iteration)."""
         t0 = time.perf_counter()
-        if self._compiled_positions:  # the compiled search of this geometry, which run() builds
-            compiled = self._compiled or self.compiled(geometry.shape_levels)
-            sampled = self.backend.sample_at(compiled.positions(p))
-        else:
-            sampled = self.residual.sample(self.backend, p, geometry)
-        self._sampled = sampled
+        sampled = self._sampled = self.residual.sample(self.backend, p, geometry)
         t1 = time.perf_counter()
         dp, error = self._solve(sampled)
         t2 = time.perf_counter()
@@ -185,14 +182,13 @@ class FixedUpdateSearch:
     def run(self, p0: np.ndarray, shape_levels: np.ndarray) -> SearchResult:
         """Search from ``p0``; the backend must hold the frame (``set_frame``)."""
         s = self.settings
-        if self.kernel == "compiled" and self.backend.samples_frame and self.bounds is None:
-            p, e, it, converged, errors, ms_warp, ms_dp, sampled, structure = self.compiled(shape_levels).run(
-                self.backend.image, p0, s.steps, s.max_iterations, s.min_improvement, s.lip_contact)
-            return SearchResult(p, e, it, converged, errors, ms_warp, ms_dp, sampled, structure)
+        loop = (s.steps, s.max_iterations, s.min_improvement, s.lip_contact, self.bounds)
+        if self.kernel == "compiled" and self.backend.samples_frame:
+            return SearchResult(*self.compiled(shape_levels).run(self.backend.image, p0, *loop))
+        if self._compiled_positions:
+            return SearchResult(*self.compiled(shape_levels).run_sampled(self.backend.sample_at, p0, *loop))
         self._ms_warp = self._ms_dp = 0.0
         geometry = self.geometry(shape_levels)
-        if self._compiled_positions:
-            self.compiled(shape_levels)  # for evaluate(): built once per person
         lips = geometry.lips.project if s.lip_contact else (lambda q: q)
         feasible = lips if self.bounds is None else (lambda q: lips(self._bounded(q)))
         p = feasible(np.asarray(p0, float))
