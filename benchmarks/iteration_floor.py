@@ -15,9 +15,10 @@ true parameters, every call a tracked frame makes is timed alone, warm (each
   (``table1.json``'s ``search``, :mod:`glaam.tracking.kernel`) instead one
   compiled evaluation through :meth:`CompiledSearch.evaluate
   <glaam.tracking.kernel.CompiledSearch.evaluate>` (the kernel's steps cost
-  well under a microsecond), and on gl the compiled positions
-  (:meth:`CompiledSearch.positions <glaam.tracking.kernel.CompiledSearch.positions>`)
-  and residual (:class:`~glaam.tracking.kernel.CompiledResidual`) in place of the NumPy ones;
+  well under a microsecond), and on gl ``sample_at`` and the one compiled call
+  beside it (:meth:`CompiledSearch.bare_advance
+  <glaam.tracking.kernel.CompiledSearch.bare_advance>`: the residual, the
+  loop's decision, the next positions);
 - per frame: the working window (the face's extent, crop, shrink, and for
   RGB the channel swap: ``Tracker.window``) and its upload (``set_frame``);
   and the detector's confirmations of the kept track
@@ -40,10 +41,11 @@ moderngl, through glaam's few-line wrappers where it has them: ``to_mode``,
 ``shrink``, the gl ``sample_at``) on the same data: the positions
 product, the sampling (``cv2.remap`` on cpu), the residual's matrix product, the
 channel swap of the shrunk window (rgb; gray: none), the block mean, the
-frame's conversion to float, and a confirmation's conversion of its crop to
-gray, its resize and the detector's run (dlib's, at the column's rate); in a compiled gl column the compiled
-positions and residual (one call each, nothing around them to strip) in
-place of the positions and matrix products; in a compiled cpu column the kernel's own evaluation called bare (``kernel._evaluate``: positions, sampling, residual),
+frame's copy for the backend (cpu: its conversion to float; gl: the texture
+write of its 8-bit texels, RGBA for colour), and a confirmation's conversion of its crop to
+gray, its resize and the detector's run (dlib's, at the column's rate); in a compiled gl column the
+sampling and the compiled advance (nothing around it to strip) per iteration; in a compiled cpu
+column the kernel's own evaluation called bare (``kernel._evaluate``: positions, sampling, residual),
 which is the only call the compiled search makes per iteration.  Their sum per
 iteration is what a search loop compiled around the same libraries could reach.  For the gl columns a
 third table times ``sample_at`` against the same call with the sampling
@@ -92,7 +94,7 @@ def median_us(fn, repeat: int) -> float:
 
 #: the per-iteration entries of time_column's dicts (the others are per frame)
 PER_ITERATION = ("positions", "sample_at", "residual", "step", "evaluation",
-                 "sampling", "matrix product", "kernel evaluation", "compiled residual", "compiled positions")
+                 "sampling", "matrix product", "kernel evaluation", "compiled advance")
 
 
 def time_column(model, active, backend_name: str, frame: np.ndarray, p: np.ndarray, repeat: int,
@@ -138,29 +140,37 @@ def time_column(model, active, backend_name: str, frame: np.ndarray, p: np.ndarr
         if backend_name == "cpu":
             def sample():
                 return cv2.remap(floats, xy[0:1], xy[1:2], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+            frame_copy = ("to float", lambda: unit_floats(small))  # CpuWarp's float frame
         else:
             def sample():  # moderngl's write, dispatch and read, and two small NumPy steps
                 return backend.sample_at(xy)
+
+            texture = backend._frame_tex
+
+            def upload():  # set_frame's: the 8-bit texels (RGBA for colour) into the frame texture
+                texture.write(small if gray else cv2.cvtColor(small, cv2.COLOR_RGB2RGBA))
+
+            frame_copy = ("texture write", upload)
         library = {
             "positions": median_us(lambda: np.ascontiguousarray((points @ coefficients.T).T), repeat),
             "sampling": median_us(sample, repeat),
             "matrix product": median_us(lambda: residual.matrix @ j, repeat),
             "conversion": 0.0 if gray else median_us(lambda: to_mode(small, "rgb"), repeat),
             "block mean": median_us(lambda: shrink(crop, n), repeat),
-            "to float": median_us(lambda: unit_floats(small), repeat),
+            frame_copy[0]: median_us(frame_copy[1], repeat),
         }
         if confirm is not None:
             calls["confirmation"] = confirm[0] * confirmations
             library["detector"] = confirm[1] * confirmations
-        if search == "compiled" and backend_name == "gl":  # positions and residual compiled, the rest as above
-            compiled_residual = kernel.CompiledResidual(residual)
+        if search == "compiled" and backend_name == "gl":  # sample_at, then one compiled call per evaluation
             compiled = tracker.search.compiled(tracker.shape_levels)
-            calls["positions"] = median_us(lambda: compiled.positions(q), repeat)
-            calls["residual"] = median_us(lambda: compiled_residual(*sampled), repeat)
-            names = {"matrix product": "compiled residual", "positions": "compiled positions"}
-            library = {names.get(k, k): v for k, v in library.items()}
-            library["compiled residual"] = calls["residual"]
-            library["compiled positions"] = calls["positions"]
+            advance = median_us(compiled.bare_advance(sampled, q), repeat)
+            calls = {"sample_at": calls["sample_at"], "compiled advance": advance,
+                     **{k: calls[k] for k in ("window", "upload", "confirmation") if k in calls}}
+            library = {"sampling": library["sampling"], "compiled advance": advance,
+                       **{k: library[k] for k in ("conversion", "block mean", "texture write", "detector")
+                          if k in library}}
         elif search == "compiled":  # one call per iteration replaces the per-iteration ones
             compiled = tracker.search.compiled(tracker.shape_levels)
             image = backend.image  # the kernel reads the uint8 window: no float copy
@@ -278,10 +288,12 @@ def main(argv=None) -> int:
         library.append((col["label"], theirs, iterations))
         if dispatch is not None:
             bare.append((col["label"], *dispatch))
-    table("The tracker's calls (per iteration: positions, sample_at, residual, step, or the compiled "
-          "evaluation; per frame: window, upload, the confirmations at the column's rate)", calls, columns)
+    table("The tracker's calls (per iteration: positions, sample_at, residual, step; compiled: the "
+          "evaluation, or on gl sample_at and the compiled advance; per frame: window, upload, the "
+          "confirmations at the column's rate)", calls, columns)
     table("The library calls inside them (per iteration: positions, sampling, matrix product, or the bare "
-          "kernel evaluation; per frame: the rest)", library, columns)
+          "kernel evaluation, or on gl the sampling and the compiled advance; per frame: the rest)",
+          library, columns)
     if bare:
         print("The gl sampling without its samples (sample.comp with DISPATCH_ONLY: the positions' write, "
               "the same dispatch, the read), both timed in alternating blocks")

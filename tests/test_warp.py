@@ -62,8 +62,11 @@ def test_gl_matches_cpu_on_real_photos(shared_dir, candide, layout, gl_warp, gl,
         assert a.shape == b.shape == ((layout.n_pixels,) if mode == "gray" else (layout.n_pixels, 3))
         np.testing.assert_array_equal(va, vb)
         d = np.abs(a - b)[va]
-        # GL filters exactly (float texels); cv2.remap rounds positions to 1/32 px
-        assert d.mean() <= 0.25 / 255 and np.percentile(d, 99) <= 1.5 / 255, d.mean() * 255
+        # both sample at positions rounded to 1/32 px (frame_sample.glsl, cv2.remap), but GL sums
+        # each position from the vertices in another order than the CPU's product: a rare one
+        # (0.03-0.2% seen) lands in the neighbouring 1/32 step, moving its sample by at most
+        # 1/32 px times the local gradient (<= 1 per px in [0, 1] units); the rest agree to float32
+        assert np.mean(d > 1e-5) <= 0.005 and d.max() <= 1 / 32, (np.mean(d > 1e-5), d.max())
     # batches equal single warps, on both backends
     A, vA = cpu.warp_many(verts)
     B, vB = gl_warp.warp_many(verts)
@@ -77,7 +80,8 @@ def test_gl_matches_cpu_on_real_photos(shared_dir, candide, layout, gl_warp, gl,
     # another tile of the atlas: same samples up to float rounding of the rasteriser
     np.testing.assert_allclose(B[5], gl_warp.warp(verts[5])[0], atol=4 / 255)
     np.testing.assert_array_equal(vA, vB)
-    assert np.abs(A - B)[vA].mean() <= 1 / 255
+    d = np.abs(A - B)[vA]
+    assert np.mean(d > 1e-5) <= 0.005 and d.max() <= 1 / 32
 
 
 @pytest.mark.parametrize("mode", ["gray", "rgb"])
@@ -109,8 +113,9 @@ def test_sampling_at_positions_equals_warping(shared_dir, candide, layout, gl_wa
             continue
         c, vc = gl_warp.sample_at(xy)
         np.testing.assert_array_equal(vb, vc)
-        d = np.abs(b - c)[vb]
-        assert d.mean() <= 0.25 / 255 and np.percentile(d, 99) <= 1.5 / 255, d.mean() * 255
+        # the same positions, rounded alike, interpolated in float32 in another order: a few ulps
+        # of 1.0 (1.2e-7 each; 1.2e-7 seen)
+        np.testing.assert_allclose(c[vb], b[vb], rtol=0, atol=1e-6)
 
 
 def _backend(name, layout, request):
@@ -216,26 +221,27 @@ def test_cpu_batch_sampled_at_positions_is_the_batch_warped_from_vertices(candid
 
 
 @pytest.mark.parametrize("backend", ["gl-compute", "gl-raster"])
-def test_gl_samples_are_bilinear_to_a_fraction_of_a_gray_level(layout, backend, request):
-    """The float frame texture: GL's filter is bilinear in float, not in 8 bits.
+def test_gl_samples_are_bilinear_at_positions_rounded_to_a_32nd_pixel(layout, backend, request):
+    """GL filters in the shader as the CPU does (frame_sample.glsl), not with the texture unit's
+    8-bit weights: bilinear at each position rounded to 1/32 px, on a frame of random texels.
 
-    An 8-bit texture on Mesa llvmpipe is filtered with 8-bit weights and an
-    8-bit result: 0.3 gray levels off exact bilinear on average here, up to
-    1.  Hardware that quantises the weights (1/256 texel) stays far below
-    these bounds on a smooth frame.
+    The positions come from GL's own barycentric sums, float32, where the expectation's are
+    float64: a position within rounding of a 1/32 step boundary (about 1 in 3000 here) may land
+    on its other side, moving its sample by at most 1/32 px times the gradient (<= 1 per px).
     """
     w = _backend(backend, layout, request)
     rng = np.random.default_rng(6)
-    frame = cv2.GaussianBlur(rng.integers(0, 256, (96, 128), dtype=np.uint8), (0, 0), 2.0)
+    frame = rng.integers(0, 256, (96, 128), dtype=np.uint8)
     w.set_frame(frame)
     # the standard shape moved by a random sub-pixel offset and scaled: samples fall between texels
     v = layout.vertices * 1.7 + rng.uniform(5.0, 9.0, 2)
     tex, valid = w.warp(v)
     x, y = layout.source_coords(v).T
-    expected = _bilinear(frame.astype(np.float64) / 255, x, y)
-    d = np.abs(tex - expected)[valid] * 255
+    img = frame.astype(np.float64) / 255
+    d = np.abs(tex - _bilinear(img, np.round(x * 32) / 32, np.round(y * 32) / 32))[valid]
     assert valid.all()
-    assert d.mean() <= 0.05 and d.max() <= 0.5, (d.mean(), d.max())
+    assert np.mean(d > 1e-5) <= 0.005 and d.max() <= 1 / 32, (np.mean(d > 1e-5), d.max())
+    assert np.abs(tex - _bilinear(img, x, y)).max() > 1e-3  # not the exact positions
     w.close()
 
 

@@ -6,6 +6,7 @@ lets the GL and CPU implementations be reviewed side by side.
 
 from __future__ import annotations
 
+import re
 import weakref
 
 import moderngl
@@ -21,7 +22,16 @@ _programs: "weakref.WeakKeyDictionary[moderngl.Context, dict]" = weakref.WeakKey
 
 
 def shader_source(name: str) -> str:
-    """The text of shader file ``name`` (e.g. ``"warp.vert"``)."""
+    """The text of shader file ``name`` (e.g. ``"warp.vert"``), each ``#include "other"`` line
+    replaced by the text of shader file ``other`` (one level: GLSL has no include of its own)."""
+    text = _read(name)
+    return _INCLUDE.sub(lambda m: _read(m.group(1)), text)
+
+
+_INCLUDE = re.compile(r'^#include "([^"]+)"[ \t]*$', re.MULTILINE)
+
+
+def _read(name: str) -> str:
     path = SHADER_DIR / name
     try:
         return path.read_text(encoding="utf-8")

@@ -1,7 +1,7 @@
 #version 430
 // j(p) at sample positions the CPU already computed from p (one small
 // product, glaam.candide.projector): each invocation reads four positions
-// and samples the frame there.  The positions arrive in a uniform block, not
+// and samples the frame there (frame_sample.glsl).  The positions arrive in a uniform block, not
 // a storage buffer: on Mesa llvmpipe a uniform read is a plain load where a
 // storage read is a bounds-checked gather, which made the vertex-gathering
 // kernel (warp.comp) three times slower per iteration.  Four samples an
@@ -26,8 +26,7 @@ layout(std430, binding = 3) writeonly buffer Samples { vec2 samples[]; };  // 4 
 layout(std430, binding = 3) writeonly buffer Samples { vec4 samples[]; };  // 4 N_VEC4: (r, g, b, valid)
 #endif
 
-uniform sampler2D frame;
-uniform vec2 frame_size;   // (W, H) pixels
+#include "frame_sample.glsl"
 
 void main() {
     int q = int(gl_GlobalInvocationID.x);
@@ -39,7 +38,7 @@ void main() {
 #ifdef DISPATCH_ONLY
         vec4 texel = vec4(float(textureSize(frame, 0).x == 0));  // 0; the size query keeps the sampler
 #else
-        vec4 texel = textureLod(frame, (vec2(x[c], y[c]) + 0.5) / frame_size, 0.0);
+        vec4 texel = vec4(frame_sample(vec2(x[c], y[c])), 0.0);
 #endif
 #if CHANNELS == 1
         samples[4 * q + c] = vec2(texel.r, on_image[c]);

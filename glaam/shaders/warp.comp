@@ -18,8 +18,7 @@ layout(std430, binding = 3) writeonly buffer Samples { vec2 samples[]; };  // K 
 layout(std430, binding = 3) writeonly buffer Samples { vec4 samples[]; };  // K x N: (r, g, b, valid)
 #endif
 
-uniform sampler2D frame;
-uniform vec2 frame_size;   // (W, H) pixels
+#include "frame_sample.glsl"
 uniform int n_pixels;
 uniform int n_vertices;
 uniform int n_warps;
@@ -33,11 +32,11 @@ void main() {
     vec3 w = pixel_weights[i].xyz;
     int base = k * n_vertices;
     vec2 s = w.x * src_vertices[base + v.x] + w.y * src_vertices[base + v.y] + w.z * src_vertices[base + v.z];
-    bool on_image = all(greaterThanEqual(s, vec2(-0.5))) && all(lessThanEqual(s, frame_size - 0.5));
-    vec4 texel = textureLod(frame, (s + 0.5) / frame_size, 0.0);
+    float on_image = on_frame(s) ? 1.0 : 0.0;
+    vec3 texel = frame_sample(s);
 #if CHANNELS == 1
-    samples[gid] = vec2(texel.r, on_image ? 1.0 : 0.0);
+    samples[gid] = vec2(texel.r, on_image);
 #else
-    samples[gid] = vec4(texel.rgb, on_image ? 1.0 : 0.0);
+    samples[gid] = vec4(texel, on_image);
 #endif
 }

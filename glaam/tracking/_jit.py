@@ -96,7 +96,9 @@ def _corner(x, y, h, w):
     x, y = np.round(x * np.float32(32.0)) / np.float32(32.0), np.round(y * np.float32(32.0)) / np.float32(32.0)
     xf, yf = np.floor(x), np.floor(y)
     x0, y0 = np.int32(xf), np.int32(yf)
-    return max(x0, 0), min(x0 + 1, w - 1), max(y0, 0) * w, min(y0 + 1, h - 1) * w, x - xf, y - yf
+    # x0 is w at x = w (an invalid sample): its reads clamp to the last column as the others'
+    xa, ya = min(max(x0, 0), w - 1), min(max(y0, 0), h - 1)
+    return xa, min(x0 + 1, w - 1), ya * w, min(y0 + 1, h - 1) * w, x - xf, y - yf
 
 
 @_jit

@@ -9,14 +9,16 @@ and samples the frame there; on Mesa llvmpipe it avoids the per-triangle
 setup and runs about twice as fast.  ``compute`` is the default where the
 context has compute shaders (GL 4.3); both are tested against the CPU.
 
-Per frame the image is uploaded once, as floats (R32F for gray, RGBA32F for
-colour: RGB uploads are 5-10x slower on Mesa), into a texture kept for its
-size (:data:`FRAME_TEXTURE_BYTES`).  Float texels make the
-bilinear filter exact on Mesa llvmpipe, where an 8-bit texture is filtered
-with 8-bit weights into an 8-bit result (up to 1 gray level off exact
-bilinear, 0.3 on average, against 0 for R32F), and samples R32F no slower
-(``glaam bench warp``, gray ``sample_at``: 19-35 us, against 37-39 us for R8
-in runs alternating with the 8-bit code).
+Per frame the image is uploaded once, as its 8-bit integers (R8UI for gray,
+RGBA8UI for colour: RGB uploads are 3x slower on Mesa), into a texture kept
+for its size (:data:`FRAME_TEXTURE_BYTES`).  Every kernel samples it with
+``frame_sample.glsl``: the texels read one by one (gray: one gather) and
+interpolated in the shader at the position rounded to 1/32 pixel, as the CPU
+reference samples (``cv2.remap``; the compiled kernel), so the two backends'
+samples agree to float32 rounding.  A texture unit's own bilinear filter
+would weigh with 8 bits (Mesa llvmpipe, and GPUs commonly), and on Table 1's
+sequence GL's tracks then parted from the CPU's within frames; with the
+shader's filter they are the CPU's, frame for frame.
 Per warp only the projected vertices travel (a ``113 x K`` RG32F texture),
 one instanced, depth-tested draw renders K tiles of 40x42 into a float
 framebuffer, and one read brings them back.  The depth test uses the
@@ -36,7 +38,7 @@ import numpy as np
 
 from glaam.gl.context import get_context
 from glaam.gl.shaders import load_program, shader_source
-from glaam.warp.base import WarpBackend, unit_floats
+from glaam.warp.base import WarpBackend
 from glaam.warp.layout import NormalisedLayout
 
 #: Tiles per atlas row: 16 x 40 = 640 px wide, any K fits in ceil(K/16) rows.
@@ -44,7 +46,7 @@ TILES_PER_ROW = 16
 METHODS = ("compute", "raster")
 _COMPUTE_GROUP = 256  # local_size_x in warp.comp (256 measured ~10% faster than 64 on llvmpipe)
 _SAMPLE_GROUP = 128  # local_size_x in sample.comp (each invocation samples four positions)
-#: float texels kept in frame textures of recent sizes (a working window's texture: 40-250 KiB)
+#: bytes kept in frame textures of recent sizes (a working window's texture: 10-250 KiB)
 FRAME_TEXTURE_BYTES = 8 << 20
 
 
@@ -134,23 +136,23 @@ class GlWarp(WarpBackend):
         frame = self._check_frame(frame)
         h, w = frame.shape[:2]
         comps = 1 if frame.ndim == 2 else 4
-        data = frame if comps == 1 else cv2.cvtColor(frame, cv2.COLOR_RGB2RGBA)
+        data = np.ascontiguousarray(frame) if comps == 1 else cv2.cvtColor(frame, cv2.COLOR_RGB2RGBA)
         key = (w, h, comps)
         tex = self._frame_textures.get(key)
         if tex is None:
-            kept = sum(t.width * t.height * t.components * 4 for t in self._frame_textures.values())
-            while self._frame_textures and kept + w * h * comps * 4 > FRAME_TEXTURE_BYTES:
+            kept = sum(t.width * t.height * t.components for t in self._frame_textures.values())
+            while self._frame_textures and kept + w * h * comps > FRAME_TEXTURE_BYTES:
                 old = self._frame_textures.popitem(last=False)[1]
-                kept -= old.width * old.height * old.components * 4
+                kept -= old.width * old.height * old.components
                 old.release()
-            tex = self.ctx.texture((w, h), comps, dtype="f4")
-            tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
-            tex.repeat_x = tex.repeat_y = False  # clamp to edge, as the CPU border mode
+            tex = self.ctx.texture((w, h), comps, dtype="u1")  # R8UI / RGBA8UI: read by frame_sample.glsl
+            tex.filter = (moderngl.NEAREST, moderngl.NEAREST)  # an integer texture filters no other way
+            tex.repeat_x = tex.repeat_y = False  # clamp to edge (the gather's), as the CPU border mode
             self._frame_textures[key] = tex
         else:
             self._frame_textures.move_to_end(key)
         self._frame_tex = tex
-        tex.write(unit_floats(data))  # as the CPU backend's frame
+        tex.write(data)
         self._frame_size = (w, h)
         sampler = getattr(self, "_samplers", {}).get(1 if comps == 1 else 3)
         if sampler is not None:  # the per-iteration kernel; the others are sized when they run
@@ -302,11 +304,11 @@ class GlWarp(WarpBackend):
         channels = self.channels
         plan = self._plans.get(channels)
         if plan is None or self._bound != (1, channels):
-            self._dispatch(np.asarray(frame_vertices, np.float32)[None])  # sizes buffers, sets uniforms
+            self._dispatch(np.ascontiguousarray(frame_vertices, np.float32)[None])  # sizes buffers, sets uniforms
             comps = 2 if channels == 1 else 4
             plan = self._plans[channels] = np.empty((self.layout.n_pixels, comps), np.float32)
         else:
-            self._src_buffer.write(np.asarray(frame_vertices, np.float32))
+            self._src_buffer.write(np.ascontiguousarray(frame_vertices, np.float32))
             self._sized(self._kernels[channels])
             self._pixel_vertices.bind_to_storage_buffer(0)
             self._pixel_weights.bind_to_storage_buffer(1)
