@@ -10,7 +10,8 @@ import pytest
 from glaam.candide.pose import compose
 from glaam.cli import main
 from glaam.eval.synthetic import evaluate_synthetic
-from glaam.tracking.search import FixedUpdateSearch
+from glaam.tracking import kernel
+from glaam.tracking.search import FixedUpdateSearch, SearchSettings
 from glaam.tracking.tracker import Tracker, TrackerSettings
 from glaam.training.faces import collect_faces
 from glaam.training.trainer import train_active_model
@@ -592,6 +593,37 @@ def test_reading_ahead_tracks_as_reading_in_turn(candide, trained, sequences):
     for run in (ahead, batched):
         np.testing.assert_allclose(run.params, in_turn.params, rtol=0, atol=1e-9)
         assert (run.ms_frame > 0).all() and all(r.ms_decode > 0 for r in run.frames)
+
+
+@pytest.mark.skipif(not kernel.available(), reason="numba not installed (glaam[fast])")
+def test_the_compiled_search_tracks_alike_on_gl_and_cpu(candide, trained, sequences, gl):
+    """GL samples as the compiled kernel does (frame_sample.glsl: the positions rounded to 1/32
+    px, the same float32 interpolation), so the same track comes from either backend.
+
+    A track is a chain of searches whose stopping rule flips on a rounding, so with a texture
+    unit's 8-bit filter the two parted within frames (Table 1's sequence: the same iterations
+    on 39% of its frames, fits up to 0.25 px apart); here they must agree on every frame's
+    iterations and to a millionth of a pixel.
+    """
+    from glaam.synth.sequence import load_sequence
+    from glaam.tracking.video import track_video
+    from glaam.warp.gl import GlWarp
+
+    active, _ = trained
+    seq = load_sequence(sequences[0])
+    layout = NormalisedLayout(candide)
+    settings = TrackerSettings(search=SearchSettings(kernel="compiled"))
+    runs = {}
+    for name, warp in (("cpu", CpuWarp(layout)), ("gl", GlWarp(layout, gl))):
+        tracker = Tracker(candide, active, warp, detector=lambda f: [seq.params[0]], settings=settings)
+        runs[name] = track_video(tracker, seq.video_path, max_frames=60)
+        warp.close()
+    cpu, gl_run = runs["cpu"], runs["gl"]
+    assert cpu.found == gl_run.found == 60
+    np.testing.assert_array_equal([f.iterations for f in gl_run.frames], [f.iterations for f in cpu.frames])
+    v = [np.array([FixedUpdateSearch(candide, active, CpuWarp(layout)).vertices(p, active.shape_levels)
+                   for p in run.params]) for run in (cpu, gl_run)]
+    assert np.abs(v[0] - v[1]).max() < 1e-6
 
 
 class _StubFinder:
