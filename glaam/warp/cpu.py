@@ -2,12 +2,11 @@
 
 The sample position of every normalised pixel is a barycentric combination
 of three projected vertices, so all of them are ``B @ V`` for a constant
-``(N, n)`` matrix ``B`` (three non-zeros a row).  A dense float32 ``B``
-multiplies faster here than any gather (NumPy call overhead dominates at
-N = 1280), and one ``cv2.remap`` on the float frame interpolates a whole
-batch at once.  A batch of vertex sets (:meth:`CpuWarp.warp_many`) instead
-gathers each pixel's three vertices: a dense ``B`` multiplies 113 vertices
-a pixel where three count, and took 7-28 ms a face against 1-5 ms.
+``(N, n)`` matrix ``B`` (three non-zeros a row): each pixel's three vertices
+are gathered and weighed (a dense ``B``, 578 KiB in float32, multiplies 113
+vertices a pixel where three count: 105 against 20 µs a warp with OpenBLAS
+0.3.29, and 7-28 against 1-5 ms for a training face's copies), and one
+``cv2.remap`` on the float frame interpolates a whole batch at once.
 Training's perturbed copies (121 a face) skip the vertices: their
 positions come from the parameters in one product of 28 terms a pixel
 (:meth:`glaam.candide.projector.Projector.rows_many`, the search's formula)
@@ -40,8 +39,6 @@ class CpuWarp(WarpBackend):
 
     def __init__(self, layout: NormalisedLayout):
         super().__init__(layout)
-        # (n, N): V^T @ B^T gives the (2, N) rows remap takes
-        self._BT = np.ascontiguousarray(layout.barycentric_matrix.T, np.float32)
         # (3, N): each pixel's three vertices and their weights (the non-zeros of B's rows)
         self._corners = np.ascontiguousarray(layout.pixel_vertices.T)
         self._weights = np.ascontiguousarray(layout.pixel_weights.T, np.float32)
@@ -84,13 +81,14 @@ class CpuWarp(WarpBackend):
         v = np.asarray(frame_vertices, np.float32)
         k, n = v.shape[:2]
         vt = np.ascontiguousarray(v.transpose(2, 0, 1)).reshape(2 * k, n)
-        out = vt[:, self._corners[0]] * self._weights[0]
-        out += vt[:, self._corners[1]] * self._weights[1]
-        out += vt[:, self._corners[2]] * self._weights[2]
+        # take(): a sixth of fancy indexing's time on these (2 K, 113) rows
+        out = vt.take(self._corners[0], axis=1) * self._weights[0]
+        out += vt.take(self._corners[1], axis=1) * self._weights[1]
+        out += vt.take(self._corners[2], axis=1) * self._weights[2]
         return out.reshape(2, k, -1)
 
     def warp(self, frame_vertices):
-        return self.sample_at(np.asarray(frame_vertices, np.float32).T @ self._BT)
+        return self.sample_at(self._positions(np.asarray(frame_vertices)[None])[:, 0])
 
     def sample_at(self, xy):
         # the per-iteration path: the batch code with K = 1 minus its reshapes
