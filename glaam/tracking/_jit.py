@@ -355,10 +355,11 @@ def _search(p0, frame, geometry, consts, lips, steps, max_iterations, min_improv
     """The loop of ``FixedUpdateSearch.run`` (:func:`_decide`), then the :func:`_structure` of the sample
     it ends on.
 
-    Returns ``(contrast, sharpness)``; the rest is in the buffers: ``ps[st[_CUR]]`` the point found,
-    ``e_best[0]`` its error, ``js``, ``valids``, ``ys`` its sample in slot ``st[_CUR]``,
-    ``errors[:st[_N_ERRORS]]`` the errors after each accepted step (the first at the start);
-    ``clock`` the warp's and dp's ticks; ``low``, ``high`` the action units' bounds (empty: none);
+    Returns ``(p, error, iterations, converged, slot, n_errors, warp ticks, dp ticks, contrast,
+    sharpness)``: ``slot`` indexes the buffers ``js``, ``valids``, ``ys`` that hold the sample at
+    ``p``, ``errors[:n_errors]`` are the errors after each accepted step (the first at the start);
+    ``low``, ``high`` the action units' bounds (empty: none); ``ps``, ``st``, ``e_best`` the
+    loop's state (:func:`_decide`);
     ``pairs`` the texture's neighbour pairs ``(a, b)`` and ``gray`` a buffer, as :func:`_structure`'s.
     """
     clock[0] = clock[1] = 0
@@ -372,7 +373,9 @@ def _search(p0, frame, geometry, consts, lips, steps, max_iterations, min_improv
         _candidate(ps, st, steps[step], ys, lips, lip_contact, low, high)
         slot = 1 - st[_CUR]
     cur = st[_CUR]
-    return _structure(js[cur], valids[cur], consts[7], pairs[0], pairs[1], gray)
+    contrast, sharpness = _structure(js[cur], valids[cur], consts[7], pairs[0], pairs[1], gray)
+    return (ps[cur].copy(), e_best[0], st[_IT], st[_CONVERGED] == 1, cur, st[_N_ERRORS], clock[0], clock[1],
+            contrast, sharpness)
 
 
 @_jit

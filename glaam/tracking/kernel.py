@@ -325,28 +325,10 @@ class CompiledSearch:
             return _NO_BOUNDS
         return tuple(np.ascontiguousarray(b, np.float64) for b in bounds)
 
-    def _outcome(self, warp_ticks: float, dp_ticks: float, structure: tuple[float, float]):
-        jit, st = self._jit, self._st
-        cur = int(st[jit._CUR])
+    def _outcome(self, p, e, it, converged, cur, n_errors, warp_ticks, dp_ticks, contrast, sharpness):
         rate = CompiledSearch._ticks_per_ms
-        return (self._ps[cur].copy(), float(self._e_best[0]), int(st[jit._IT]), bool(st[jit._CONVERGED]),
-                self._errors[: st[jit._N_ERRORS]].tolist(), warp_ticks / rate if rate else 0.0,
-                dp_ticks / rate if rate else 0.0, self._texture(cur), Structure(*structure))
-
-    def bare_advance(self, sampled, p: np.ndarray):
-        """A no-argument callable of :meth:`run_sampled`'s compiled call per evaluation with nothing
-        around it (benchmarks): the residual of ``sampled`` ``(j, valid)`` taken as the start's at
-        ``p``, the loop's decision, the next point's positions (each call first marks the state as
-        at the start again: one store)."""
-        low, high = self._loop_arrays((1.0, 0.5), 20, None)
-        self._jit._start_sampled(np.asarray(p, np.float64), self._geometry, self._lips, True, low, high,
-                                 self._ps, self._st, self._clock)
-        j, valid = np.ascontiguousarray(sampled[0], np.float32).reshape(-1), np.ascontiguousarray(sampled[1])
-        args = (j, valid, self._geometry, self._consts, self._lips, self._steps, 20, 0.03, True, low, high,
-                self._js, self._valids, self._d, self._z, self._ys, self._errors, self._clock, self._pairs,
-                self._gray, self._ps, self._st, self._e_best, self._structure)
-        advance, st, step = self._jit._advance_sampled, self._st, self._jit._STEP
-        return lambda: (st.__setitem__(step, -1), advance(*args))
+        return (p, e, it, converged, self._errors[:n_errors].tolist(), warp_ticks / rate if rate else 0.0,
+                dp_ticks / rate if rate else 0.0, self._texture(cur), Structure(contrast, sharpness))
 
     def run(self, frame: np.ndarray, p0: np.ndarray, steps, max_iterations: int, min_improvement: float,
             lip_contact: bool, bounds=None):
@@ -355,12 +337,11 @@ class CompiledSearch:
         :class:`CompiledStructure` measures it (in the same call: the tracker checks every fit's).
         ``bounds``: ``(low, high)`` ``(k,)`` arrays holding every point's action units (``None``: none)."""
         low, high = self._loop_arrays(steps, max_iterations, bounds)
-        structure = self._jit._search(
+        return self._outcome(*self._jit._search(
             np.asarray(p0, np.float64), self._frame(frame), self._geometry, self._consts, self._lips,
             self._steps, self._run_key[1], float(min_improvement), bool(lip_contact), low, high,
             self._js, self._valids, self._d, self._z, self._ys, self._errors, self._clock, self._pairs,
-            self._gray, self._ps, self._st, self._e_best)
-        return self._outcome(self._clock[0], self._clock[1], structure)
+            self._gray, self._ps, self._st, self._e_best))
 
     def run_sampled(self, sample_at, p0: np.ndarray, steps, max_iterations: int, min_improvement: float,
                     lip_contact: bool, bounds=None):
@@ -382,5 +363,7 @@ class CompiledSearch:
             sampling += clock_s() - t0
             if not advance(j.reshape(-1), valid, *args):
                 break
-        return self._outcome(clock[0] + sampling * 1e3 * CompiledSearch._ticks_per_ms, clock[1],
-                             tuple(self._structure))
+        st, cur = self._st, int(self._st[jit._CUR])
+        return self._outcome(self._ps[cur].copy(), float(self._e_best[0]), int(st[jit._IT]),
+                             bool(st[jit._CONVERGED]), cur, int(st[jit._N_ERRORS]),
+                             clock[0] + sampling * 1e3 * CompiledSearch._ticks_per_ms, clock[1], *self._structure)
