@@ -330,6 +330,21 @@ class CompiledSearch:
         return (p, e, it, converged, self._errors[:n_errors].tolist(), warp_ticks / rate if rate else 0.0,
                 dp_ticks / rate if rate else 0.0, self._texture(cur), Structure(contrast, sharpness))
 
+    def bare_advance(self, sampled, p: np.ndarray):
+        """A no-argument callable of :meth:`run_sampled`'s compiled call per evaluation with nothing
+        around it (benchmarks): the residual of ``sampled`` ``(j, valid)`` taken as the start's at
+        ``p``, the loop's decision, the next point's positions (each call first marks the state as
+        at the start again: one store)."""
+        low, high = self._loop_arrays((1.0, 0.5), 20, None)
+        self._jit._start_sampled(np.asarray(p, np.float64), self._geometry, self._lips, True, low, high,
+                                 self._ps, self._st, self._clock)
+        j, valid = np.ascontiguousarray(sampled[0], np.float32).reshape(-1), np.ascontiguousarray(sampled[1])
+        args = (j, valid, self._geometry, self._consts, self._lips, self._steps, 20, 0.03, True, low, high,
+                self._js, self._valids, self._d, self._z, self._ys, self._errors, self._clock, self._pairs,
+                self._gray, self._ps, self._st, self._e_best, self._structure)
+        advance, st, step = self._jit._advance_sampled, self._st, self._jit._STEP
+        return lambda: (st.__setitem__(step, -1), advance(*args))
+
     def run(self, frame: np.ndarray, p0: np.ndarray, steps, max_iterations: int, min_improvement: float,
             lip_contact: bool, bounds=None):
         """``(p, error, iterations, converged, errors, ms_warp, ms_delta_p, (j, valid), structure)`` of one
