@@ -3,13 +3,23 @@
 // _bilinear_*): s clamped to [-1, W] x [-1, H] and rounded to the nearest
 // 1/32 pixel (ties to even), the four texels of its cell read with clamp to
 // edge, interpolated in float32 in the kernel's order, then / 255.  The frame
-// is an 8-bit integer texture (R8UI gray, RGBA8UI colour) read texel by texel:
-// a texture unit's own bilinear filter weighs with 8 bits (Mesa llvmpipe, and
-// GPUs commonly), which parts GL's tracks from the CPU's within frames.
+// is an unsigned integer texture read texel by texel: R8UI gray, R32UI colour
+// with each texel's channels packed r | g << 8 | b << 16, so that on GL 4 one
+// gather reads a cell's four texels in either mode.  A texture unit's own
+// bilinear filter would weigh with 8 bits (Mesa llvmpipe, and GPUs commonly),
+// which parts GL's tracks from the CPU's within frames.
 // CHANNELS (1 or 3) is defined by the includer.
 
 #if __VERSION__ < 400
 #define precise
+#endif
+
+#if CHANNELS == 1
+#define VALUE float
+#define UNPACK(t) float(t)
+#else
+#define VALUE vec3
+#define UNPACK(t) vec3(uvec3(t, t >> 8u, t >> 16u) & 255u)
 #endif
 
 uniform usampler2D frame;
@@ -20,19 +30,22 @@ vec3 frame_sample(vec2 s) {
     vec2 at = roundEven(clamp(s, vec2(-1.0), frame_size) * 32.0) / 32.0;
     vec2 cell = floor(at);
     precise vec2 f = at - cell;
-#if CHANNELS == 1 && __VERSION__ >= 400
-    // one gather: w = (x0, y0), z = (x1, y0), x = (x0, y1), y = (x1, y1)
-    precise vec4 g = vec4(textureGather(frame, (cell + 1.0) / frame_size, 0));
-    precise float top = g.w + (g.z - g.w) * f.x, bottom = g.x + (g.y - g.x) * f.x;
-    precise float v = (top + (bottom - top) * f.y) * (1.0 / 255.0);
-    return vec3(v, 0.0, 0.0);
+#if __VERSION__ >= 400
+    // w = (x0, y0), z = (x1, y0), x = (x0, y1), y = (x1, y1); the sampler clamps to the edge
+    uvec4 g = textureGather(frame, (cell + 1.0) / frame_size, 0);
+    uint ta = g.w, tb = g.z, tc = g.x, td = g.y;
 #else
     ivec2 last = ivec2(frame_size) - 1;
     ivec2 lo = clamp(ivec2(cell), ivec2(0), last), hi = clamp(ivec2(cell) + 1, ivec2(0), last);
-    precise vec3 a = vec3(texelFetch(frame, lo, 0).rgb), b = vec3(texelFetch(frame, ivec2(hi.x, lo.y), 0).rgb);
-    precise vec3 c = vec3(texelFetch(frame, ivec2(lo.x, hi.y), 0).rgb), d = vec3(texelFetch(frame, hi, 0).rgb);
-    precise vec3 top = a + (b - a) * f.x, bottom = c + (d - c) * f.x;
-    precise vec3 v = (top + (bottom - top) * f.y) * (1.0 / 255.0);
+    uint ta = texelFetch(frame, lo, 0).r, tb = texelFetch(frame, ivec2(hi.x, lo.y), 0).r;
+    uint tc = texelFetch(frame, ivec2(lo.x, hi.y), 0).r, td = texelFetch(frame, hi, 0).r;
+#endif
+    precise VALUE a = UNPACK(ta), b = UNPACK(tb), c = UNPACK(tc), d = UNPACK(td);
+    precise VALUE top = a + (b - a) * f.x, bottom = c + (d - c) * f.x;
+    precise VALUE v = (top + (bottom - top) * f.y) * (1.0 / 255.0);
+#if CHANNELS == 1
+    return vec3(v, 0.0, 0.0);
+#else
     return v;
 #endif
 }

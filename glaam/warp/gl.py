@@ -9,11 +9,13 @@ and samples the frame there; on Mesa llvmpipe it avoids the per-triangle
 setup and runs about twice as fast.  ``compute`` is the default where the
 context has compute shaders (GL 4.3); both are tested against the CPU.
 
-Per frame the image is uploaded once, as its 8-bit integers (R8UI for gray,
-RGBA8UI for colour: RGB uploads are 3x slower on Mesa), into a texture kept
-for its size (:data:`FRAME_TEXTURE_BYTES`).  Every kernel samples it with
-``frame_sample.glsl``: the texels read one by one (gray: one gather) and
-interpolated in the shader at the position rounded to 1/32 pixel, as the CPU
+Per frame the image is uploaded once, as its 8-bit integers (R8UI for gray;
+for colour R32UI, each texel's channels packed in one integer from RGBA: RGB
+uploads are 3x slower on Mesa, and one gather then reads a cell's four
+colour texels, where three gathers took a third longer on llvmpipe), into a
+texture kept for its size (:data:`FRAME_TEXTURE_BYTES`).  Every kernel
+samples it with ``frame_sample.glsl``: a cell's four texels read (GL 4: one
+gather) and interpolated in the shader at the position rounded to 1/32 pixel, as the CPU
 reference samples (``cv2.remap``; the compiled kernel), so the two backends'
 samples agree to float32 rounding.  A texture unit's own bilinear filter
 would weigh with 8 bits (Mesa llvmpipe, and GPUs commonly), and on Table 1's
@@ -48,6 +50,10 @@ _COMPUTE_GROUP = 256  # local_size_x in warp.comp (256 measured ~10% faster than
 _SAMPLE_GROUP = 128  # local_size_x in sample.comp (each invocation samples four positions)
 #: bytes kept in frame textures of recent sizes (a working window's texture: 10-250 KiB)
 FRAME_TEXTURE_BYTES = 8 << 20
+
+
+def _texture_bytes(tex: moderngl.Texture) -> int:
+    return tex.width * tex.height * tex.components * int(tex.dtype[1:])
 
 
 class GlWarp(WarpBackend):
@@ -135,17 +141,18 @@ class GlWarp(WarpBackend):
     def set_frame(self, frame: np.ndarray) -> None:
         frame = self._check_frame(frame)
         h, w = frame.shape[:2]
-        comps = 1 if frame.ndim == 2 else 4
-        data = np.ascontiguousarray(frame) if comps == 1 else cv2.cvtColor(frame, cv2.COLOR_RGB2RGBA)
-        key = (w, h, comps)
+        gray = frame.ndim == 2
+        # R8UI, or R32UI holding each colour texel's channels r | g << 8 | b << 16 (frame_sample.glsl)
+        data = np.ascontiguousarray(frame) if gray else cv2.cvtColor(frame, cv2.COLOR_RGB2RGBA).view(np.uint32)
+        key = (w, h, data.itemsize)
         tex = self._frame_textures.get(key)
         if tex is None:
-            kept = sum(t.width * t.height * t.components for t in self._frame_textures.values())
-            while self._frame_textures and kept + w * h * comps > FRAME_TEXTURE_BYTES:
+            kept = sum(_texture_bytes(t) for t in self._frame_textures.values())
+            while self._frame_textures and kept + data.nbytes > FRAME_TEXTURE_BYTES:
                 old = self._frame_textures.popitem(last=False)[1]
-                kept -= old.width * old.height * old.components
+                kept -= _texture_bytes(old)
                 old.release()
-            tex = self.ctx.texture((w, h), comps, dtype="u1")  # R8UI / RGBA8UI: read by frame_sample.glsl
+            tex = self.ctx.texture((w, h), 1, dtype=f"u{data.itemsize}")
             tex.filter = (moderngl.NEAREST, moderngl.NEAREST)  # an integer texture filters no other way
             tex.repeat_x = tex.repeat_y = False  # clamp to edge (the gather's), as the CPU border mode
             self._frame_textures[key] = tex
@@ -154,7 +161,7 @@ class GlWarp(WarpBackend):
         self._frame_tex = tex
         tex.write(data)
         self._frame_size = (w, h)
-        sampler = getattr(self, "_samplers", {}).get(1 if comps == 1 else 3)
+        sampler = getattr(self, "_samplers", {}).get(1 if gray else 3)
         if sampler is not None:  # the per-iteration kernel; the others are sized when they run
             self._sized(sampler)
 
