@@ -119,6 +119,25 @@ def test_compiled_residual_matches_the_numpy_residual(scene):
 
 
 @needs_numba
+def test_the_bare_advance_is_one_step_of_the_sampled_search(scene):
+    """What ``benchmarks/iteration_floor.py`` times as the gl search's compiled call: from a start's
+    sample, the first step's positions (``compose(p, dp)`` through the lip contact, ``dp`` the
+    residual's), each call the same."""
+    warp, residual, geometry = scene["warp"], scene["residual"], scene["geometry"]
+    compiled = kernel.CompiledSearch(residual, geometry, sampled=True)
+    for p in scene["poses"][False]:
+        sampled = kernel.sample(warp.image, compiled.positions(p))
+        advance = compiled.bare_advance(sampled, p)
+        assert advance() == (None, True) and advance() == (None, True)  # a next point to sample
+        got = compiled._xy.copy()  # the next point's positions, where the kernel leaves them
+        dp, _ = residual(*sampled)
+        expected = compiled.positions(geometry.lips.project(compose(geometry.lips.project(p), dp)))
+        moved = np.abs(expected - compiled.positions(p)).max()  # 60-190 px with this random U
+        # dp within rel 1e-4 of the reference's moves a position by at most 1e-4 of the step
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-3 + 1e-4 * moved)
+
+
+@needs_numba
 def test_compiled_projections_match_the_projectors(scene):
     """The vertices (window extent, landmarks) and the sample positions the gl search takes.
 
