@@ -284,52 +284,37 @@ _IT, _STEP, _CUR, _N_ERRORS, _CONVERGED = range(5)
 
 
 @_jit
-def _decide(et, st, e_best, errors, n_steps, max_iterations, min_improvement):
-    """The loop of ``FixedUpdateSearch.run``, one evaluation at a time: ``et`` is the error of the point
-    being evaluated (``st[_STEP]`` says which); returns the step index of the next point to evaluate,
-    ``-1`` when the search ends.  ``e_best`` ``(1,)`` holds the best error; the point evaluated is in
-    slot ``1 - st[_CUR]`` (the start: ``st[_CUR]``), and taking it flips ``st[_CUR]``."""
-    if st[_STEP] < 0:  # the start
-        e_best[0] = errors[0] = et
-        st[_IT], st[_N_ERRORS] = 1, 1
-        if 1 < max_iterations and math.isfinite(et):
-            st[_STEP] = 0
-            return 0
-        return -1
-    st[_IT] += 1
-    it, e = st[_IT], e_best[0]
+def _rule(et, e, it, step, n_steps, max_iterations, min_improvement):
+    """The loop of ``FixedUpdateSearch.run``, one evaluation at a time: ``et`` the error of the point
+    just evaluated, the ``it``-th evaluation, tried at step index ``step`` from the best point so far
+    (error ``e``; ``step`` -1: the start).  Returns ``(taken, converged, next)``: whether the point
+    becomes the best, whether the search has converged, and the step index of the next point to
+    evaluate from the best (-1: the search ends)."""
+    if step < 0:  # the start
+        return True, False, 0 if it < max_iterations and math.isfinite(et) else -1
     if et < e:
-        e_best[0] = errors[st[_N_ERRORS]] = et
-        st[_N_ERRORS] += 1
-        st[_CUR] = 1 - st[_CUR]
         if e - et < min_improvement * e:
-            st[_CONVERGED] = 1
-            return -1
-        if it < max_iterations and math.isfinite(et):  # from the new point, the first step again
-            st[_STEP] = 0
-            return 0
-        return -1
-    if it < max_iterations and st[_STEP] + 1 < n_steps:
-        st[_STEP] += 1
-        return st[_STEP]
-    st[_CONVERGED] = 1  # no step lowered the error (or the iterations ran out on one that did not)
-    return -1
+            return True, True, -1
+        return True, False, 0 if it < max_iterations and math.isfinite(et) else -1  # the first step again
+    if it < max_iterations and step + 1 < n_steps:
+        return False, False, step + 1
+    return False, True, -1  # no step lowered the error (or the iterations ran out on one that did not)
 
 
 @_jit
 def _begin(p0, lips, lip_contact, low, high, ps, st):
-    """Start a search at ``p0``: its feasible point in ``ps[0]``, the state reset (:func:`_decide`)."""
+    """Start a search at ``p0``: its feasible point in ``ps[0]``, the state (``st``) at the start."""
     st[:] = 0
     st[_STEP] = -1
     ps[0] = _feasible(_within(p0, low, high), lips) if lip_contact else _within(p0, low, high)
 
 
 @_jit
-def _candidate(ps, st, k, ys, lips, lip_contact, low, high):
-    """``ps[1 - cur]``: the feasible ``compose(p, k dp)`` from the best point's ``p`` and ``dp``."""
-    cur = st[_CUR]
-    pt = _within(_compose(ps[cur], ys[cur], k), low, high)
-    ps[1 - cur] = _feasible(pt, lips) if lip_contact else pt
+def _candidate(p, dp, k, lips, lip_contact, low, high):
+    """The feasible ``compose(p, k dp)``: its action units clipped into the bounds, then the lips'
+    contact."""
+    pt = _within(_compose(p, dp, k), low, high)
+    return _feasible(pt, lips) if lip_contact else pt
 
 
 @_jit
@@ -352,30 +337,33 @@ def _within(p, low, high):
 @_jit
 def _search(p0, frame, geometry, consts, lips, steps, max_iterations, min_improvement, lip_contact, low, high,
             js, valids, d, z, ys, errors, clock, pairs, gray, ps, st, e_best):
-    """The loop of ``FixedUpdateSearch.run`` (:func:`_decide`), then the :func:`_structure` of the sample
+    """The loop of ``FixedUpdateSearch.run`` (:func:`_rule`), then the :func:`_structure` of the sample
     it ends on.
 
     Returns ``(p, error, iterations, converged, slot, n_errors, warp ticks, dp ticks, contrast,
     sharpness)``: ``slot`` indexes the buffers ``js``, ``valids``, ``ys`` that hold the sample at
     ``p``, ``errors[:n_errors]`` are the errors after each accepted step (the first at the start);
-    ``low``, ``high`` the action units' bounds (empty: none); ``ps``, ``st``, ``e_best`` the
-    loop's state (:func:`_decide`);
+    ``low``, ``high`` the action units' bounds (empty: none); ``ps`` each slot's point (``st``,
+    ``e_best``: :func:`_advance_sampled`'s state, unused here);
     ``pairs`` the texture's neighbour pairs ``(a, b)`` and ``gray`` a buffer, as :func:`_structure`'s.
     """
     clock[0] = clock[1] = 0
     _begin(p0, lips, lip_contact, low, high, ps, st)
-    slot = 0
+    e, it, step, cur, n_errors, converged, slot = np.inf, 0, -1, 0, 0, False, 0
     while True:
         et = _evaluate(ps[slot], frame, geometry, js[slot], valids[slot], consts, d, z, ys[slot], clock)
-        step = _decide(et, st, e_best, errors, steps.shape[0], max_iterations, min_improvement)
+        it += 1
+        taken, converged, step = _rule(et, e, it, step, steps.shape[0], max_iterations, min_improvement)
+        if taken:
+            e, cur = et, slot
+            errors[n_errors] = et
+            n_errors += 1
         if step < 0:
             break
-        _candidate(ps, st, steps[step], ys, lips, lip_contact, low, high)
-        slot = 1 - st[_CUR]
-    cur = st[_CUR]
+        slot = 1 - cur
+        ps[slot] = _candidate(ps[cur], ys[cur], steps[step], lips, lip_contact, low, high)
     contrast, sharpness = _structure(js[cur], valids[cur], consts[7], pairs[0], pairs[1], gray)
-    return (ps[cur].copy(), e_best[0], st[_IT], st[_CONVERGED] == 1, cur, st[_N_ERRORS], clock[0], clock[1],
-            contrast, sharpness)
+    return ps[cur].copy(), e, it, converged, cur, n_errors, clock[0], clock[1], contrast, sharpness
 
 
 @_jit
@@ -393,25 +381,32 @@ def _start_sampled(p0, geometry, lips, lip_contact, low, high, ps, st, clock):
 def _advance_sampled(j, valid, geometry, consts, lips, steps, max_iterations, min_improvement, lip_contact,
                      low, high, js, valids, d, z, ys, errors, clock, pairs, gray, ps, st, e_best, structure):
     """One step of :func:`_search`'s loop on the sample ``(j, valid)`` of the point being evaluated
-    (at the positions in ``geometry``'s ``xy``): its residual, the decision, and the next point's
-    positions into ``xy``.  Returns whether a next point is to be sampled; when not, ``structure``
+    (at the positions in ``geometry``'s ``xy``): its residual, the decision (:func:`_rule`), and
+    the next point's positions into ``xy``; the loop's state between calls in ``st`` and ``e_best``
+    (the best error).  Returns whether a next point is to be sampled; when not, ``structure``
     ``(2,)`` holds the contrast and sharpness of the sample the search ends on."""
     t0 = _ticks()
-    slot = st[_CUR] if st[_STEP] < 0 else 1 - st[_CUR]
+    cur, step = st[_CUR], st[_STEP]
+    slot = cur if step < 0 else 1 - cur
     jj, vv = js[slot], valids[slot]
     jj[:] = j
     vv[:] = valid
     et = _solve(jj, vv, consts, d, z, ys[slot])
-    step = _decide(et, st, e_best, errors, steps.shape[0], max_iterations, min_improvement)
+    st[_IT] = 1 if step < 0 else st[_IT] + 1
+    taken, converged, step = _rule(et, e_best[0], st[_IT], step, steps.shape[0], max_iterations, min_improvement)
+    if taken:
+        e_best[0], cur = et, slot
+        errors[st[_N_ERRORS]] = et
+        st[_N_ERRORS] += 1
+    st[_CUR], st[_STEP], st[_CONVERGED] = cur, step, converged
     t1 = _ticks()
     clock[1] += t1 - t0
     if step < 0:
-        cur = st[_CUR]
         structure[0], structure[1] = _structure(js[cur], valids[cur], consts[7], pairs[0], pairs[1], gray)
         return False
-    _candidate(ps, st, steps[step], ys, lips, lip_contact, low, high)
+    ps[1 - cur] = _candidate(ps[cur], ys[cur], steps[step], lips, lip_contact, low, high)
     C, coef, V, corners, weights, xy = geometry
-    _positions(ps[1 - st[_CUR]], C, coef, V, corners, weights, xy)
+    _positions(ps[1 - cur], C, coef, V, corners, weights, xy)
     clock[0] += _ticks() - t1
     return True
 

@@ -250,7 +250,7 @@ class CompiledSearch:
         self._clock = np.zeros(2, np.int64)
         self._pairs, self._gray = _structure_arrays(layout)
         self._ps = np.empty((2, C.shape[0] // 4 + 5))  # each slot's p: 6 + k of C's 4 (1 + k) rows
-        self._st = np.zeros(5, np.int64)  # the loop's state between evaluations (_jit._decide)
+        self._st = np.zeros(5, np.int64)  # the loop's state between evaluations (_jit._advance_sampled)
         self._e_best = np.empty(1)
         self._structure = np.empty(2)
         self._run_key = None
