@@ -131,15 +131,18 @@ BACKEND_NAMES = ["cpu", "gl-compute", "gl-raster"]
 
 @pytest.mark.parametrize("backend", BACKEND_NAMES)
 def test_identity_warp_returns_the_normalised_image(layout, backend, request):
-    """A frame that *is* the normalised frame, warped at the standard shape, comes back."""
+    """A frame that *is* the normalised frame, warped at the standard shape, comes back.
+
+    The frame is a pixel wider and taller than the normalised frame (41 x 43: rows of an odd
+    number of bytes, which a texture upload aligned to 4 bytes would shear)."""
     w = _backend(backend, layout, request)
     rng = np.random.default_rng(2)
-    img = rng.integers(0, 256, (layout.height, layout.width, 3), dtype=np.uint8)
+    img = rng.integers(0, 256, (layout.height + 1, layout.width + 1, 3), dtype=np.uint8)
     for frame in (img[..., 0].copy(), img):
         w.set_frame(frame)
         tex, valid = w.warp(layout.vertices)
         assert valid.all()
-        expected = frame[layout.mask].astype(np.float32) / 255
+        expected = frame[: layout.height, : layout.width][layout.mask].astype(np.float32) / 255
         np.testing.assert_allclose(tex, expected, atol=1e-5)
     w.close()
 
@@ -275,7 +278,7 @@ def test_every_kernel_follows_the_frame(layout, backend, request):
     try:
         v = layout.vertices + [60.0, 0.0]
         xy = np.ascontiguousarray(layout.source_coords(v).T, np.float32)
-        big = int(np.sqrt(FRAME_TEXTURE_BYTES / 4 / 2)) + 1  # two gray textures of this size overflow it
+        big = int(np.sqrt(FRAME_TEXTURE_BYTES / 2)) + 1  # two gray textures (a byte a texel) overflow it
         sizes = [(60, 80, 1), (60, 90, 1), (60, 80, 3), (60, 70, 1), (60, 90, 3), (60, 90, 1), (60, 80, 1),
                  (big, big, 1), (big, big + 1, 1), (60, 80, 1), (big, big, 1)]
         for step, (height, width, channels) in enumerate(sizes):
