@@ -128,7 +128,10 @@ def test_the_bare_advance_is_one_step_of_the_sampled_search(scene):
     for p in scene["poses"][False]:
         sampled = kernel.sample(warp.image, compiled.positions(p))
         advance = compiled.bare_advance(sampled, p)
-        assert advance() == (None, True) and advance() == (None, True)  # a next point to sample
+        for _ in range(3 * compiled._errors.shape[0]):  # more calls than the errors buffer holds
+            assert advance() == (None, True)  # a next point to sample
+        # each call the start again: one evaluation, one error recorded
+        assert compiled._st[kernel._compiled()._IT] == compiled._st[kernel._compiled()._N_ERRORS] == 1
         got = compiled._xy.copy()  # the next point's positions, where the kernel leaves them
         dp, _ = residual(*sampled)
         expected = compiled.positions(geometry.lips.project(compose(geometry.lips.project(p), dp)))

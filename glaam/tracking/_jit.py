@@ -392,7 +392,10 @@ def _advance_sampled(j, valid, geometry, consts, lips, steps, max_iterations, mi
     jj[:] = j
     vv[:] = valid
     et = _solve(jj, vv, consts, d, z, ys[slot])
-    st[_IT] = 1 if step < 0 else st[_IT] + 1
+    if step < 0:  # the start (again, where a benchmark repeats it): no error recorded before it
+        st[_IT], st[_N_ERRORS] = 1, 0
+    else:
+        st[_IT] += 1
     taken, converged, step = _rule(et, e_best[0], st[_IT], step, steps.shape[0], max_iterations, min_improvement)
     if taken:
         e_best[0], cur = et, slot
