@@ -20,11 +20,13 @@ layout(std140, binding = 0) uniform Positions {
     vec4 xs[N_VEC4];  // frame x of sample 4 i + c in xs[i][c]
     vec4 ys[N_VEC4];  // ... and y
 };
-#if CHANNELS == 1
-layout(std430, binding = 3) writeonly buffer Samples { vec2 samples[]; };  // 4 N_VEC4: (gray, valid)
-#else
-layout(std430, binding = 3) writeonly buffer Samples { vec4 samples[]; };  // 4 N_VEC4: (r, g, b, valid)
-#endif
+// The texture vector as the residual reads it, then the validity as bytes, so that the read-back
+// needs no reordering on the CPU (a strided copy of RGB samples out of vec4s took 13 us there):
+// sample 4 q + c's channels at values[CHANNELS * (4 q + c) ...], its validity in byte c of valid[q]
+layout(std430, binding = 3) writeonly buffer Samples {
+    float values[CHANNELS * 4 * N_VEC4];
+    uint valid[N_VEC4];
+};
 
 #include "frame_sample.glsl"
 
@@ -36,14 +38,13 @@ void main() {
                   * vec4(lessThanEqual(x, vec4(frame_size.x - 0.5))) * vec4(lessThanEqual(y, vec4(frame_size.y - 0.5)));
     for (int c = 0; c < 4; ++c) {
 #ifdef DISPATCH_ONLY
-        vec4 texel = vec4(float(textureSize(frame, 0).x == 0));  // 0; the size query keeps the sampler
+        vec3 texel = vec3(float(textureSize(frame, 0).x == 0));  // 0; the size query keeps the sampler
 #else
-        vec4 texel = vec4(frame_sample(vec2(x[c], y[c])), 0.0);
+        vec3 texel = frame_sample(vec2(x[c], y[c]));
 #endif
-#if CHANNELS == 1
-        samples[4 * q + c] = vec2(texel.r, on_image[c]);
-#else
-        samples[4 * q + c] = vec4(texel.rgb, on_image[c]);
-#endif
+        for (int k = 0; k < CHANNELS; ++k)
+            values[CHANNELS * (4 * q + c) + k] = texel[k];
     }
+    uvec4 on = uvec4(on_image);
+    valid[q] = on.x | (on.y << 8u) | (on.z << 16u) | (on.w << 24u);
 }

@@ -132,9 +132,9 @@ class GlWarp(WarpBackend):
                 f"{sampler_defines}\n{body}")
             kernel["frame"].value = 0
             self._samplers[channels] = kernel
-        # the kernel writes all 4 n4 samples (the padding too); only the first n are read
-        self._sampled = {c: (self.ctx.buffer(reserve=4 * n4 * (2 if c == 1 else 4) * 4),
-                             np.empty((n, 2 if c == 1 else 4), np.float32)) for c in (1, 3)}
+        # sample.comp's output: 4 n4 samples' channels (float32), then their validity (a byte
+        # each); the padding's are written too, and only the first n of each are read
+        self._sampled = {c: (self.ctx.buffer(reserve=4 * n4 * (4 * c + 1)), 16 * n4 * c) for c in (1, 3)}
         self._sample_groups = -(-n4 // _SAMPLE_GROUP)
 
     # -- per frame -----------------------------------------------------------------
@@ -340,14 +340,16 @@ class GlWarp(WarpBackend):
             xy = self._padded
         self._positions.write(xy)
         channels = self.channels
-        out, plan = self._sampled[channels]
+        out, split = self._sampled[channels]
         self._positions.bind_to_uniform_block(0)
         out.bind_to_storage_buffer(3)
         self._frame_tex.use(0)
         self._samplers[channels].run(self._sample_groups)
-        out.read_into(plan, size=plan.nbytes)
-        tex = plan[:, 0].copy() if channels == 1 else plan[:, :3].copy()
-        return tex, plan[:, -1] > 0.5
+        data = np.empty(out.size, np.uint8)  # each call's own: the caller may keep what it returns
+        out.read_into(data)
+        n = self.layout.n_pixels
+        tex = data[:split].view(np.float32)[: n * channels]
+        return (tex if channels == 1 else tex.reshape(n, 3)), data[split : split + n].view(np.bool_)
 
     def warp_many(self, frame_vertices):
         px = self._samples(np.asarray(frame_vertices))

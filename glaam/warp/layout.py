@@ -145,7 +145,7 @@ class NormalisedLayout:
         owner, weights = self._ownership
         return np.clip(weights[owner >= 0], 0.0, 1.0)
 
-    @property
+    @cached_property
     def n_pixels(self) -> int:
         return int(self.mask.sum())
 
