@@ -62,11 +62,13 @@ def test_gl_matches_cpu_on_real_photos(shared_dir, candide, layout, gl_warp, gl,
         assert a.shape == b.shape == ((layout.n_pixels,) if mode == "gray" else (layout.n_pixels, 3))
         np.testing.assert_array_equal(va, vb)
         d = np.abs(a - b)[va]
-        # both sample at positions rounded to 1/32 px (frame_sample.glsl, cv2.remap), but GL sums
-        # each position from the vertices in another order than the CPU's product: a rare one
+        # both sample at positions rounded to 1/32 px (frame_sample.glsl, cv2.remap); the raster
+        # kernel interpolates each position from the vertices in another order: a rare one
         # (0.03-0.2% seen) lands in the neighbouring 1/32 step, moving its sample by at most
         # 1/32 px times the local gradient (<= 1 per px in [0, 1] units); the rest agree to float32
         assert np.mean(d > 1e-5) <= 0.005 and d.max() <= 1 / 32, (np.mean(d > 1e-5), d.max())
+        if gl_warp.samples_positions:  # one warp samples at the CPU's own positions: a float32 rounding
+            assert d.max() <= 1e-6, d.max()
     # batches equal single warps, on both backends
     A, vA = cpu.warp_many(verts)
     B, vB = gl_warp.warp_many(verts)
@@ -185,10 +187,10 @@ def test_cpu_batch_positions_are_the_barycentric_combinations(layout):
     B = np.asarray(layout.barycentric_matrix, np.float64)
     verts = rng.uniform(0.0, 400.0, (7, B.shape[1], 2)).astype(np.float32)
     xy = w.sample_positions(verts)
-    assert xy.shape == (7, 2, layout.n_pixels) and xy.dtype == np.float32
-    np.testing.assert_allclose(xy, np.einsum("pn,knc->kcp", B, verts.astype(np.float64)), atol=1e-3)
+    assert xy.shape == (2, 7, layout.n_pixels) and xy.dtype == np.float32
+    np.testing.assert_allclose(xy, np.einsum("pn,knc->ckp", B, verts.astype(np.float64)), atol=1e-3)
     single = w.sample_positions(verts[:1])
-    np.testing.assert_allclose(single[0], (verts[0].T.astype(np.float64) @ B.T), atol=1e-3)
+    np.testing.assert_allclose(single[:, 0], (verts[0].T.astype(np.float64) @ B.T), atol=1e-3)
     w.close()
 
 

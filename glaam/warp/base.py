@@ -22,6 +22,7 @@ Convention (textures):
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from functools import cached_property
 
 import numpy as np
 
@@ -66,9 +67,35 @@ class WarpBackend(ABC):
         """Make ``frame`` the image that following warps sample."""
 
     def warp(self, frame_vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``j`` for one set of projected vertices ``(n, 2)``; returns (texture, valid)."""
+        """``j`` for one set of projected vertices ``(n, 2)``; returns (texture, valid).
+
+        A backend that samples at positions samples at :meth:`sample_positions`' (the same
+        positions on every backend), else it warps a batch of one."""
+        if self.samples_positions:
+            return self.sample_at(self.sample_positions(np.asarray(frame_vertices)[None])[:, 0])
         tex, valid = self.warp_many(np.asarray(frame_vertices)[None])
         return tex[0], valid[0]
+
+    def sample_positions(self, frame_vertices: np.ndarray) -> np.ndarray:
+        """``(2, K, N)`` float32 sample positions of ``(K, n, 2)`` vertex sets: each sample's
+        barycentric combination of its triangle's three vertices (the layout's
+        ``pixel_vertices`` and ``pixel_weights``), the x of every set, then the y (each plane
+        contiguous, as :meth:`sample_many` and ``cv2.remap`` read them)."""
+        corners, weights = self._barycentric
+        v = np.asarray(frame_vertices, np.float32)
+        k, n = v.shape[:2]
+        vt = np.ascontiguousarray(v.transpose(2, 0, 1)).reshape(2 * k, n)
+        # take(): a sixth of fancy indexing's time on these (2 K, 113) rows
+        out = vt.take(corners[0], axis=1) * weights[0]
+        out += vt.take(corners[1], axis=1) * weights[1]
+        out += vt.take(corners[2], axis=1) * weights[2]
+        return out.reshape(2, k, -1)
+
+    @cached_property
+    def _barycentric(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(3, N)`` each sample's three vertices and ``(3, N)`` float32 their weights."""
+        return (np.ascontiguousarray(self.layout.pixel_vertices.T),
+                np.ascontiguousarray(self.layout.pixel_weights.T, np.float32))
 
     #: whether :meth:`sample_at` works (else the search warps from vertices)
     samples_positions: bool = False

@@ -3,10 +3,12 @@
 The sample position of every normalised pixel is a barycentric combination
 of three projected vertices, so all of them are ``B @ V`` for a constant
 ``(N, n)`` matrix ``B`` (three non-zeros a row): each pixel's three vertices
-are gathered and weighed (a dense ``B``, 578 KiB in float32, multiplies 113
-vertices a pixel where three count: 105 against 20 µs a warp with OpenBLAS
-0.3.29, and 7-28 against 1-5 ms for a training face's copies), and one
-``cv2.remap`` on the float frame interpolates a whole batch at once.
+are gathered and weighed (:meth:`WarpBackend.sample_positions
+<glaam.warp.base.WarpBackend.sample_positions>`; a dense ``B``, 578 KiB in
+float32, multiplies 113 vertices a pixel where three count: 105 against 20
+µs a warp with OpenBLAS 0.3.29, and 7-28 against 1-5 ms for a training
+face's copies), and one ``cv2.remap`` on the float frame interpolates a
+whole batch at once.
 Training's perturbed copies (121 a face) skip the vertices: their
 positions come from the parameters in one product of 28 terms a pixel
 (:meth:`glaam.candide.projector.Projector.rows_many`, the search's formula)
@@ -39,9 +41,6 @@ class CpuWarp(WarpBackend):
 
     def __init__(self, layout: NormalisedLayout):
         super().__init__(layout)
-        # (3, N): each pixel's three vertices and their weights (the non-zeros of B's rows)
-        self._corners = np.ascontiguousarray(layout.pixel_vertices.T)
-        self._weights = np.ascontiguousarray(layout.pixel_weights.T, np.float32)
         self._image: np.ndarray | None = None
         self._floats: np.ndarray | None = None
         self._ones: dict[tuple, np.ndarray] = {}
@@ -71,32 +70,13 @@ class CpuWarp(WarpBackend):
             self._floats = unit_floats(self.image)
         return self._floats
 
-    def sample_positions(self, frame_vertices: np.ndarray) -> np.ndarray:
-        """``(K, 2, N)`` float32 frame x and y sampled for ``(K, n, 2)`` vertices."""
-        return self._positions(frame_vertices).transpose(1, 0, 2)
-
-    def _positions(self, frame_vertices: np.ndarray) -> np.ndarray:
-        """``(2, K, N)`` float32: the x of every copy, then the y (each plane contiguous, as
-        ``cv2.remap`` and ``cv2.minMaxLoc`` read them fastest)."""
-        v = np.asarray(frame_vertices, np.float32)
-        k, n = v.shape[:2]
-        vt = np.ascontiguousarray(v.transpose(2, 0, 1)).reshape(2 * k, n)
-        # take(): a sixth of fancy indexing's time on these (2 K, 113) rows
-        out = vt.take(self._corners[0], axis=1) * self._weights[0]
-        out += vt.take(self._corners[1], axis=1) * self._weights[1]
-        out += vt.take(self._corners[2], axis=1) * self._weights[2]
-        return out.reshape(2, k, -1)
-
-    def warp(self, frame_vertices):
-        return self.sample_at(self._positions(np.asarray(frame_vertices)[None])[:, 0])
-
     def sample_at(self, xy):
         # the per-iteration path: the batch code with K = 1 minus its reshapes
         tex, valid = self._sample(xy[0:1], xy[1:2])
         return tex[0], valid[0]
 
     def warp_many(self, frame_vertices):
-        x, y = self._positions(frame_vertices)
+        x, y = self.sample_positions(frame_vertices)
         return self._sample(x, y)
 
     def sample_many(self, xy):

@@ -295,6 +295,8 @@ class GlWarp(WarpBackend):
         return out
 
     def warp(self, frame_vertices):
+        if self.samples_positions:  # the CPU's positions, one dispatch of the per-iteration sampler
+            return super().warp(frame_vertices)
         if self.method == "compute":
             return self._warp_one(frame_vertices)
         px = self._samples(np.asarray(frame_vertices)[None])[0]  # (N, comps)
