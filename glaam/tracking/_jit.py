@@ -302,10 +302,8 @@ def _rule(et, e, it, step, n_steps, max_iterations, min_improvement):
 
 
 @_jit
-def _begin(p0, lips, lip_contact, low, high, ps, st):
-    """Start a search at ``p0``: its feasible point in ``ps[0]``, the state (``st``) at the start."""
-    st[:] = 0
-    st[_STEP] = -1
+def _begin(p0, lips, lip_contact, low, high, ps):
+    """Start a search at ``p0``: its feasible point in ``ps[0]``."""
     ps[0] = _feasible(_within(p0, low, high), lips) if lip_contact else _within(p0, low, high)
 
 
@@ -336,19 +334,18 @@ def _within(p, low, high):
 
 @_jit
 def _search(p0, frame, geometry, consts, lips, steps, max_iterations, min_improvement, lip_contact, low, high,
-            js, valids, d, z, ys, errors, clock, pairs, gray, ps, st, e_best):
+            js, valids, d, z, ys, errors, clock, pairs, gray, ps):
     """The loop of ``FixedUpdateSearch.run`` (:func:`_rule`), then the :func:`_structure` of the sample
     it ends on.
 
     Returns ``(p, error, iterations, converged, slot, n_errors, warp ticks, dp ticks, contrast,
     sharpness)``: ``slot`` indexes the buffers ``js``, ``valids``, ``ys`` that hold the sample at
     ``p``, ``errors[:n_errors]`` are the errors after each accepted step (the first at the start);
-    ``low``, ``high`` the action units' bounds (empty: none); ``ps`` each slot's point (``st``,
-    ``e_best``: :func:`_advance_sampled`'s state, unused here);
+    ``low``, ``high`` the action units' bounds (empty: none); ``ps`` each slot's point;
     ``pairs`` the texture's neighbour pairs ``(a, b)`` and ``gray`` a buffer, as :func:`_structure`'s.
     """
     clock[0] = clock[1] = 0
-    _begin(p0, lips, lip_contact, low, high, ps, st)
+    _begin(p0, lips, lip_contact, low, high, ps)
     e, it, step, cur, n_errors, converged, slot = np.inf, 0, -1, 0, 0, False, 0
     while True:
         et = _evaluate(ps[slot], frame, geometry, js[slot], valids[slot], consts, d, z, ys[slot], clock)
@@ -368,10 +365,12 @@ def _search(p0, frame, geometry, consts, lips, steps, max_iterations, min_improv
 
 @_jit
 def _start_sampled(p0, geometry, lips, lip_contact, low, high, ps, st, clock):
-    """:func:`_begin` for a search whose samples come from elsewhere (the GL warp): the start's
-    positions into ``geometry``'s ``xy``."""
+    """:func:`_begin` for a search whose samples come from elsewhere (the GL warp): the loop's state
+    ``st`` at the start, the start's positions into ``geometry``'s ``xy``."""
     t0 = _ticks()
-    _begin(p0, lips, lip_contact, low, high, ps, st)
+    _begin(p0, lips, lip_contact, low, high, ps)
+    st[:] = 0
+    st[_STEP] = -1
     C, coef, V, corners, weights, xy = geometry
     _positions(ps[0], C, coef, V, corners, weights, xy)
     clock[0], clock[1] = _ticks() - t0, 0

@@ -356,7 +356,7 @@ class CompiledSearch:
             np.asarray(p0, np.float64), self._frame(frame), self._geometry, self._consts, self._lips,
             self._steps, self._run_key[1], float(min_improvement), bool(lip_contact), low, high,
             self._js, self._valids, self._d, self._z, self._ys, self._errors, self._clock, self._pairs,
-            self._gray, self._ps, self._st, self._e_best))
+            self._gray, self._ps))
 
     def run_sampled(self, sample_at, p0: np.ndarray, steps, max_iterations: int, min_improvement: float,
                     lip_contact: bool, bounds=None):

@@ -117,8 +117,6 @@ class GlWarp(WarpBackend):
         self._pixel_weights = self.ctx.buffer(weights.tobytes())
         self._src_buffer = None
         self._sample_buffer = None
-        self._plans: dict[int, np.ndarray] = {}
-        self._groups1 = -(-self.layout.n_pixels // _COMPUTE_GROUP)
         n4 = -(-n // 4)
         # std140 vec4 xs[n4], ys[n4]: 10 KB for the 40x42 layout, within the 16 KB every GL guarantees
         self._uniform_positions = 2 * n4 * 16 <= int(self.ctx.info.get("GL_MAX_UNIFORM_BLOCK_SIZE", 16384))
@@ -293,41 +291,6 @@ class GlWarp(WarpBackend):
         _, out, _, (color, _) = self._target(frame_vertices.shape[0], self.channels)
         color.read_into(out)
         return out
-
-    def warp(self, frame_vertices):
-        if self.samples_positions:  # the CPU's positions, one dispatch of the per-iteration sampler
-            return super().warp(frame_vertices)
-        if self.method == "compute":
-            return self._warp_one(frame_vertices)
-        px = self._samples(np.asarray(frame_vertices)[None])[0]  # (N, comps)
-        tex = px[:, 0].copy() if px.shape[1] == 2 else px[:, :3].copy()
-        return tex, px[:, -1] > 0.5
-
-    def _warp_one(self, frame_vertices):
-        """The per-iteration path of the compute kernel, with its Python trimmed.
-
-        On this 2-core machine each moderngl call costs 1-2 us, a quarter of
-        the whole warp: buffers and uniforms for K = 1 are prepared once per
-        frame size and mode, and only the vertices travel.
-        """
-        channels = self.channels
-        plan = self._plans.get(channels)
-        if plan is None or self._bound != (1, channels):
-            self._dispatch(np.ascontiguousarray(frame_vertices, np.float32)[None])  # sizes buffers, sets uniforms
-            comps = 2 if channels == 1 else 4
-            plan = self._plans[channels] = np.empty((self.layout.n_pixels, comps), np.float32)
-        else:
-            self._src_buffer.write(np.ascontiguousarray(frame_vertices, np.float32))
-            self._sized(self._kernels[channels])
-            self._pixel_vertices.bind_to_storage_buffer(0)
-            self._pixel_weights.bind_to_storage_buffer(1)
-            self._src_buffer.bind_to_storage_buffer(2)
-            self._sample_buffer.bind_to_storage_buffer(3)
-            self._frame_tex.use(0)
-            self._kernels[channels].run(self._groups1)
-        self._sample_buffer.read_into(plan, size=plan.nbytes)
-        tex = plan[:, 0].copy() if channels == 1 else plan[:, :3].copy()
-        return tex, plan[:, -1] > 0.5
 
     @property
     def samples_positions(self) -> bool:
