@@ -18,7 +18,8 @@ mesa=/usr/share/glvnd/egl_vendor.d/50_mesa.json
 echo "== GL tests on the default driver"
 "$py" -m glaam info | grep -i "gl" || true
 LP_NUM_THREADS=0 "$py" -m pytest -q -p no:cacheprovider tests/test_gl_context.py tests/test_warp.py \
-  tests/test_residual.py tests/test_render.py tests/test_window.py
+  tests/test_residual.py tests/test_render.py tests/test_window.py \
+  tests/test_tracker.py::test_the_compiled_search_tracks_alike_on_gl_and_cpu
 
 echo "== Table 1 on the default driver"
 LP_NUM_THREADS=0 "$py" -m glaam bench --runs "${RUNS:-3}" --frames "${FRAMES:-300}" --out "$out/default" >/dev/null
@@ -27,7 +28,7 @@ __EGL_VENDOR_LIBRARY_FILENAMES=$mesa LIBGL_ALWAYS_SOFTWARE=1 LP_NUM_THREADS=0 \
   "$py" -m glaam bench --runs "${RUNS:-3}" --frames "${FRAMES:-300}" --out "$out/llvmpipe" >/dev/null
 
 "$py" - "$out" <<'PY'
-import json, sys
+import csv, json, sys
 from pathlib import Path
 
 out = Path(sys.argv[1])
@@ -39,4 +40,13 @@ for run in ("default", "llvmpipe"):
     print("| | " + " | ".join(f"{c['mode']} {c['backend']}" for c in cols) + " |")
     for key, label in rows:
         print(f"| {label} | " + " | ".join(f"{c['mean'][key]:.3f}" for c in cols) + " |")
+    # the GL shader samples as the CPU does: each mode's gl track against its cpu track
+    frames = {}
+    with (out / run / "table1_frames.csv").open() as f:
+        for r in csv.DictReader(f):
+            frames.setdefault((r["mode"], r["backend"]), []).append((r["iterations"], r["error_px"]))
+    for mode in ("rgb", "gray"):
+        gl, cpu = frames.get((mode, "gl"), []), frames.get((mode, "cpu"), [])
+        same = sum(a == b for a, b in zip(gl, cpu))
+        print(f"{mode}: gl and cpu the same iterations and error on {same} of {len(cpu)} frames")
 PY
