@@ -363,7 +363,11 @@ class CompiledSearch:
         """:meth:`run` with the samples taken by ``sample_at`` (a backend's
         :meth:`~glaam.warp.base.WarpBackend.sample_at`: the GL warp's), the rest compiled: per
         evaluation one ``sample_at`` of the kernel's positions and one compiled call (the residual,
-        the loop's decision, the next point's positions)."""
+        the loop's decision, the next point's positions).
+
+        Convention: ``sample_at(xy)`` takes ``(2, N)`` float32 frame x and y rows (read before it
+        returns: the next call rewrites them) and returns ``(j, valid)``, ``j`` ``(N,)`` or
+        ``(N, 3)`` float32 in [0, 1] and ``valid`` ``(N,)`` bool; ``p0`` as :meth:`run`'s."""
         low, high = self._loop_arrays(steps, max_iterations, bounds)
         jit, xy, clock = self._jit, self._xy, self._clock
         jit._start_sampled(np.asarray(p0, np.float64), self._geometry, self._lips, bool(lip_contact), low, high,
