@@ -602,8 +602,10 @@ def test_the_compiled_search_tracks_alike_on_gl_and_cpu(candide, trained, sequen
 
     A track is a chain of searches whose stopping rule flips on a rounding, so with a texture
     unit's 8-bit filter the two parted within frames (Table 1's sequence: the same iterations
-    on 39% of its frames, fits up to 0.25 px apart); here they must agree on every frame's
-    iterations and to a millionth of a pixel.
+    on 39% of its frames, fits up to 0.25 px apart; here, with the shader's rounding to 1/32 px
+    left out, on 22%, 0.35 px apart on the median frame).  Here the same operations in the same
+    order give the same track (every frame, 0 px on this host); a GL whose float rounding
+    differed in a last bit would part from some frame on, hence a share of frames and a median.
     """
     from glaam.synth.sequence import load_sequence
     from glaam.tracking.video import track_video
@@ -620,10 +622,11 @@ def test_the_compiled_search_tracks_alike_on_gl_and_cpu(candide, trained, sequen
         warp.close()
     cpu, gl_run = runs["cpu"], runs["gl"]
     assert cpu.found == gl_run.found == 60
-    np.testing.assert_array_equal([f.iterations for f in gl_run.frames], [f.iterations for f in cpu.frames])
+    same = np.mean([a.iterations == b.iterations for a, b in zip(gl_run.frames, cpu.frames)])
     v = [np.array([FixedUpdateSearch(candide, active, CpuWarp(layout)).vertices(p, active.shape_levels)
                    for p in run.params]) for run in (cpu, gl_run)]
-    assert np.abs(v[0] - v[1]).max() < 1e-6
+    apart = np.linalg.norm(v[0] - v[1], axis=2).max(axis=1)  # per frame, the farthest vertex
+    assert same >= 0.95 and np.median(apart) < 1e-4, (same, np.median(apart))
 
 
 class _StubFinder:
