@@ -165,7 +165,9 @@ def time_column(model, active, backend_name: str, frame: np.ndarray, p: np.ndarr
             library["detector"] = confirm[1] * confirmations
         if search == "compiled" and backend_name == "gl":  # sample_at, then one compiled call per evaluation
             compiled = tracker.search.compiled(tracker.shape_levels)
-            advance = median_us(compiled.bare_advance(sampled, q), repeat)
+            loop = tracker.search.settings
+            advance = median_us(compiled.bare_advance(sampled, q, loop.steps, loop.max_iterations,
+                                                      loop.min_improvement, loop.lip_contact), repeat)
             calls = {"sample_at": calls["sample_at"], "compiled advance": advance,
                      **{k: calls[k] for k in ("window", "upload", "confirmation") if k in calls}}
             library = {"sampling": library["sampling"], "compiled advance": advance,

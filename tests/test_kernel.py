@@ -127,7 +127,7 @@ def test_the_bare_advance_is_one_step_of_the_sampled_search(scene):
     compiled = kernel.CompiledSearch(residual, geometry, sampled=True)
     for p in scene["poses"][False]:
         sampled = kernel.sample(warp.image, compiled.positions(p))
-        advance = compiled.bare_advance(sampled, p)
+        advance = compiled.bare_advance(sampled, p, (1.0, 0.5), 20, 0.03, True)
         for _ in range(3 * compiled._errors.shape[0]):  # more calls than the errors buffer holds
             assert advance() == (None, True)  # a next point to sample
         # each call the start again: one evaluation, one error recorded

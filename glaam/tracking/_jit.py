@@ -383,7 +383,10 @@ def _advance_sampled(j, valid, geometry, consts, lips, steps, max_iterations, mi
     (at the positions in ``geometry``'s ``xy``): its residual, the decision (:func:`_rule`), and
     the next point's positions into ``xy``; the loop's state between calls in ``st`` and ``e_best``
     (the best error).  Returns whether a next point is to be sampled; when not, ``structure``
-    ``(2,)`` holds the contrast and sharpness of the sample the search ends on."""
+    ``(2,)`` holds the contrast and sharpness of the sample the search ends on.
+
+    ``j`` the flat float32 texture ``(N C,)`` in [0, 1], ``valid`` ``(N,)`` bool, as the GL
+    warp reads them back; the rest as :func:`_search`'s."""
     t0 = _ticks()
     cur, step = st[_CUR], st[_STEP]
     slot = cur if step < 0 else 1 - cur

@@ -330,18 +330,26 @@ class CompiledSearch:
         return (p, e, it, converged, self._errors[:n_errors].tolist(), warp_ticks / rate if rate else 0.0,
                 dp_ticks / rate if rate else 0.0, self._texture(cur), Structure(contrast, sharpness))
 
-    def bare_advance(self, sampled, p: np.ndarray):
+    def _start_sampled(self, p0, steps, max_iterations: int, min_improvement: float, lip_contact: bool,
+                       bounds):
+        """Start :meth:`run_sampled`'s loop at ``p0`` (the start's positions in the kernel's ``xy``) and
+        return the arguments of ``_jit._advance_sampled`` after the sample's ``(j, valid)``."""
+        low, high = self._loop_arrays(steps, max_iterations, bounds)
+        self._jit._start_sampled(np.asarray(p0, np.float64), self._geometry, self._lips, bool(lip_contact), low,
+                                 high, self._ps, self._st, self._clock)
+        return (self._geometry, self._consts, self._lips, self._steps, self._run_key[1], float(min_improvement),
+                bool(lip_contact), low, high, self._js, self._valids, self._d, self._z, self._ys, self._errors,
+                self._clock, self._pairs, self._gray, self._ps, self._st, self._e_best, self._structure)
+
+    def bare_advance(self, sampled, p: np.ndarray, steps, max_iterations: int, min_improvement: float,
+                     lip_contact: bool):
         """A no-argument callable of :meth:`run_sampled`'s compiled call per evaluation with nothing
-        around it (benchmarks): the residual of ``sampled`` ``(j, valid)`` taken as the start's at
-        ``p``, the loop's decision, the next point's positions (each call first marks the state as
-        at the start again: one store)."""
-        low, high = self._loop_arrays((1.0, 0.5), 20, None)
-        self._jit._start_sampled(np.asarray(p, np.float64), self._geometry, self._lips, True, low, high,
-                                 self._ps, self._st, self._clock)
-        j, valid = np.ascontiguousarray(sampled[0], np.float32).reshape(-1), np.ascontiguousarray(sampled[1])
-        args = (j, valid, self._geometry, self._consts, self._lips, self._steps, 20, 0.03, True, low, high,
-                self._js, self._valids, self._d, self._z, self._ys, self._errors, self._clock, self._pairs,
-                self._gray, self._ps, self._st, self._e_best, self._structure)
+        around it (benchmarks): the residual of ``sampled`` ``(j, valid)`` (as ``sample_at``
+        returns it) taken as the start's at ``p``, the loop's decision, the next point's positions
+        (each call first marks the state as at the start again: one store); the loop's settings as
+        :meth:`run`'s."""
+        rest = self._start_sampled(p, steps, max_iterations, min_improvement, lip_contact, None)
+        args = (np.ascontiguousarray(sampled[0], np.float32).reshape(-1), np.ascontiguousarray(sampled[1]), *rest)
         advance, st, step = self._jit._advance_sampled, self._st, self._jit._STEP
         return lambda: (st.__setitem__(step, -1), advance(*args))
 
@@ -368,13 +376,8 @@ class CompiledSearch:
         Convention: ``sample_at(xy)`` takes ``(2, N)`` float32 frame x and y rows (read before it
         returns: the next call rewrites them) and returns ``(j, valid)``, ``j`` ``(N,)`` or
         ``(N, 3)`` float32 in [0, 1] and ``valid`` ``(N,)`` bool; ``p0`` as :meth:`run`'s."""
-        low, high = self._loop_arrays(steps, max_iterations, bounds)
+        args = self._start_sampled(p0, steps, max_iterations, min_improvement, lip_contact, bounds)
         jit, xy, clock = self._jit, self._xy, self._clock
-        jit._start_sampled(np.asarray(p0, np.float64), self._geometry, self._lips, bool(lip_contact), low, high,
-                           self._ps, self._st, clock)
-        args = (self._geometry, self._consts, self._lips, self._steps, self._run_key[1], float(min_improvement),
-                bool(lip_contact), low, high, self._js, self._valids, self._d, self._z, self._ys, self._errors,
-                clock, self._pairs, self._gray, self._ps, self._st, self._e_best, self._structure)
         advance, clock_s, sampling = jit._advance_sampled, time.perf_counter, 0.0
         while True:
             t0 = clock_s()

@@ -101,10 +101,10 @@ class FixedUpdateSearch:
         self._solve = self.residual.solve
         #: the search compiled around the backend's sampling at positions (gl): :meth:`run` calls
         #: :meth:`CompiledSearch.run_sampled <glaam.tracking.kernel.CompiledSearch.run_sampled>`
-        self._compiled_positions = False
+        self._compiled_around_sampling = False
         if self.kernel == "compiled" and not self.backend.samples_frame:
-            self._compiled_positions = self.backend.samples_positions
-            if not self._compiled_positions:  # the GL raster path: the Python loop, the residual compiled
+            self._compiled_around_sampling = self.backend.samples_positions
+            if not self._compiled_around_sampling:  # the GL raster path: the Python loop, the residual compiled
                 compiled = kernel.CompiledResidual(self.residual)
                 self._solve = lambda sampled: compiled(*sampled)
 
@@ -136,7 +136,7 @@ class FixedUpdateSearch:
         """The person's compiled search (built, and compiled or loaded, on first use)."""
         geometry = self.geometry(shape_levels)
         if self._compiled is None:
-            self._compiled = kernel.CompiledSearch(self.residual, geometry, sampled=self._compiled_positions)
+            self._compiled = kernel.CompiledSearch(self.residual, geometry, sampled=self._compiled_around_sampling)
         return self._compiled
 
     def vertex_rows(self, p: np.ndarray, shape_levels: np.ndarray) -> np.ndarray:
@@ -185,7 +185,7 @@ class FixedUpdateSearch:
         loop = (s.steps, s.max_iterations, s.min_improvement, s.lip_contact, self.bounds)
         if self.kernel == "compiled" and self.backend.samples_frame:
             return SearchResult(*self.compiled(shape_levels).run(self.backend.image, p0, *loop))
-        if self._compiled_positions:
+        if self._compiled_around_sampling:
             return SearchResult(*self.compiled(shape_levels).run_sampled(self.backend.sample_at, p0, *loop))
         self._ms_warp = self._ms_dp = 0.0
         geometry = self.geometry(shape_levels)
