@@ -61,6 +61,9 @@ def test_context_renders_without_error(gl):
     fbo.use()
     fbo.clear(0.0, 1.0, 0.0, 1.0)
     assert fbo.read(components=4)[:4] == bytes([0, 255, 0, 255])
+    # the shared context must not be left bound to a deleted framebuffer: moderngl binds the
+    # bound one back after creating the next, which is then GL_INVALID_OPERATION (GlWarp.close)
+    gl.detect_framebuffer(0).use()
     fbo.release()
 
 

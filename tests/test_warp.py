@@ -269,7 +269,7 @@ def test_off_frame_samples_are_invalid(layout, backend, request):
 def test_every_kernel_follows_the_frame(layout, backend, request):
     """Frames of changing size and mode in turn: each kernel sees the size of the frame it samples.
 
-    The GL backend sets a kernel's ``frame_size`` only when that kernel next runs, and
+    The GL kernels read the frame's size from the texture they sample, and the backend
     keeps a texture per recent size: the validity edge (x <= W - 0.5) shows the size a
     kernel used, the clamped border value (another each frame) which texture it read.
     Then sizes that overflow the kept textures' budget, and back.

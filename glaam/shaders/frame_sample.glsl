@@ -23,7 +23,8 @@
 #endif
 
 uniform usampler2D frame;
-uniform vec2 frame_size;   // (W, H) pixels
+// (W, H) pixels, read from the texture: a uniform would be set again at each frame size
+#define frame_size vec2(textureSize(frame, 0))
 
 vec3 frame_sample(vec2 s) {
     if (any(isnan(s))) s = vec2(0.0);  // such a sample is marked invalid; read pixel 0

@@ -91,8 +91,6 @@ class GlWarp(WarpBackend):
         #: wanders by a pixel or two between frames, and allocating a texture costs as much as
         #: filling it, so each size's texture is kept for when that size comes back
         self._frame_textures: OrderedDict[tuple[int, int, int], moderngl.Texture] = OrderedDict()
-        self._frame_size: tuple[int, int] | None = None  # (W, H) of the frame texture
-        self._program_sizes: dict[int, tuple[int, int]] = {}  # id(program) -> the frame_size it holds
         self._src_tex: moderngl.Texture | None = None
         self._targets: dict[tuple[int, int], tuple] = {}  # (K, channels) -> (fbo, out, cols, bufs)
         self._bound: tuple[int, int] | None = None  # (K, channels) the compute uniforms are set for
@@ -158,16 +156,6 @@ class GlWarp(WarpBackend):
             self._frame_textures.move_to_end(key)
         self._frame_tex = tex
         tex.write(data)
-        self._frame_size = (w, h)
-        sampler = getattr(self, "_samplers", {}).get(1 if gray else 3)
-        if sampler is not None:  # the per-iteration kernel; the others are sized when they run
-            self._sized(sampler)
-
-    def _sized(self, prog) -> None:
-        """Set ``prog``'s ``frame_size`` to the frame's, when it differs (a uniform costs ~2 us on Mesa)."""
-        if self._program_sizes.get(id(prog)) != self._frame_size:
-            prog["frame_size"].value = self._frame_size
-            self._program_sizes[id(prog)] = self._frame_size
 
     # -- per warp ------------------------------------------------------------------
     def _target(self, k: int, channels: int):
@@ -216,7 +204,6 @@ class GlWarp(WarpBackend):
         fbo, _, cols, _ = self._target(k, channels)
         self._upload_vertices(frame_vertices)
         prog = self._programs[channels]
-        self._sized(prog)
         if self._bound_raster != (k, channels):  # uniforms cost ~2 us each on Mesa: set on change only
             prog["tile_size"].value = (self.layout.width, self.layout.height)
             prog["tiles_per_row"].value = cols
@@ -247,7 +234,6 @@ class GlWarp(WarpBackend):
         comps = 2 if channels == 1 else 4
         self._sample_buffer = self._buffer_at_least(self._sample_buffer, k * self.layout.n_pixels * comps * 4)
         kernel = self._kernels[channels]
-        self._sized(kernel)
         if self._bound != (k, channels):
             kernel["n_pixels"].value = self.layout.n_pixels
             kernel["n_vertices"].value = n
