@@ -38,6 +38,7 @@ from glaam.io.paths import shared_dir
 from glaam.pipeline.track import person_model, person_settings, track
 from glaam.synth.sequence import DEFAULT_ADAPTATION, load_face_image, load_sequence, synthesize, write_sequence
 from glaam.training.faces import collect_faces
+from glaam.training.sequence import train_on_sequence
 from glaam.training.trainer import train_active_model
 from glaam.warp import CpuWarp, NormalisedLayout, make_backend
 
@@ -124,14 +125,14 @@ def synthetic_sequences(model: CandideModel, out: Path, frames: int, log) -> Non
 
 def synthetic_tracks(model: CandideModel, out: Path, backend, trainer, log) -> dict:
     """Person models (gray, RGB) trained on ``synth-train``, ``synth`` tracked with each and scored."""
-    sources = collect_faces(model, [out / "synth-train"], stride=3).sources
+    actives = train_on_sequence(model, out / "synth-train", modes=("gray", "rgb"), backend=trainer)
     accuracy = {}
-    for mode in ("gray", "rgb"):
-        active, report = train_active_model(model, sources, mode, trainer, components=0.95, record_range=True)
+    for mode, active in actives.items():
         path = out / "models" / f"astronaut-{mode}.npz"
         active.save(path)
-        log(f"[demo] {path}: {report.faces_used} faces, {active.texture.n_components} eigentextures, "
-            f"{report.seconds:.1f} s ({trainer.name})")
+        trained = active.training
+        log(f"[demo] {path}: {trained['faces_used']} faces, {active.texture.n_components} eigentextures, "
+            f"{trained['seconds']:.1f} s ({trained['backend']})")
         track_dir = out / f"track-{mode}"
         result = track(out / "synth" / "video.avi", active, out=track_dir, candide=model, backend=backend,
                        overlay=(mode == "gray"), keep_frames=False)
