@@ -2,8 +2,10 @@
 
 Unset, each part of the work takes what suits it (the trainer up to four threads; the labelling
 and the tracker a reader thread beside their own, the labelling a landmark thread too).  ``1``
-runs all of it in the calling thread: ``glaam batch`` sets it in its workers, one per core, whose
-work then fills the cores without threads of their own contending for them.
+runs all of it in the calling thread: ``glaam batch`` sets it in its workers where they are as
+many as its ``--jobs`` (one per core), whose work then fills the cores without threads of their
+own contending for them, and the cores a worker may take where there are fewer
+(:func:`glaam.pipeline.batch.worker_threads`).
 """
 
 from __future__ import annotations

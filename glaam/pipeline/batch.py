@@ -171,19 +171,35 @@ def summary_csv(rows: list[BatchRow]) -> str:
     return buf.getvalue()
 
 
-#: The threads every worker runs with: one, as Dask's workers do (BLAS's, and glaam's own:
-#: ``$GLAAM_THREADS``, :mod:`glaam.io.threads`: the training, and the labelling's and the tracker's
-#: decoding and landmark threads, which then run in turn).  Several workers already fill the
-#: cores, and the person model's training then sums in the same order in every worker, local or
-#: on a cluster, so a job's files are the same whichever worker ran it.
+#: The environment every worker runs with: one BLAS thread, as Dask's workers have, and glaam's
+#: own threads (``$GLAAM_THREADS``, :mod:`glaam.io.threads`: the training's, and the labelling's and
+#: the tracker's decoding and landmark threads) as :func:`worker_threads` shares ``--jobs`` out.
+#: The files do not depend on either: the training sums in the sources' order on one BLAS thread
+#: however many threads warp its faces, so a job's files are ``glaam track``'s whichever worker ran it.
 WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "GLAAM_THREADS": "1"}
 
 
+def worker_threads(jobs: int, inputs: int) -> int:
+    """glaam's threads in each local worker: ``jobs`` (the cores the batch may take) shared out
+    among the workers that ``inputs`` to track keep busy, at least one.
+
+    A batch of many inputs runs ``jobs`` workers of one thread each; one of fewer inputs than
+    ``jobs`` gives each worker the spare cores for its decoding and landmark threads (``glaam
+    track``'s own), and ``--jobs 1`` keeps to one core either way.
+
+    >>> worker_threads(2, 14), worker_threads(2, 1), worker_threads(1, 1), worker_threads(8, 3)
+    (1, 2, 1, 2)
+    """
+    return max(1, jobs // max(1, min(jobs, inputs)))
+
+
 @contextlib.contextmanager
-def _worker_environment():
-    """:data:`WORKER_ENV` in ``os.environ`` while workers are spawned (they inherit it)."""
-    saved = {k: os.environ.get(k) for k in WORKER_ENV}
-    os.environ.update(WORKER_ENV)
+def _worker_environment(threads: int = 1):
+    """:data:`WORKER_ENV`, with ``threads`` as ``$GLAAM_THREADS``, in ``os.environ`` while workers
+    are spawned (they inherit it)."""
+    env = WORKER_ENV | {"GLAAM_THREADS": str(threads)}
+    saved = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
     try:
         yield
     finally:
@@ -272,7 +288,8 @@ def run_batch(inputs, out, options: dict | None = None, jobs: int | None = None,
 def _run_jobs(pending, options: dict, jobs: int, dask: str | None):
     """``(index, BatchRow)`` as each job of ``pending`` ``(index, video, out)`` ends."""
     if dask is None:
-        with _worker_environment(), _local_executor(min(jobs, len(pending))) as pool:
+        with _worker_environment(worker_threads(jobs, len(pending))), \
+                _local_executor(min(jobs, len(pending))) as pool:
             futures = {pool.submit(track_job, video, target, options): i for i, video, target in pending}
             for future in as_completed(futures):
                 yield futures[future], _row_of(future, pending, futures[future])
