@@ -84,6 +84,19 @@ def test_batch_isolates_failures_matches_glaam_track_and_resumes(person, inputs,
     assert rows["a.avi"].status == "complete" and rows["a.avi"].frames == 20
 
 
+def test_a_batch_of_fewer_inputs_than_jobs_gives_glaam_tracks_files(person, tmp_path):
+    """One input and two jobs: its worker takes both jobs' cores for its own threads (the reader
+    beside the tracker) and writes the files a ``glaam track`` writes, byte for byte."""
+    model, video = person
+    rows = run_batch([video], tmp_path / "batch", {"model": str(model), "max_frames": 12, "backend": "cpu"},
+                     jobs=2, progress=False)
+    assert [r.status for r in rows] == ["complete"]
+    assert main(["track", str(video), "--out", str(tmp_path / "single"), "--model", str(model),
+                 "--max-frames", "12", "--backend", "cpu"]) == 0
+    for name in ("params.csv", "landmarks.csv", "track.fap"):
+        assert (Path(rows[0].out) / name).read_bytes() == (tmp_path / "single" / name).read_bytes(), name
+
+
 @pytest.mark.slow
 def test_batch_on_a_local_dask_cluster_gives_the_same_files(person, tmp_path):
     pytest.importorskip("distributed")
