@@ -171,12 +171,13 @@ def summary_csv(rows: list[BatchRow]) -> str:
     return buf.getvalue()
 
 
-#: The environment every worker runs with: one BLAS thread, as Dask's workers have, and glaam's
-#: own threads (``$GLAAM_THREADS``, :mod:`glaam.io.threads`: the training's, and the labelling's and
-#: the tracker's decoding and landmark threads) as :func:`worker_threads` shares ``--jobs`` out.
-#: The files do not depend on either: the training sums in the sources' order on one BLAS thread
-#: however many threads warp its faces, so a job's files are ``glaam track``'s whichever worker ran it.
-WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "GLAAM_THREADS": "1"}
+#: The BLAS threads every worker runs with: one, as Dask's workers have; beside it
+#: :func:`_worker_environment` sets glaam's own threads (``$GLAAM_THREADS``, :mod:`glaam.io.threads`:
+#: the training's, and the labelling's and the tracker's decoding and landmark threads) as
+#: :func:`worker_threads` shares ``--jobs`` out.  The files depend on neither: the training sums in
+#: the sources' order on one BLAS thread however many threads warp its faces, so a job's files are
+#: ``glaam track``'s whichever worker ran it.
+WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
 def worker_threads(jobs: int, inputs: int) -> int:
@@ -195,8 +196,8 @@ def worker_threads(jobs: int, inputs: int) -> int:
 
 @contextlib.contextmanager
 def _worker_environment(threads: int = 1):
-    """:data:`WORKER_ENV`, with ``threads`` as ``$GLAAM_THREADS``, in ``os.environ`` while workers
-    are spawned (they inherit it)."""
+    """:data:`WORKER_ENV` and ``threads`` as ``$GLAAM_THREADS`` in ``os.environ`` while workers are
+    spawned (they inherit it)."""
     env = WORKER_ENV | {"GLAAM_THREADS": str(threads)}
     saved = {k: os.environ.get(k) for k in env}
     os.environ.update(env)

@@ -34,9 +34,9 @@ void main() {
     int q = int(gl_GlobalInvocationID.x);
     if (q >= N_VEC4) return;
     vec4 x = xs[q], y = ys[q];
-    vec4 on_image = vec4(greaterThanEqual(x, vec4(-0.5))) * vec4(greaterThanEqual(y, vec4(-0.5)))
-                  * vec4(lessThanEqual(x, vec4(frame_size.x - 0.5))) * vec4(lessThanEqual(y, vec4(frame_size.y - 0.5)));
+    uint on = 0u;
     for (int c = 0; c < 4; ++c) {
+        on |= uint(on_frame(vec2(x[c], y[c]))) << (8u * uint(c));
 #ifdef DISPATCH_ONLY
         vec3 texel = vec3(float(textureSize(frame, 0).x == 0));  // 0; the size query keeps the sampler
 #else
@@ -45,6 +45,5 @@ void main() {
         for (int k = 0; k < CHANNELS; ++k)
             values[CHANNELS * (4 * q + c) + k] = texel[k];
     }
-    uvec4 on = uvec4(on_image);
-    valid[q] = on.x | (on.y << 8u) | (on.z << 16u) | (on.w << 24u);
+    valid[q] = on;
 }

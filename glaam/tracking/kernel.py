@@ -272,7 +272,7 @@ class CompiledSearch:
         self.run(frame, p, (1.0, 0.5), 3, 0.03, True)
         if sampled:
             self.run_sampled(lambda xy: sample(frame, xy), p, (1.0, 0.5), 3, 0.03, True)
-        self.extent(p), self.vertex_rows(p), self.positions(p)  # the tracker's projections too
+        self.extent(p), self.vertex_rows(p)  # the tracker's projections too
 
     def _frame(self, frame: np.ndarray) -> np.ndarray:
         if frame.dtype != np.uint8 or not frame.flags.c_contiguous:

@@ -80,7 +80,10 @@ class WarpBackend(ABC):
         """``(2, K, N)`` float32 sample positions of ``(K, n, 2)`` vertex sets: each sample's
         barycentric combination of its triangle's three vertices (the layout's
         ``pixel_vertices`` and ``pixel_weights``), the x of every set, then the y (each plane
-        contiguous, as :meth:`sample_many` and ``cv2.remap`` read them)."""
+        contiguous, as :meth:`sample_many` and ``cv2.remap`` read them).
+
+        Convention: vertices and positions in frame coordinates (x, y) as the module's; each
+        position the float32 products and sums in that order (what every backend samples)."""
         corners, weights = self._barycentric
         v = np.asarray(frame_vertices, np.float32)
         k, n = v.shape[:2]
