@@ -15,10 +15,8 @@ true parameters, every call a tracked frame makes is timed alone, warm (each
   (``table1.json``'s ``search``, :mod:`glaam.tracking.kernel`) instead one
   compiled evaluation through :meth:`CompiledSearch.evaluate
   <glaam.tracking.kernel.CompiledSearch.evaluate>` (the kernel's steps cost
-  well under a microsecond), and on gl ``sample_at`` and the one compiled call
-  beside it (:meth:`CompiledSearch.bare_advance
-  <glaam.tracking.kernel.CompiledSearch.bare_advance>`: the residual, the
-  loop's decision, the next positions);
+  well under a microsecond; on gl its sampling is ``sample.comp``'s GL
+  calls, made from the compiled code);
 - per frame: the working window (the face's extent, crop, shrink, and for
   RGB the channel swap: ``Tracker.window``) and its upload (``set_frame``);
   and the detector's confirmations of the kept track
@@ -43,10 +41,10 @@ product, the sampling (``cv2.remap`` on cpu), the residual's matrix product, the
 channel swap of the shrunk window (rgb; gray: none), the block mean, the
 frame's copy for the backend (cpu: its conversion to float; gl: the texture
 write of its 8-bit texels, RGBA for colour), and a confirmation's conversion of its crop to
-gray, its resize and the detector's run (dlib's, at the column's rate); in a compiled gl column the
-sampling and the compiled advance (nothing around it to strip) per iteration; in a compiled cpu
-column the kernel's own evaluation called bare (``kernel._evaluate``: positions, sampling, residual),
-which is the only call the compiled search makes per iteration.  Their sum per
+gray, its resize and the detector's run (dlib's, at the column's rate); in a compiled column the
+kernel's own evaluation called bare (:meth:`CompiledSearch.bare_evaluation
+<glaam.tracking.kernel.CompiledSearch.bare_evaluation>`: positions, sampling (on gl the GL calls
+of ``sample.comp``), residual), which is the only call the compiled search makes per iteration.  Their sum per
 iteration is what a search loop compiled around the same libraries could reach.  For the gl columns a
 third table times ``sample_at`` against the same call with the sampling
 left out of its kernel (``DISPATCH_ONLY`` in ``glaam/shaders/sample.comp``): what
@@ -94,7 +92,7 @@ def median_us(fn, repeat: int) -> float:
 
 #: the per-iteration entries of time_column's dicts (the others are per frame)
 PER_ITERATION = ("positions", "sample_at", "residual", "step", "evaluation",
-                 "sampling", "matrix product", "kernel evaluation", "compiled advance")
+                 "sampling", "matrix product", "kernel evaluation")
 
 
 def time_column(model, active, backend_name: str, frame: np.ndarray, p: np.ndarray, repeat: int,
@@ -163,24 +161,15 @@ def time_column(model, active, backend_name: str, frame: np.ndarray, p: np.ndarr
         if confirm is not None:
             calls["confirmation"] = confirm[0] * confirmations
             library["detector"] = confirm[1] * confirmations
-        if search == "compiled" and backend_name == "gl":  # sample_at, then one compiled call per evaluation
+        if search == "compiled":  # one compiled evaluation per iteration replaces the per-iteration calls
             compiled = tracker.search.compiled(tracker.shape_levels)
-            loop = tracker.search.settings
-            advance = median_us(compiled.bare_advance(sampled, q, loop.steps, loop.max_iterations,
-                                                      loop.min_improvement, loop.lip_contact), repeat)
-            calls = {"sample_at": calls["sample_at"], "compiled advance": advance,
-                     **{k: calls[k] for k in ("window", "upload", "confirmation") if k in calls}}
-            library = {"sampling": library["sampling"], "compiled advance": advance,
-                       **{k: library[k] for k in ("conversion", "block mean", "texture write", "detector")
-                          if k in library}}
-        elif search == "compiled":  # one call per iteration replaces the per-iteration ones
-            compiled = tracker.search.compiled(tracker.shape_levels)
-            image = backend.image  # the kernel reads the uint8 window: no float copy
+            image = backend.image if backend_name == "cpu" else None  # cpu: the uint8 window; gl: its texture
             calls = {"evaluation": median_us(lambda: compiled.evaluate(image, q), repeat),
                      **{k: calls[k] for k in ("window", "upload", "confirmation") if k in calls}}
             bare = compiled.bare_evaluation(image, q)
             library = {"kernel evaluation": median_us(bare, repeat),
-                       **{k: library[k] for k in ("conversion", "block mean", "detector") if k in library}}
+                       **{k: library[k] for k in ("conversion", "block mean", "texture write", "detector")
+                          if k in library}}
         return calls, library, (dispatch_only_us(model, backend, window.image, xy, repeat)
                                 if backend_name == "gl" else None)
     finally:
@@ -291,11 +280,9 @@ def main(argv=None) -> int:
         if dispatch is not None:
             bare.append((col["label"], *dispatch))
     table("The tracker's calls (per iteration: positions, sample_at, residual, step; compiled: the "
-          "evaluation, or on gl sample_at and the compiled advance; per frame: window, upload, the "
-          "confirmations at the column's rate)", calls, columns)
+          "evaluation; per frame: window, upload, the confirmations at the column's rate)", calls, columns)
     table("The library calls inside them (per iteration: positions, sampling, matrix product, or the bare "
-          "kernel evaluation, or on gl the sampling and the compiled advance; per frame: the rest)",
-          library, columns)
+          "kernel evaluation; per frame: the rest)", library, columns)
     if bare:
         print("The gl sampling without its samples (sample.comp with DISPATCH_ONLY: the positions' write, "
               "the same dispatch, the read), both timed in alternating blocks")

@@ -119,28 +119,6 @@ def test_compiled_residual_matches_the_numpy_residual(scene):
 
 
 @needs_numba
-def test_the_bare_advance_is_one_step_of_the_sampled_search(scene):
-    """What ``benchmarks/iteration_floor.py`` times as the gl search's compiled call: from a start's
-    sample, the first step's positions (``compose(p, dp)`` through the lip contact, ``dp`` the
-    residual's), each call the same."""
-    warp, residual, geometry = scene["warp"], scene["residual"], scene["geometry"]
-    compiled = kernel.CompiledSearch(residual, geometry, sampled=True)
-    for p in scene["poses"][False]:
-        sampled = kernel.sample(warp.image, compiled.positions(p))
-        advance = compiled.bare_advance(sampled, p, (1.0, 0.5), 20, 0.03, True)
-        for _ in range(3 * compiled._errors.shape[0]):  # more calls than the errors buffer holds
-            assert advance() == (None, True)  # a next point to sample
-        # each call the start again: one evaluation, one error recorded
-        assert compiled._st[kernel._compiled()._IT] == compiled._st[kernel._compiled()._N_ERRORS] == 1
-        got = compiled._xy.copy()  # the next point's positions, where the kernel leaves them
-        dp, _ = residual(*sampled)
-        expected = compiled.positions(geometry.lips.project(compose(geometry.lips.project(p), dp)))
-        moved = np.abs(expected - compiled.positions(p)).max()  # 60-190 px with this random U
-        # dp within rel 1e-4 of the reference's moves a position by at most 1e-4 of the step
-        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-3 + 1e-4 * moved)
-
-
-@needs_numba
 def test_compiled_projections_match_the_projectors(scene):
     """The vertices (window extent, landmarks) and the sample positions the gl search takes.
 
@@ -245,28 +223,41 @@ def test_compiled_search_follows_the_numpy_search(candide, clip, mode):
 @needs_numba
 @pytest.mark.slow
 @pytest.mark.parametrize("mode", ["gray", "rgb"])
-def test_compiled_search_keeps_bounds_and_takes_samples_from_elsewhere(candide, clip, mode):
+def test_compiled_search_keeps_bounds_and_samples_through_gl(candide, clip, mode, gl):
     """Held within action-unit bounds, the compiled search follows the NumPy one as unbounded
     (above) and leaves no unit outside them (the lip contact, which may move a unit past a bound
-    after the clipping, is off here); driven one evaluation at a time by another sampler
-    (:meth:`CompiledSearch.run_sampled`, as on gl; here the kernel's own sampling) it is the same
-    search: the same arithmetic on the same samples, so the same iterations and points to 1e-12."""
+    after the clipping, is off here).  Sampling through the GL warp from inside its loop
+    (``sample.comp``'s calls, :meth:`GlWarp.compiled_sampling`) it is the same search: GL
+    samples as the kernel does (frame_sample.glsl), so the first sample matches the kernel's to
+    float32 rounding of values in [0, 1] (2e-6, as above) and the searches agree as two compiled
+    ones on one frame: on every start on this host, on most where a GL rounds a last bit apart."""
+    from glaam.warp.gl import GlWarp
+
     seq, models = clip
     active = models[mode]
     warp = CpuWarp(NormalisedLayout(candide))
+    gl_warp = GlWarp(NormalisedLayout(candide), gl)
+    if gl_warp.compiled_sampling(1) is None:
+        gl_warp.close()
+        pytest.skip("this GL samples by rasterising: the compiled search does not sample through it")
     searches = {k: FixedUpdateSearch(candide, active, warp, SearchSettings(kernel=k, lip_contact=False))
                 for k in ("numpy", "compiled")}
     k = candide.n_action_units
     low, high = np.full(k, -0.15), np.full(k, 0.15)
     rng = np.random.default_rng(11)
     frames = list(seq.read_frames(rgb=False))
-    same, medians, clipped = 0, [], 0
+    same, medians, clipped, same_gl, apart_gl = 0, [], 0, 0, []
     starts = range(1, len(frames), 4)
     s = searches["compiled"].settings
+    compiled = searches["compiled"].compiled(active.shape_levels)
+    channels = 3 if mode == "rgb" else 1
+    on_gl = kernel.CompiledSearch(searches["compiled"].residual, searches["compiled"].geometry(active.shape_levels),
+                                  gl_sampling=gl_warp.compiled_sampling(channels))
     for i in starts:
         start = compose(seq.params[i], np.r_[rng.uniform(-0.05, 0.05, 6), rng.uniform(-0.3, 0.3, 6)])
         window = working_window(frames[i], start, mode=mode)
         warp.set_frame(window.image)
+        gl_warp.set_frame(window.image)
         q0 = window.to_window(start)
         clipped += bool((q0[6:] < low).any() or (q0[6:] > high).any())
         for search in searches.values():
@@ -277,18 +268,30 @@ def test_compiled_search_keeps_bounds_and_takes_samples_from_elsewhere(candide, 
         same += a.iterations == b.iterations
         v = [searches["numpy"].vertices(window.to_frame(r.params), active.shape_levels) for r in (a, b)]
         medians.append(np.median(np.linalg.norm(v[0] - v[1], axis=1)))
-        compiled = searches["compiled"].compiled(active.shape_levels)
-        p, e, it, converged, errors, *_, (j, valid), structure = compiled.run_sampled(
-            lambda xy: kernel.sample(warp.image, xy), q0, s.steps, s.max_iterations, s.min_improvement,
-            s.lip_contact, (low, high))
-        assert it == b.iterations and converged == b.converged
-        np.testing.assert_allclose(p, b.params, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(errors, b.errors, rtol=1e-12)
-        np.testing.assert_array_equal(valid, b.sampled[1])
-        np.testing.assert_allclose(j, b.sampled[0], rtol=0, atol=1e-7)
-        assert structure.contrast == pytest.approx(b.structure.contrast, rel=1e-9)
+        j0, valid0 = compiled.evaluate(warp.image, q0)[2]
+        # moderngl work between searches (warp.comp binds its own buffers to binding 3, and a
+        # frame write its own texture unit): each compiled search binds its sampling again
+        gl_warp.warp_many(searches["numpy"].vertices(q0, active.shape_levels)[None])
+        j1, valid1 = on_gl.evaluate(None, q0)[2]
+        np.testing.assert_array_equal(valid1, valid0)
+        np.testing.assert_allclose(j1, j0, rtol=0, atol=2e-6)
+        gl_warp.warp_many(searches["numpy"].vertices(q0, active.shape_levels)[None])
+        p, e, it, converged, errors, *_, (j, valid), structure = on_gl.run(
+            None, q0, s.steps, s.max_iterations, s.min_improvement, s.lip_contact, (low, high))
+        assert (p[6:] >= low - 1e-12).all() and (p[6:] <= high + 1e-12).all()
+        same_gl += it == b.iterations and converged == b.converged
+        v = [searches["numpy"].vertices(window.to_frame(q), active.shape_levels) for q in (p, b.params)]
+        apart_gl.append(np.median(np.linalg.norm(v[0] - v[1], axis=1)))
+    fresh = GlWarp(NormalisedLayout(candide), gl)
+    unset = kernel.CompiledSearch(searches["compiled"].residual, searches["compiled"].geometry(active.shape_levels),
+                                  gl_sampling=fresh.compiled_sampling(channels))
+    with pytest.raises(RuntimeError, match="set_frame"):
+        unset.run(None, q0, s.steps, s.max_iterations, s.min_improvement, s.lip_contact)
+    fresh.close()
+    gl_warp.close()
     assert clipped >= len(starts) // 2  # most starts begin outside the bounds
     assert same >= 0.8 * len(starts) and np.median(medians) < 1e-3
+    assert same_gl >= 0.9 * len(starts) and np.median(apart_gl) < 1e-4, (same_gl, np.median(apart_gl))
     for search in searches.values():
         search.bounds = None
 

@@ -171,7 +171,7 @@ def time_mediapipe(video_path, max_frames: int | None = None, warmup: int = WARM
 
 #: how "How it was measured" names each column's search
 _SEARCH = {("compiled", "cpu"): "compiled (numba, one call per search)",
-           ("compiled", "gl"): "compiled (numba) around the GL sampling, one call per evaluation",
+           ("compiled", "gl"): "compiled (numba, one call per search, sampling through GL's calls)",
            ("numpy", "cpu"): "the Python loop", ("numpy", "gl"): "the Python loop"}
 
 @dataclass

@@ -49,6 +49,8 @@ _lock = threading.Lock()
 _context: moderngl.Context | None = None
 _backend_of: dict[int, str] = {}  # id(ctx) -> backend name, for describe_context
 _keep_alive: list = []  # OSMesa loaders (their buffer must outlive the context)
+_loader_of: dict[int, "OSMesaLoader"] = {}  # id(ctx) -> its OSMesa loader
+_egl_get_proc_address = None
 
 # OSMesa constants (GL/osmesa.h)
 _GL_RGBA = 0x1908
@@ -151,6 +153,7 @@ def _create_osmesa() -> moderngl.Context:
         loader.release()
         raise
     _keep_alive.append(loader)
+    _loader_of[id(ctx)] = loader
     return ctx
 
 
@@ -201,6 +204,25 @@ def describe_context(ctx: moderngl.Context) -> dict:
         "version_code": ctx.version_code,
         "backend": _backend_of.get(id(ctx), "unknown"),
     }
+
+
+def proc_address(ctx: moderngl.Context, name: str) -> int:
+    """The address of GL function ``name`` for ``ctx``, from the library that made it
+    (``OSMesaGetProcAddress``, else ``eglGetProcAddress``); ``OSError`` where it has none."""
+    global _egl_get_proc_address
+    loader = _loader_of.get(id(ctx))
+    if loader is not None:
+        address = loader.load_opengl_function(name)
+    else:
+        if _egl_get_proc_address is None:
+            lib = ctypes.CDLL("libEGL.so.1")
+            lib.eglGetProcAddress.restype = ctypes.c_void_p
+            lib.eglGetProcAddress.argtypes = [ctypes.c_char_p]
+            _egl_get_proc_address = lib.eglGetProcAddress
+        address = _egl_get_proc_address(name.encode())
+    if not address:
+        raise OSError(f"the GL library has no {name}")
+    return int(address)
 
 
 def is_software_renderer(ctx: moderngl.Context) -> bool:

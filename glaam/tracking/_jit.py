@@ -17,6 +17,7 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 
 from glaam.candide.lips import TOUCH
+from glaam.gl import calls as gl
 from glaam.texture.model import VARIANCE_EPS
 
 # error_model="numpy": no zero-division checks in the loops (the divisors are never zero)
@@ -31,6 +32,24 @@ def _ticks(typingctx):
                                             "llvm.readcyclecounter")
         return builder.call(fn, [])
     return types.int64(), codegen
+
+
+@intrinsic
+def _call(typingctx, address, args):
+    """Call the C function at ``address`` (int64) with ``args``, a tuple of integers passed as their
+    own widths (uint32 as a C ``unsigned``, int64 as a ``ptrdiff_t`` or a pointer); it returns nothing."""
+    if not isinstance(address, types.Integer) or not isinstance(args, types.BaseTuple) \
+            or not all(isinstance(t, types.Integer) for t in args.types):
+        return None
+
+    def codegen(context, builder, signature, llargs):
+        function, values = llargs
+        arg_types = signature.args[1].types
+        fnty = ir.FunctionType(ir.VoidType(), [context.get_value_type(t) for t in arg_types])
+        builder.call(builder.inttoptr(function, fnty.as_pointer()),
+                     [builder.extract_value(values, i) for i in range(len(arg_types))])
+        return context.get_dummy_value()
+    return types.none(address, args), codegen
 
 
 @_jit
@@ -149,6 +168,44 @@ def _sample(frame, xy, j, valid):
 
 
 @_jit
+def _gl_bind(h):
+    """Bind what ``sample.comp``'s dispatch reads (handles ``h``, :mod:`glaam.gl.calls`): its program, the
+    positions' uniform buffer and the samples' storage buffer at their bindings and on the copy targets
+    that :func:`_sample_gl` writes and reads, the frame texture on its unit."""
+    u = np.uint32
+    _call(h[gl.USE_PROGRAM], (u(h[gl.PROGRAM]),))
+    _call(h[gl.BIND_BUFFER_BASE], (u(gl.GL_UNIFORM_BUFFER), u(h[gl.POSITIONS_BINDING]), u(h[gl.POSITIONS])))
+    _call(h[gl.BIND_BUFFER_BASE], (u(gl.GL_SHADER_STORAGE_BUFFER), u(h[gl.SAMPLES_BINDING]), u(h[gl.SAMPLES])))
+    _call(h[gl.ACTIVE_TEXTURE], (u(gl.GL_TEXTURE0 + h[gl.FRAME_UNIT]),))
+    _call(h[gl.BIND_TEXTURE], (u(gl.GL_TEXTURE_2D), u(h[gl.FRAME])))
+    _call(h[gl.BIND_BUFFER], (u(gl.GL_COPY_WRITE_BUFFER), u(h[gl.POSITIONS])))
+    _call(h[gl.BIND_BUFFER], (u(gl.GL_COPY_READ_BUFFER), u(h[gl.SAMPLES])))
+
+
+@_jit
+def _sample_gl(h, xy, pad, j, valid):
+    """:func:`_sample` through ``sample.comp`` (bound by :func:`_gl_bind`): the positions ``xy`` into its
+    uniform block (through ``pad`` ``(2, 4 ceil(N / 4))`` where it has columns), one dispatch, the
+    samples into ``j`` and their validity into ``valid``; returns whether all are valid."""
+    u, i64 = np.uint32, np.int64
+    n = xy.shape[1]
+    src = xy
+    if pad.shape[1] > 0:
+        pad[:, :n] = xy
+        src = pad
+    _call(h[gl.BUFFER_SUB_DATA], (u(gl.GL_COPY_WRITE_BUFFER), i64(0), i64(4 * src.size), i64(src.ctypes.data)))
+    _call(h[gl.DISPATCH_COMPUTE], (u(h[gl.GROUPS]), u(1), u(1)))
+    _call(h[gl.MEMORY_BARRIER], (u(gl.GL_BUFFER_UPDATE_BARRIER_BIT),))
+    _call(h[gl.GET_BUFFER_SUB_DATA], (u(gl.GL_COPY_READ_BUFFER), i64(0), i64(4 * j.size), i64(j.ctypes.data)))
+    _call(h[gl.GET_BUFFER_SUB_DATA], (u(gl.GL_COPY_READ_BUFFER), i64(h[gl.VALID_OFFSET]), i64(n),
+                                      i64(valid.ctypes.data)))
+    all_valid = True
+    for i in range(n):
+        all_valid &= valid[i]
+    return all_valid
+
+
+@_jit
 def _matvec(M, v, out):
     """``out = M @ v`` for float32 ``M`` and ``v``: BLAS's sgemv, as NumPy's ``@`` calls it."""
     np.dot(M, v, out)
@@ -220,14 +277,17 @@ def _solve(j, valid, consts, d, z, y):
 
 
 @_jit
-def _evaluate(p, frame, geometry, j, valid, consts, d, z, y, clock):
+def _evaluate(p, frame, gl_sampling, geometry, j, valid, consts, d, z, y, clock):
     """One iteration at ``p``: positions, samples, ``y`` and the error; ``clock`` adds ticks (warp, dp).
 
-    ``geometry``: ``(C, coef, V, corners, weights, xy)``, :func:`_positions`' arguments."""
+    ``geometry``: ``(C, coef, V, corners, weights, xy)``, :func:`_positions`' arguments; the samples of
+    ``frame`` (:func:`_sample`) or, where ``gl_sampling`` ``(handles, pad)`` has handles, of the GL
+    warp's (:func:`_sample_gl`, bound)."""
     t0 = _ticks()
     C, coef, V, corners, weights, xy = geometry
     _positions(p, C, coef, V, corners, weights, xy)
-    all_valid = _sample(frame, xy, j, valid)
+    handles, pad = gl_sampling
+    all_valid = _sample(frame, xy, j, valid) if handles.shape[0] == 0 else _sample_gl(handles, xy, pad, j, valid)
     t1 = _ticks()
     error = _residual(j, valid, all_valid, consts, d, z, y)
     clock[0] += t1 - t0
@@ -276,11 +336,6 @@ def _compose(p, dp, k):
     out[4] = p[4] - p[5] * (s * d3 + c * d4)
     out[5] = p[5] * (1.0 + d5)
     return out
-
-
-#: the search's state between evaluations (``st``, int64): iterations so far, the step index of the
-#: point being evaluated (-1: the start), the slot of the best sample, errors recorded, converged
-_IT, _STEP, _CUR, _N_ERRORS, _CONVERGED = range(5)
 
 
 @_jit
@@ -333,8 +388,8 @@ def _within(p, low, high):
 
 
 @_jit
-def _search(p0, frame, geometry, consts, lips, steps, max_iterations, min_improvement, lip_contact, low, high,
-            js, valids, d, z, ys, errors, clock, pairs, gray, ps):
+def _search(p0, frame, gl_sampling, geometry, consts, lips, steps, max_iterations, min_improvement, lip_contact,
+            low, high, js, valids, d, z, ys, errors, clock, pairs, gray, ps):
     """The loop of ``FixedUpdateSearch.run`` (:func:`_rule`), then the :func:`_structure` of the sample
     it ends on.
 
@@ -342,13 +397,16 @@ def _search(p0, frame, geometry, consts, lips, steps, max_iterations, min_improv
     sharpness)``: ``slot`` indexes the buffers ``js``, ``valids``, ``ys`` that hold the sample at
     ``p``, ``errors[:n_errors]`` are the errors after each accepted step (the first at the start);
     ``low``, ``high`` the action units' bounds (empty: none); ``ps`` each slot's point;
-    ``pairs`` the texture's neighbour pairs ``(a, b)`` and ``gray`` a buffer, as :func:`_structure`'s.
+    ``pairs`` the texture's neighbour pairs ``(a, b)`` and ``gray`` a buffer, as :func:`_structure`'s;
+    ``frame`` and ``gl_sampling`` as :func:`_evaluate`'s.
     """
     clock[0] = clock[1] = 0
+    if gl_sampling[0].shape[0] > 0:
+        _gl_bind(gl_sampling[0])
     _begin(p0, lips, lip_contact, low, high, ps)
     e, it, step, cur, n_errors, converged, slot = np.inf, 0, -1, 0, 0, False, 0
     while True:
-        et = _evaluate(ps[slot], frame, geometry, js[slot], valids[slot], consts, d, z, ys[slot], clock)
+        et = _evaluate(ps[slot], frame, gl_sampling, geometry, js[slot], valids[slot], consts, d, z, ys[slot], clock)
         it += 1
         taken, converged, step = _rule(et, e, it, step, steps.shape[0], max_iterations, min_improvement)
         if taken:
@@ -361,59 +419,6 @@ def _search(p0, frame, geometry, consts, lips, steps, max_iterations, min_improv
         ps[slot] = _candidate(ps[cur], ys[cur], steps[step], lips, lip_contact, low, high)
     contrast, sharpness = _structure(js[cur], valids[cur], consts[7], pairs[0], pairs[1], gray)
     return ps[cur].copy(), e, it, converged, cur, n_errors, clock[0], clock[1], contrast, sharpness
-
-
-@_jit
-def _start_sampled(p0, geometry, lips, lip_contact, low, high, ps, st, clock):
-    """:func:`_begin` for a search whose samples come from elsewhere (the GL warp): the loop's state
-    ``st`` at the start, the start's positions into ``geometry``'s ``xy``."""
-    t0 = _ticks()
-    _begin(p0, lips, lip_contact, low, high, ps)
-    st[:] = 0
-    st[_STEP] = -1
-    C, coef, V, corners, weights, xy = geometry
-    _positions(ps[0], C, coef, V, corners, weights, xy)
-    clock[0], clock[1] = _ticks() - t0, 0
-
-
-@_jit
-def _advance_sampled(j, valid, geometry, consts, lips, steps, max_iterations, min_improvement, lip_contact,
-                     low, high, js, valids, d, z, ys, errors, clock, pairs, gray, ps, st, e_best, structure):
-    """One step of :func:`_search`'s loop on the sample ``(j, valid)`` of the point being evaluated
-    (at the positions in ``geometry``'s ``xy``): its residual, the decision (:func:`_rule`), and
-    the next point's positions into ``xy``; the loop's state between calls in ``st`` and ``e_best``
-    (the best error).  Returns whether a next point is to be sampled; when not, ``structure``
-    ``(2,)`` holds the contrast and sharpness of the sample the search ends on.
-
-    ``j`` the flat float32 texture ``(N C,)`` in [0, 1], ``valid`` ``(N,)`` bool, as the GL
-    warp reads them back; the rest as :func:`_search`'s."""
-    t0 = _ticks()
-    cur, step = st[_CUR], st[_STEP]
-    slot = cur if step < 0 else 1 - cur
-    jj, vv = js[slot], valids[slot]
-    jj[:] = j
-    vv[:] = valid
-    et = _solve(jj, vv, consts, d, z, ys[slot])
-    if step < 0:  # the start (again, where a benchmark repeats it): no error recorded before it
-        st[_IT], st[_N_ERRORS] = 1, 0
-    else:
-        st[_IT] += 1
-    taken, converged, step = _rule(et, e_best[0], st[_IT], step, steps.shape[0], max_iterations, min_improvement)
-    if taken:
-        e_best[0], cur = et, slot
-        errors[st[_N_ERRORS]] = et
-        st[_N_ERRORS] += 1
-    st[_CUR], st[_STEP], st[_CONVERGED] = cur, step, converged
-    t1 = _ticks()
-    clock[1] += t1 - t0
-    if step < 0:
-        structure[0], structure[1] = _structure(js[cur], valids[cur], consts[7], pairs[0], pairs[1], gray)
-        return False
-    ps[1 - cur] = _candidate(ps[cur], ys[cur], steps[step], lips, lip_contact, low, high)
-    C, coef, V, corners, weights, xy = geometry
-    _positions(ps[1 - cur], C, coef, V, corners, weights, xy)
-    clock[0] += _ticks() - t1
-    return True
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"reassoc", "contract", "nsz"})

@@ -32,12 +32,14 @@ asks for the reference (:func:`default_kernel`).  The residual's matrix
 product is BLAS's sgemv (``np.dot`` inside the kernel: at 81 x 1280 it took
 5.2 µs where a vectorised loop took 7.7, the same 25 µs at 83 x 3840).
 
-On the gl backend the same loop runs one evaluation at a time
-(:meth:`CompiledSearch.run_sampled`): the GL warp samples at the kernel's
-positions, and one compiled call takes the read-back sample through the
-residual, the loop's decision and the next point's positions (a GL without
-compute shaders samples by rasterising: the Python loop with the residual
-compiled, :class:`CompiledResidual`).  Beside either, the tracker's per-frame
+On the gl backend the same compiled loop samples through the GL warp: at
+each evaluation it writes the positions into ``sample.comp``'s uniform
+block, dispatches it and reads the samples back, calling the GL entry points
+from the compiled code (:mod:`glaam.gl.calls`, :meth:`GlWarp.compiled_sampling
+<glaam.warp.gl.GlWarp.compiled_sampling>`), so Python costs nothing per
+iteration there either (a GL without compute shaders samples by
+rasterising: the Python loop with the residual compiled,
+:class:`CompiledResidual`).  Beside either, the tracker's per-frame
 projections of the vertices (:meth:`CompiledSearch.vertex_rows`: the
 working window's extent, the landmarks) are one compiled call each, and so is a
 gl fit's texture structure (:class:`CompiledStructure`).
@@ -69,6 +71,7 @@ import time
 import numpy as np
 
 from glaam.errors import BackendUnavailableError, GlaamError
+from glaam.gl import calls
 from glaam.texture.structure import Structure, neighbour_pairs
 
 #: values of ``GLAAM_KERNEL``: which search ``SearchSettings(kernel="auto")`` runs
@@ -216,18 +219,20 @@ class CompiledSearch:
     :class:`~glaam.candide.projector.PersonGeometry`.  Building one compiles
     (or loads from the cache) and warms up the kernel.
 
-    ``sampled``: warm up :meth:`run_sampled` too (a backend that samples elsewhere: gl).
+    ``gl_sampling``: where given, what :meth:`GlWarp.compiled_sampling
+    <glaam.warp.gl.GlWarp.compiled_sampling>` returns; then a ``frame`` of ``None`` samples the
+    GL warp's current frame through its ``sample.comp`` from inside the compiled loop.
 
     Convention: ``frame`` of :meth:`evaluate` and :meth:`run`: ``(H, W)`` or
     ``(H, W, 3)`` C-contiguous ``uint8``, what :attr:`glaam.warp.cpu.CpuWarp.image`
-    holds; results as :meth:`glaam.texture.residual.CpuResidual.__call__`
+    holds, or ``None`` (the GL warp's); results as :meth:`glaam.texture.residual.CpuResidual.__call__`
     and :class:`~glaam.tracking.search.SearchResult`.
     """
 
     #: cycle-counter ticks per millisecond, measured once per process
     _ticks_per_ms: float | None = None
 
-    def __init__(self, residual, geometry, sampled: bool = False):
+    def __init__(self, residual, geometry, gl_sampling=None):
         self._jit = _compiled()
         c = residual.constants()
         self.channels = c.channels
@@ -250,15 +255,15 @@ class CompiledSearch:
         self._clock = np.zeros(2, np.int64)
         self._pairs, self._gray = _structure_arrays(layout)
         self._ps = np.empty((2, C.shape[0] // 4 + 5))  # each slot's p: 6 + k of C's 4 (1 + k) rows
-        self._st = np.zeros(5, np.int64)  # the loop's state between evaluations (_jit._advance_sampled)
-        self._e_best = np.empty(1)
-        self._structure = np.empty(2)
+        self._cpu_sampling = (np.empty(0, np.int64), np.zeros((2, 0), np.float32))
+        self._gl_sampling = gl_sampling
+        self._gl_frame = np.zeros((1, 1, self.channels), np.uint8)  # the frame argument when GL samples
         self._run_key = None
-        self._warm_up(sampled)
+        self._warm_up()
 
-    def _warm_up(self, sampled: bool) -> None:
-        """Compile or load the kernel (the search, the projections, and where ``sampled`` the loop of
-        :meth:`run_sampled`) on a dummy frame, and measure the tick rate once per process."""
+    def _warm_up(self) -> None:
+        """Compile or load the kernel (the search and the projections) on a dummy frame, and measure
+        the tick rate once per process."""
         if CompiledSearch._ticks_per_ms is None:
             self._jit._read_ticks()  # compiled or loaded outside the interval
             t0, k0 = time.perf_counter(), self._jit._read_ticks()
@@ -269,23 +274,35 @@ class CompiledSearch:
         frame = np.full((8, 8, self.channels), 128, np.uint8)
         p = np.zeros(self._geometry[0].shape[0] // 4 + 5)
         p[3:6] = 4.0, 4.0, 2.0
-        self.run(frame, p, (1.0, 0.5), 3, 0.03, True)
-        if sampled:
-            self.run_sampled(lambda xy: sample(frame, xy), p, (1.0, 0.5), 3, 0.03, True)
+        self.run(frame, p, (1.0, 0.5), 3, 0.03, True)  # the GL sampling is a branch of the same code
         self.extent(p), self.vertex_rows(p)  # the tracker's projections too
 
-    def _frame(self, frame: np.ndarray) -> np.ndarray:
+    def _source(self, frame: np.ndarray | None) -> tuple[np.ndarray, tuple]:
+        """The kernel's ``(frame, gl_sampling)`` arguments for ``frame`` (``None``: the GL warp's)."""
+        if frame is None:
+            if self._gl_sampling is None:
+                raise ValueError("this compiled search has no GL sampling: give it a frame")
+            if not self._gl_sampling[0][calls.FRAME]:
+                raise RuntimeError("the GL warp holds no frame: set_frame() first")
+            return self._gl_frame, self._gl_sampling
         if frame.dtype != np.uint8 or not frame.flags.c_contiguous:
             raise ValueError(f"the compiled search reads C-contiguous uint8 frames, got {frame.dtype}")
-        return frame.reshape(frame.shape[0], frame.shape[1], -1)
+        return frame.reshape(frame.shape[0], frame.shape[1], -1), self._cpu_sampling
+
+    def _bound(self, frame: np.ndarray | None) -> tuple[np.ndarray, tuple]:
+        """:meth:`_source`, with the GL sampling bound (for calls that do not bind it themselves)."""
+        source = self._source(frame)
+        if frame is None:
+            self._jit._gl_bind(source[1][0])
+        return source
 
     def _texture(self, slot: int):
         j = self._js[slot].copy()
         return (j if self.channels == 1 else j.reshape(-1, 3)), self._valids[slot].copy()
 
-    def evaluate(self, frame: np.ndarray, p: np.ndarray):
+    def evaluate(self, frame: np.ndarray | None, p: np.ndarray):
         """``(dp, error, (j, valid))`` at ``p``: one compiled evaluation."""
-        error = self._jit._evaluate(np.asarray(p, np.float64), self._frame(frame), self._geometry, self._js[0],
+        error = self._jit._evaluate(np.asarray(p, np.float64), *self._bound(frame), self._geometry, self._js[0],
                                     self._valids[0], self._consts, self._d, self._z, self._ys[0], self._clock)
         return self._ys[0, : self.n_params].copy(), float(error), self._texture(0)
 
@@ -307,9 +324,10 @@ class CompiledSearch:
         C, coef, V = self._geometry[:3]
         return self._jit._extent(np.asarray(p, np.float64), C, coef, V)
 
-    def bare_evaluation(self, frame: np.ndarray, p: np.ndarray):
-        """A no-argument callable of the kernel's evaluation at ``p`` with nothing around it (benchmarks)."""
-        args = (np.asarray(p, np.float64), self._frame(frame), self._geometry, self._js[0], self._valids[0],
+    def bare_evaluation(self, frame: np.ndarray | None, p: np.ndarray):
+        """A no-argument callable of the kernel's evaluation at ``p`` with nothing around it (benchmarks;
+        on GL the sampling is bound once, here)."""
+        args = (np.asarray(p, np.float64), *self._bound(frame), self._geometry, self._js[0], self._valids[0],
                 self._consts, self._d, self._z, self._ys[0], self._clock)
         evaluate = self._jit._evaluate
         return lambda: evaluate(*args)
@@ -330,62 +348,16 @@ class CompiledSearch:
         return (p, e, it, converged, self._errors[:n_errors].tolist(), warp_ticks / rate if rate else 0.0,
                 dp_ticks / rate if rate else 0.0, self._texture(cur), Structure(contrast, sharpness))
 
-    def _start_sampled(self, p0, steps, max_iterations: int, min_improvement: float, lip_contact: bool,
-                       bounds):
-        """Start :meth:`run_sampled`'s loop at ``p0`` (the start's positions in the kernel's ``xy``) and
-        return the arguments of ``_jit._advance_sampled`` after the sample's ``(j, valid)``."""
-        low, high = self._loop_arrays(steps, max_iterations, bounds)
-        self._jit._start_sampled(np.asarray(p0, np.float64), self._geometry, self._lips, bool(lip_contact), low,
-                                 high, self._ps, self._st, self._clock)
-        return (self._geometry, self._consts, self._lips, self._steps, self._run_key[1], float(min_improvement),
-                bool(lip_contact), low, high, self._js, self._valids, self._d, self._z, self._ys, self._errors,
-                self._clock, self._pairs, self._gray, self._ps, self._st, self._e_best, self._structure)
-
-    def bare_advance(self, sampled, p: np.ndarray, steps, max_iterations: int, min_improvement: float,
-                     lip_contact: bool):
-        """A no-argument callable of :meth:`run_sampled`'s compiled call per evaluation with nothing
-        around it (benchmarks): the residual of ``sampled`` ``(j, valid)`` (as ``sample_at``
-        returns it) taken as the start's at ``p``, the loop's decision, the next point's positions
-        (each call first marks the state as at the start again: one store); the loop's settings as
-        :meth:`run`'s."""
-        rest = self._start_sampled(p, steps, max_iterations, min_improvement, lip_contact, None)
-        args = (np.ascontiguousarray(sampled[0], np.float32).reshape(-1), np.ascontiguousarray(sampled[1]), *rest)
-        advance, st, step = self._jit._advance_sampled, self._st, self._jit._STEP
-        return lambda: (st.__setitem__(step, -1), advance(*args))
-
-    def run(self, frame: np.ndarray, p0: np.ndarray, steps, max_iterations: int, min_improvement: float,
+    def run(self, frame: np.ndarray | None, p0: np.ndarray, steps, max_iterations: int, min_improvement: float,
             lip_contact: bool, bounds=None):
         """``(p, error, iterations, converged, errors, ms_warp, ms_delta_p, (j, valid), structure)`` of one
         search: the last the :class:`~glaam.texture.structure.Structure` of the sample it ends on, as
         :class:`CompiledStructure` measures it (in the same call: the tracker checks every fit's).
-        ``bounds``: ``(low, high)`` ``(k,)`` arrays holding every point's action units (``None``: none)."""
+        ``bounds``: ``(low, high)`` ``(k,)`` arrays holding every point's action units (``None``: none);
+        ``frame`` ``None``: the GL warp's (the search binds its sampling first)."""
         low, high = self._loop_arrays(steps, max_iterations, bounds)
         return self._outcome(*self._jit._search(
-            np.asarray(p0, np.float64), self._frame(frame), self._geometry, self._consts, self._lips,
+            np.asarray(p0, np.float64), *self._source(frame), self._geometry, self._consts, self._lips,
             self._steps, self._run_key[1], float(min_improvement), bool(lip_contact), low, high,
             self._js, self._valids, self._d, self._z, self._ys, self._errors, self._clock, self._pairs,
             self._gray, self._ps))
-
-    def run_sampled(self, sample_at, p0: np.ndarray, steps, max_iterations: int, min_improvement: float,
-                    lip_contact: bool, bounds=None):
-        """:meth:`run` with the samples taken by ``sample_at`` (a backend's
-        :meth:`~glaam.warp.base.WarpBackend.sample_at`: the GL warp's), the rest compiled: per
-        evaluation one ``sample_at`` of the kernel's positions and one compiled call (the residual,
-        the loop's decision, the next point's positions).
-
-        Convention: ``sample_at(xy)`` takes ``(2, N)`` float32 frame x and y rows (read before it
-        returns: the next call rewrites them) and returns ``(j, valid)``, ``j`` ``(N,)`` or
-        ``(N, 3)`` float32 in [0, 1] and ``valid`` ``(N,)`` bool; ``p0`` as :meth:`run`'s."""
-        args = self._start_sampled(p0, steps, max_iterations, min_improvement, lip_contact, bounds)
-        jit, xy, clock = self._jit, self._xy, self._clock
-        advance, clock_s, sampling = jit._advance_sampled, time.perf_counter, 0.0
-        while True:
-            t0 = clock_s()
-            j, valid = sample_at(xy)  # reads xy before the next advance rewrites it
-            sampling += clock_s() - t0
-            if not advance(j.reshape(-1), valid, *args):
-                break
-        st, cur = self._st, int(self._st[jit._CUR])
-        return self._outcome(self._ps[cur].copy(), float(self._e_best[0]), int(st[jit._IT]),
-                             bool(st[jit._CONVERGED]), cur, int(st[jit._N_ERRORS]),
-                             clock[0] + sampling * 1e3 * CompiledSearch._ticks_per_ms, clock[1], *self._structure)

@@ -13,10 +13,10 @@ lips touch when it would pass them through each other
 :attr:`FixedUpdateSearch.bounds` when it has them.
 
 With numba installed (unless ``GLAAM_KERNEL=numpy`` or ``SearchSettings.kernel``
-says otherwise), the whole search on the cpu backend runs in one compiled
-call (:mod:`glaam.tracking.kernel`), and on gl all of it but the backend's
-sampling (one compiled call per evaluation beside each ``sample_at``); the
-Python loop below with the NumPy residual is the reference and the fallback.
+says otherwise), the whole search runs in one compiled call
+(:mod:`glaam.tracking.kernel`), on gl sampling through the GL warp's calls from
+inside it; the Python loop below with the NumPy residual is the reference and
+the fallback.
 
 Convention: ``p`` ``(6 + k,)`` in the pixels of the image the backend holds
 (a working window, :mod:`glaam.warp.window`); ``shape_levels``
@@ -70,9 +70,8 @@ class SearchSettings:
     min_improvement: float = 0.03
     #: keep the inner lips from crossing (:mod:`glaam.candide.lips`)
     lip_contact: bool = True
-    #: ``"compiled"`` (with the CPU residual): on the cpu backend the whole search in one numba
-    #: call, on gl one compiled call beside each of the backend's samplings
-    #: (:mod:`glaam.tracking.kernel`); ``"numpy"``: the Python loop and the NumPy residual, the
+    #: ``"compiled"`` (with the CPU residual): the whole search in one numba call, on gl sampling
+    #: through the GL warp (:mod:`glaam.tracking.kernel`); ``"numpy"``: the Python loop and the NumPy residual, the
     #: reference; ``"auto"``: what ``GLAAM_KERNEL`` names, else compiled where numba is installed
     #: (:func:`glaam.tracking.kernel.default_kernel`)
     kernel: str = "auto"
@@ -99,12 +98,12 @@ class FixedUpdateSearch:
         self._compiled: kernel.CompiledSearch | None = None  # for self._geometry
         # the residual of each evaluation: compiled too where the backend samples elsewhere (gl)
         self._solve = self.residual.solve
-        #: the search compiled around the backend's sampling at positions (gl): :meth:`run` calls
-        #: :meth:`CompiledSearch.run_sampled <glaam.tracking.kernel.CompiledSearch.run_sampled>`
-        self._compiled_around_sampling = False
+        #: the GL warp's sampling as the compiled search calls it from its loop (``None``: the
+        #: backend samples the frame itself, or by rasterising)
+        self._gl_sampling = None
         if self.kernel == "compiled" and not self.backend.samples_frame:
-            self._compiled_around_sampling = self.backend.samples_positions
-            if not self._compiled_around_sampling:  # the GL raster path: the Python loop, the residual compiled
+            self._gl_sampling = self.backend.compiled_sampling(3 if active.texture.mode == "rgb" else 1)
+            if self._gl_sampling is None:  # the GL raster path: the Python loop, the residual compiled
                 compiled = kernel.CompiledResidual(self.residual)
                 self._solve = lambda sampled: compiled(*sampled)
 
@@ -136,7 +135,7 @@ class FixedUpdateSearch:
         """The person's compiled search (built, and compiled or loaded, on first use)."""
         geometry = self.geometry(shape_levels)
         if self._compiled is None:
-            self._compiled = kernel.CompiledSearch(self.residual, geometry, sampled=self._compiled_around_sampling)
+            self._compiled = kernel.CompiledSearch(self.residual, geometry, gl_sampling=self._gl_sampling)
         return self._compiled
 
     def vertex_rows(self, p: np.ndarray, shape_levels: np.ndarray) -> np.ndarray:
@@ -185,8 +184,8 @@ class FixedUpdateSearch:
         loop = (s.steps, s.max_iterations, s.min_improvement, s.lip_contact, self.bounds)
         if self.kernel == "compiled" and self.backend.samples_frame:
             return SearchResult(*self.compiled(shape_levels).run(self.backend.image, p0, *loop))
-        if self._compiled_around_sampling:
-            return SearchResult(*self.compiled(shape_levels).run_sampled(self.backend.sample_at, p0, *loop))
+        if self._gl_sampling is not None:
+            return SearchResult(*self.compiled(shape_levels).run(None, p0, *loop))
         self._ms_warp = self._ms_dp = 0.0
         geometry = self.geometry(shape_levels)
         lips = geometry.lips.project if s.lip_contact else (lambda q: q)

@@ -117,6 +117,11 @@ class WarpBackend(ABC):
         """
         raise NotImplementedError(f"the {self.name} backend samples from vertices only")
 
+    def compiled_sampling(self, channels: int):
+        """:meth:`sample_at` as a compiled search calls it from inside its loop, or ``None`` where the
+        backend offers no such path (the GL warp's: :meth:`glaam.warp.gl.GlWarp.compiled_sampling`)."""
+        return None
+
     @abstractmethod
     def warp_many(self, frame_vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``j`` for ``(K, n, 2)`` vertex sets: textures ``(K, N[, 3])``, valid ``(K, N)``."""

@@ -38,7 +38,8 @@ import cv2
 import moderngl
 import numpy as np
 
-from glaam.gl.context import get_context
+from glaam.gl import calls
+from glaam.gl.context import get_context, proc_address
 from glaam.gl.shaders import load_program, shader_source
 from glaam.warp.base import WarpBackend
 from glaam.warp.layout import NormalisedLayout
@@ -48,6 +49,8 @@ TILES_PER_ROW = 16
 METHODS = ("compute", "raster")
 _COMPUTE_GROUP = 256  # local_size_x in warp.comp (256 measured ~10% faster than 64 on llvmpipe)
 _SAMPLE_GROUP = 128  # local_size_x in sample.comp (each invocation samples four positions)
+# sample.comp's bindings (its layout qualifiers) and the frame's texture unit (its sampler uniform)
+_POSITIONS_BINDING, _SAMPLES_BINDING, _FRAME_UNIT = 0, 3, 0
 #: bytes kept in frame textures of recent sizes (a working window's texture: 10-250 KiB)
 FRAME_TEXTURE_BYTES = 8 << 20
 
@@ -96,6 +99,7 @@ class GlWarp(WarpBackend):
         self._bound: tuple[int, int] | None = None  # (K, channels) the compute uniforms are set for
         self._bound_raster: tuple[int, int] | None = None  # ... and the raster program's
         self._mask_flat = np.flatnonzero(layout.mask)  # take() is 10x faster than 2-D fancy indexing
+        self._handles: dict[int, np.ndarray] = {}  # channels -> compiled_sampling's handles
         if method == "compute":
             self._init_compute(sampler_defines)
 
@@ -126,7 +130,7 @@ class GlWarp(WarpBackend):
             kernel = self.ctx.compute_shader(
                 f"{head}\n#define N_VEC4 {n4}\n#define GROUP {_SAMPLE_GROUP}\n#define CHANNELS {channels}\n"
                 f"{sampler_defines}\n{body}")
-            kernel["frame"].value = 0
+            kernel["frame"].value = _FRAME_UNIT
             self._samplers[channels] = kernel
         # sample.comp's output: 4 n4 samples' channels (float32), then their validity (a byte
         # each); the padding's are written too, and only the first n of each are read
@@ -156,6 +160,8 @@ class GlWarp(WarpBackend):
             self._frame_textures.move_to_end(key)
         self._frame_tex = tex
         tex.write(data)
+        for handles in self._handles.values():
+            handles[calls.FRAME] = tex.glo
 
     # -- per warp ------------------------------------------------------------------
     def _target(self, k: int, channels: int):
@@ -292,15 +298,42 @@ class GlWarp(WarpBackend):
         self._positions.write(xy)
         channels = self.channels
         out, split = self._sampled[channels]
-        self._positions.bind_to_uniform_block(0)
-        out.bind_to_storage_buffer(3)
-        self._frame_tex.use(0)
+        self._positions.bind_to_uniform_block(_POSITIONS_BINDING)
+        out.bind_to_storage_buffer(_SAMPLES_BINDING)
+        self._frame_tex.use(_FRAME_UNIT)
         self._samplers[channels].run(self._sample_groups)
         data = np.empty(out.size, np.uint8)  # each call's own: the caller may keep what it returns
         out.read_into(data)
         n = self.layout.n_pixels
         tex = data[:split].view(np.float32)[: n * channels]
         return (tex if channels == 1 else tex.reshape(n, 3)), data[split : split + n].view(np.bool_)
+
+    def compiled_sampling(self, channels: int):
+        """``(handles, positions)``: :meth:`sample_at`'s GL calls as a compiled caller makes them
+        (:mod:`glaam.gl.calls`), for ``channels`` 1 or 3; ``None`` where :attr:`samples_positions`
+        is false or the GL library lacks one of the calls.
+
+        Convention: ``handles`` ``(calls.N_HANDLES,)`` int64, its frame texture kept current by
+        :meth:`set_frame`; ``positions`` ``(2, 4 ceil(N / 4))`` float32, the uniform block's x and y
+        rows for a caller whose ``(2, N)`` positions need padding, ``(2, 0)`` where N % 4 == 0 (the
+        positions are written as they are)."""
+        if not self.samples_positions:
+            return None
+        handles = self._handles.get(channels)
+        if handles is None:
+            try:
+                entry_points = [proc_address(self.ctx, name) for name in calls.FUNCTIONS]
+            except OSError:
+                return None
+            out, split = self._sampled[channels]
+            handles = calls.sampling_handles(entry_points, self._samplers[channels].glo, self._positions.glo,
+                                             _POSITIONS_BINDING, out.glo, _SAMPLES_BINDING, _FRAME_UNIT,
+                                             self._sample_groups, split)
+            if self._frame_tex is not None:
+                handles[calls.FRAME] = self._frame_tex.glo
+            self._handles[channels] = handles
+        pad = self._padded if self._padded is not None else np.zeros((2, 0), np.float32)
+        return handles, pad
 
     def warp_many(self, frame_vertices):
         px = self._samples(np.asarray(frame_vertices))
@@ -320,7 +353,7 @@ class GlWarp(WarpBackend):
                     *(b for b, _ in getattr(self, "_sampled", {}).values())):
             if obj is not None:
                 obj.release()
-        self._samplers, self._positions, self._sampled = {}, None, {}
+        self._samplers, self._positions, self._sampled, self._handles = {}, None, {}, {}
         for obj in (*self._vaos.values(), *getattr(self, "_kernels", {}).values(), self._vbo, self._ibo,
                     *self._frame_textures.values(), self._src_tex, getattr(self, "_src_buffer", None),
                     getattr(self, "_sample_buffer", None),
