@@ -6,7 +6,8 @@ The names below load moderngl on first use only (:mod:`glaam.gl.devices` needs n
 import importlib
 
 _WHERE = {"create_context": "context", "describe_context": "context", "get_context": "context",
-          "is_software_renderer": "context", "proc_address": "context", "load_program": "shaders", "shader_source": "shaders"}
+          "is_software_renderer": "context", "proc_address": "context", "load_program": "shaders",
+          "shader_source": "shaders"}
 
 __all__ = sorted(_WHERE)
 

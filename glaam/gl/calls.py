@@ -39,6 +39,7 @@ FUNCTIONS = ("glUseProgram", "glBindBufferBase", "glActiveTexture", "glBindTextu
  VALID_OFFSET) = range(len(FUNCTIONS), len(FUNCTIONS) + 9)
 N_HANDLES = VALID_OFFSET + 1
 
+
 def sampling_handles(entry_points, program: int, positions: int, positions_binding: int, samples: int,
                      samples_binding: int, frame_unit: int, groups: int, valid_offset: int) -> np.ndarray:
     """``(N_HANDLES,)`` int64: ``entry_points`` (addresses in :data:`FUNCTIONS`' order), then one

@@ -186,7 +186,11 @@ def _gl_bind(h):
 def _sample_gl(h, xy, pad, j, valid):
     """:func:`_sample` through ``sample.comp`` (bound by :func:`_gl_bind`): the positions ``xy`` into its
     uniform block (through ``pad`` ``(2, 4 ceil(N / 4))`` where it has columns), one dispatch, the
-    samples into ``j`` and their validity into ``valid``; returns whether all are valid."""
+    samples into ``j`` and their validity into ``valid``; returns whether all are valid.
+
+    Convention: ``xy`` ``(2, N)`` float32 frame x and y rows (C-contiguous, as ``pad``); ``j``
+    ``(N C,)`` float32 in [0, 1] pixel-major and ``valid`` ``(N,)`` bool, contiguous, written in
+    place, as ``sample.comp`` lays them out (the texture vector, then a byte per sample)."""
     u, i64 = np.uint32, np.int64
     n = xy.shape[1]
     src = xy

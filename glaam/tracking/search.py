@@ -71,9 +71,9 @@ class SearchSettings:
     #: keep the inner lips from crossing (:mod:`glaam.candide.lips`)
     lip_contact: bool = True
     #: ``"compiled"`` (with the CPU residual): the whole search in one numba call, on gl sampling
-    #: through the GL warp (:mod:`glaam.tracking.kernel`); ``"numpy"``: the Python loop and the NumPy residual, the
-    #: reference; ``"auto"``: what ``GLAAM_KERNEL`` names, else compiled where numba is installed
-    #: (:func:`glaam.tracking.kernel.default_kernel`)
+    #: through the GL warp (:mod:`glaam.tracking.kernel`); ``"numpy"``: the Python loop and the
+    #: NumPy residual, the reference; ``"auto"``: what ``GLAAM_KERNEL`` names, else compiled where
+    #: numba is installed (:func:`glaam.tracking.kernel.default_kernel`)
     kernel: str = "auto"
 
 
