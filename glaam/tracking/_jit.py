@@ -344,7 +344,7 @@ def _compose(p, dp, k):
 
 @_jit
 def _rule(et, e, it, step, n_steps, max_iterations, min_improvement):
-    """The loop of ``FixedUpdateSearch.run``, one evaluation at a time: ``et`` the error of the point
+    """The decision of ``FixedUpdateSearch.run``'s loop after each evaluation: ``et`` the error of the point
     just evaluated, the ``it``-th evaluation, tried at step index ``step`` from the best point so far
     (error ``e``; ``step`` -1: the start).  Returns ``(taken, converged, next)``: whether the point
     becomes the best, whether the search has converged, and the step index of the next point to
@@ -358,12 +358,6 @@ def _rule(et, e, it, step, n_steps, max_iterations, min_improvement):
     if it < max_iterations and step + 1 < n_steps:
         return False, False, step + 1
     return False, True, -1  # no step lowered the error (or the iterations ran out on one that did not)
-
-
-@_jit
-def _begin(p0, lips, lip_contact, low, high, ps):
-    """Start a search at ``p0``: its feasible point in ``ps[0]``."""
-    ps[0] = _feasible(_within(p0, low, high), lips) if lip_contact else _within(p0, low, high)
 
 
 @_jit
@@ -407,7 +401,8 @@ def _search(p0, frame, gl_sampling, geometry, consts, lips, steps, max_iteration
     clock[0] = clock[1] = 0
     if gl_sampling[0].shape[0] > 0:
         _gl_bind(gl_sampling[0])
-    _begin(p0, lips, lip_contact, low, high, ps)
+    start = _within(p0, low, high)
+    ps[0] = _feasible(start, lips) if lip_contact else start
     e, it, step, cur, n_errors, converged, slot = np.inf, 0, -1, 0, 0, False, 0
     while True:
         et = _evaluate(ps[slot], frame, gl_sampling, geometry, js[slot], valids[slot], consts, d, z, ys[slot], clock)

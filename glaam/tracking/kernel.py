@@ -41,8 +41,8 @@ iteration there either (a GL without compute shaders samples by
 rasterising: the Python loop with the residual compiled,
 :class:`CompiledResidual`).  Beside either, the tracker's per-frame
 projections of the vertices (:meth:`CompiledSearch.vertex_rows`: the
-working window's extent, the landmarks) are one compiled call each, and so is a
-gl fit's texture structure (:class:`CompiledStructure`).
+working window's extent, the landmarks) are one compiled call each, and so is the
+texture structure of a fit the Python loop found (the raster path's: :class:`CompiledStructure`).
 
 The numba functions live in :mod:`glaam.tracking._jit`, imported (with numba)
 on the first :class:`CompiledSearch` or :class:`CompiledResidual`.  Compilation:

@@ -96,7 +96,7 @@ class FixedUpdateSearch:
         self.bounds: tuple[np.ndarray, np.ndarray] | None = None
         self.kernel = self._kernel_name()
         self._compiled: kernel.CompiledSearch | None = None  # for self._geometry
-        # the residual of each evaluation: compiled too where the backend samples elsewhere (gl)
+        # the residual of each evaluation of the Python loop: compiled too on the GL raster path
         self._solve = self.residual.solve
         #: the GL warp's sampling as the compiled search calls it from its loop (``None``: the
         #: backend samples the frame itself, or by rasterising)
