@@ -282,6 +282,11 @@ def test_compiled_search_keeps_bounds_and_samples_through_gl(candide, clip, mode
         same_gl += it == b.iterations and converged == b.converged
         v = [searches["numpy"].vertices(window.to_frame(q), active.shape_levels) for q in (p, b.params)]
         apart_gl.append(np.median(np.linalg.norm(v[0] - v[1], axis=1)))
+    # its bounds dropped, the search that last ran within them runs as a new one does (the arguments
+    # it keeps for the bounds it was given are not left over)
+    loop = (s.steps, s.max_iterations, s.min_improvement, s.lip_contact)
+    new = kernel.CompiledSearch(searches["compiled"].residual, searches["compiled"].geometry(active.shape_levels))
+    np.testing.assert_array_equal(compiled.run(warp.image, q0, *loop)[0], new.run(warp.image, q0, *loop)[0])
     fresh = GlWarp(NormalisedLayout(candide), gl)
     unset = kernel.CompiledSearch(searches["compiled"].residual, searches["compiled"].geometry(active.shape_levels),
                                   gl_sampling=fresh.compiled_sampling(channels))

@@ -391,9 +391,10 @@ def _search(p0, frame, gl_sampling, geometry, consts, lips, steps, max_iteration
     """The loop of ``FixedUpdateSearch.run`` (:func:`_rule`), then the :func:`_structure` of the sample
     it ends on.
 
-    Returns ``(p, error, iterations, converged, slot, n_errors, warp ticks, dp ticks, contrast,
-    sharpness)``: ``slot`` indexes the buffers ``js``, ``valids``, ``ys`` that hold the sample at
-    ``p``, ``errors[:n_errors]`` are the errors after each accepted step (the first at the start);
+    Returns ``(slot, error, iterations, converged, n_errors, warp ticks, dp ticks, contrast,
+    sharpness)``, scalars only (a returned array would be boxed anew on every call): ``slot``
+    indexes the buffers ``ps``, ``js``, ``valids``, ``ys`` that hold the point it ends on and its
+    sample, ``errors[:n_errors]`` are the errors after each accepted step (the first at the start);
     ``low``, ``high`` the action units' bounds (empty: none); ``ps`` each slot's point;
     ``pairs`` the texture's neighbour pairs ``(a, b)`` and ``gray`` a buffer, as :func:`_structure`'s;
     ``frame`` and ``gl_sampling`` as :func:`_evaluate`'s.
@@ -417,7 +418,7 @@ def _search(p0, frame, gl_sampling, geometry, consts, lips, steps, max_iteration
         slot = 1 - cur
         ps[slot] = _candidate(ps[cur], ys[cur], steps[step], lips, lip_contact, low, high)
     contrast, sharpness = _structure(js[cur], valids[cur], consts[7], pairs[0], pairs[1], gray)
-    return ps[cur].copy(), e, it, converged, cur, n_errors, clock[0], clock[1], contrast, sharpness
+    return cur, e, it, converged, n_errors, clock[0], clock[1], contrast, sharpness
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"reassoc", "contract", "nsz"})

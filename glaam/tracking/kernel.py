@@ -258,7 +258,7 @@ class CompiledSearch:
         self._cpu_sampling = (np.empty(0, np.int64), np.zeros((2, 0), np.float32))
         self._gl_sampling = gl_sampling
         self._gl_frame = np.zeros((1, 1, self.channels), np.uint8)  # the frame argument when GL samples
-        self._run_key = None
+        self._run_key = self._run_bounds = self._run_args = None
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -332,21 +332,18 @@ class CompiledSearch:
         evaluate = self._jit._evaluate
         return lambda: evaluate(*args)
 
-    def _loop_arrays(self, steps, max_iterations: int, bounds):
-        """The step sizes and errors buffer for these settings (made once per settings) and the
-        action units' bounds as the kernel takes them (empty: none)."""
-        key = (tuple(steps), int(max_iterations))
-        if key != self._run_key:
-            self._run_key = key
-            self._steps, self._errors = np.asarray(key[0], np.float64), np.empty(key[1] + 1)
-        if bounds is None:
-            return _NO_BOUNDS
-        return tuple(np.ascontiguousarray(b, np.float64) for b in bounds)
-
-    def _outcome(self, p, e, it, converged, cur, n_errors, warp_ticks, dp_ticks, contrast, sharpness):
-        rate = CompiledSearch._ticks_per_ms
-        return (p, e, it, converged, self._errors[:n_errors].tolist(), warp_ticks / rate if rate else 0.0,
-                dp_ticks / rate if rate else 0.0, self._texture(cur), Structure(contrast, sharpness))
+    def _loop(self, steps, max_iterations: int, min_improvement: float, lip_contact: bool, bounds) -> tuple:
+        """The kernel's arguments after ``frame`` and ``gl_sampling`` for these settings, built once per
+        settings and ``bounds`` (``(low, high)``, the same object while it holds: the tracker's)."""
+        key = (tuple(steps), int(max_iterations), float(min_improvement), bool(lip_contact))
+        if key != self._run_key or bounds is not self._run_bounds:
+            self._run_key, self._run_bounds = key, bounds
+            low, high = _NO_BOUNDS if bounds is None else (np.ascontiguousarray(b, np.float64) for b in bounds)
+            self._errors = np.empty(key[1] + 1)
+            self._run_args = (self._geometry, self._consts, self._lips, np.asarray(key[0], np.float64), *key[1:],
+                              low, high, self._js, self._valids, self._d, self._z, self._ys, self._errors,
+                              self._clock, self._pairs, self._gray, self._ps)
+        return self._run_args
 
     def run(self, frame: np.ndarray | None, p0: np.ndarray, steps, max_iterations: int, min_improvement: float,
             lip_contact: bool, bounds=None):
@@ -355,9 +352,10 @@ class CompiledSearch:
         :class:`CompiledStructure` measures it (in the same call: the tracker checks every fit's).
         ``bounds``: ``(low, high)`` ``(k,)`` arrays holding every point's action units (``None``: none);
         ``frame`` ``None``: the GL warp's (the search binds its sampling first)."""
-        low, high = self._loop_arrays(steps, max_iterations, bounds)
-        return self._outcome(*self._jit._search(
-            np.asarray(p0, np.float64), *self._source(frame), self._geometry, self._consts, self._lips,
-            self._steps, self._run_key[1], float(min_improvement), bool(lip_contact), low, high,
-            self._js, self._valids, self._d, self._z, self._ys, self._errors, self._clock, self._pairs,
-            self._gray, self._ps))
+        loop = self._loop(steps, max_iterations, min_improvement, lip_contact, bounds)
+        cur, e, it, converged, n_errors, warp_ticks, dp_ticks, contrast, sharpness = self._jit._search(
+            np.asarray(p0, np.float64), *self._source(frame), *loop)
+        rate = CompiledSearch._ticks_per_ms
+        return (self._ps[cur].copy(), e, it, converged, self._errors[:n_errors].tolist(),
+                warp_ticks / rate if rate else 0.0, dp_ticks / rate if rate else 0.0, self._texture(cur),
+                Structure(contrast, sharpness))
