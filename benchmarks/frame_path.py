@@ -8,7 +8,7 @@ search ``glaam bench`` runs: ``GLAAM_KERNEL``), a tracker follows the sequence
 up to frame ``F`` as Table 1's does; then ``Tracker.process`` of frame ``F`` is
 timed ``N`` times, warm, each time from the same tracker state, and inside it
 the working windows (``Tracker.window``: the face's extent, crop, shrink,
-RGB's swap), the searches (``FixedUpdateSearch.run``) and the rest of each
+RGB's swap), the searches (``FixedUpdateSearch.fit``) and the rest of each
 fit (the upload, the texture structure, the change of pixels) as the calls
 happen, and the frame's own work outside its fits (shot-cut check,
 plausibility, the person range, the verification's bookkeeping, the
@@ -69,7 +69,7 @@ class Spent:
         self.seconds = dict.fromkeys(self.NAMES, 0.0)
         tracker._fit = self._timed("fit", tracker._fit)
         tracker.window = self._timed("window", tracker.window)
-        tracker.search.run = self._timed("search", tracker.search.run)
+        tracker.search.fit = self._timed("search", tracker.search.fit)
         tracker._confirm = self._timed("confirm", tracker._confirm)
         # working_window's own call of the block mean (the module's name is looked up per call)
         self._shrink = glaam.warp.window.shrink

@@ -27,6 +27,12 @@ true parameters, every call a tracked frame makes is timed alone, warm (each
   a gray model's frame converted whole, before the timings), so the gray
   conversion is in neither sum.
 
+``--track R``: each column's Table 1 time per frame measured again in this run, just before its
+calls are timed: the sequence tracked ``R`` times as ``glaam bench`` tracks it
+(:func:`glaam.bench.table1.track_column`, its frames decoded between the timings), the fastest
+kept, in place of ``table1.json``'s figures, which were measured minutes before the calls, while
+this host's speed drifts by more than the floor's margin.
+
 Their sum per iteration, the per-frame calls spread over Table 1's
 iterations per frame, is what an iteration would cost if the search loop
 added nothing and every call found its data in the cache.  The table sets it
@@ -67,9 +73,10 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from glaam.activemodel import load_active_model  # noqa: E402
+from glaam.bench.table1 import guarded_detector, summarise, track_column  # noqa: E402
 from glaam.candide import load_default_model  # noqa: E402
 from glaam.candide.pose import compose  # noqa: E402
-from glaam.detect.detectors import params_box  # noqa: E402
+from glaam.detect.detectors import params_box, truth_start_detector  # noqa: E402
 from glaam.errors import GlaamError  # noqa: E402
 from glaam.io.images import to_mode  # noqa: E402
 from glaam.synth.sequence import load_sequence  # noqa: E402
@@ -176,6 +183,18 @@ def time_column(model, active, backend_name: str, frame: np.ndarray, p: np.ndarr
         backend.close()
 
 
+def tracked_again(model, active, backend_name: str, sequence, runs: int) -> dict:
+    """A Table 1 column's summary (:func:`~glaam.bench.table1.summarise`) of the fastest of ``runs``
+    tracks of ``sequence`` from its truth at frame 0, as ``glaam bench`` tracks it."""
+    best = None
+    for _ in range(runs):
+        detector = truth_start_detector(sequence.params[0], guarded_detector(model, required=False))
+        col = summarise(track_column(model, active, backend_name, sequence.video_path, detector))
+        if best is None or col["mean"]["ms_frame"] < best["mean"]["ms_frame"]:
+            best = col
+    return best
+
+
 def confirmation_us(finder, frame_bgr: np.ndarray, p: np.ndarray, repeat: int) -> tuple[float, float]:
     """Median µs of the tracker's confirmation of the fit at ``p`` (``FaceFinder.confirm``), and the
     sum of the library calls inside it: the crop's conversion to gray, its resize (through the
@@ -247,8 +266,13 @@ def main(argv=None) -> int:
     ap.add_argument("bench_dir", type=Path, help="a `glaam bench --out` folder")
     ap.add_argument("--frame", type=int, default=100, help="frame of the sequence (default 100)")
     ap.add_argument("--repeat", type=int, default=2000, help="calls timed per part (default 2000)")
+    ap.add_argument("--track", type=int, default=0, metavar="R",
+                    help="track each column R times in this run, before its calls, for its Table 1 time "
+                         "(default 0: table1.json's)")
     args = ap.parse_args(argv)
     try:
+        if args.track < 0:
+            raise GlaamError("--track must be >= 0")
         report = json.loads((args.bench_dir / "table1.json").read_text(encoding="utf-8"))
         sequence = load_sequence(args.bench_dir / "sequence")
         if not 0 <= args.frame < len(sequence.params):
@@ -262,11 +286,16 @@ def main(argv=None) -> int:
         return 2
 
     print(f"{args.bench_dir}: frame {args.frame}, median µs per call over {args.repeat} calls, warm; "
-          "per iteration = the per-iteration calls + the per-frame ones / Table 1's iterations per frame")
+          "per iteration = the per-iteration calls + the per-frame ones / Table 1's iterations per frame"
+          + (f"; Table 1's figures from the fastest of {args.track} tracks per column, in this run, before its "
+             "calls" if args.track else ""))
     print()
-    columns = report["columns"]
+    columns = []
     calls, library, bare = [], [], []
-    for col in columns:
+    for col in report["columns"]:
+        if args.track:
+            col = tracked_again(model, actives[col["mode"]], col["backend"], sequence, args.track)
+        columns.append(col)
         active, iterations = actives[col["mode"]], col["mean"]["iterations"]
         search = col.get("search") or "numpy"
         if search == "compiled" and not kernel.available():

@@ -29,7 +29,7 @@ from glaam.tracking.search import FixedUpdateSearch, SearchSettings
 from glaam.training.faces import collect_faces
 from glaam.training.trainer import train_active_model
 from glaam.warp import CpuWarp, NormalisedLayout
-from glaam.warp.window import working_window
+from glaam.warp.window import window_rect, working_window
 
 try:
     from tests._data import load_photo, photo_poses
@@ -131,6 +131,15 @@ def test_compiled_projections_match_the_projectors(scene):
     for poses in scene["poses"].values():
         for p in poses:
             np.testing.assert_allclose(compiled.vertex_rows(p), geometry.vertices.rows(p), rtol=0, atol=1e-9)
+            # the working window's crop and shrink from the extent: the same integers as window_rect's
+            # from the NumPy extent (1e-9 px apart: a rect differs only where an edge lies that near
+            # an integer)
+            xs, ys = geometry.vertices.rows(p)
+            m = 0.2 * p[5]
+            bounds = (xs.min() - m, ys.min() - m, xs.max() + m, ys.max() + m)
+            for step in (1, 8):
+                assert compiled.window_rect(p, 0.2, (480, 640), 64.0, step) == \
+                    window_rect(bounds, p[5], (480, 640), 64.0, step)
             xy = compiled.positions(p)
             assert xy.dtype == np.float32 and xy.shape == (2, geometry.layout.n_pixels)
             np.testing.assert_allclose(xy, geometry.samples.rows(p), rtol=0, atol=1e-3)
@@ -198,6 +207,16 @@ def test_compiled_search_follows_the_numpy_search(candide, clip, mode):
         warp.set_frame(window.image)
         results = {k: s.run(window.to_window(start), active.shape_levels) for k, s in searches.items()}
         a, b = results["numpy"], results["compiled"]
+        # the same search from the frame's pixels, converted in the compiled call, with its landmarks:
+        # the window's start is the same arithmetic as to_window's, so the same kernel runs from it
+        p, fitted = searches["compiled"].fit(window, start, active.shape_levels)
+        assert fitted.iterations == b.iterations and fitted.error == pytest.approx(b.error, rel=1e-12)
+        np.testing.assert_allclose(p, window.to_frame(b.params), rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(fitted.landmarks, searches["numpy"].vertices(p, active.shape_levels),
+                                   rtol=0, atol=1e-9)
+        p_ref, reference = searches["numpy"].fit(window, start, active.shape_levels)
+        assert reference.landmarks is None and reference.iterations == a.iterations
+        np.testing.assert_array_equal(p_ref, window.to_frame(a.params))
         same += a.iterations == b.iterations
         assert all(y <= x for x, y in zip(b.errors, b.errors[1:]))
         assert b.error == pytest.approx(b.errors[-1]) and b.converged

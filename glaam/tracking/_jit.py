@@ -89,6 +89,24 @@ def _extent(p, C, coef, V):
 
 
 @_jit
+def _window_rect(p, C, coef, V, margin, working_scale, size_step, h, w):
+    """:func:`glaam.warp.window.window_rect` of the vertices' extent at ``p`` (:func:`_extent`) widened by
+    ``margin`` model units all round, as the tracker's window takes it: ``(x0, y0, x1, y1, n)``."""
+    x_min, y_min, x_max, y_max = _extent(p, C, coef, V)
+    scale = p[5]
+    m = margin * scale
+    x0 = min(max(math.floor(x_min - m), 0), w - 1)
+    y0 = min(max(math.floor(y_min - m), 0), h - 1)
+    x1 = min(max(math.ceil(x_max + m) + 1, x0 + 1), w)
+    y1 = min(max(math.ceil(y_max + m) + 1, y0 + 1), h)
+    n = math.ceil(scale / working_scale - 1e-9)
+    if size_step > 1:
+        step = size_step * max(n, 1)
+        x1, y1 = min(x0 - (x0 - x1) // step * step, w), min(y0 - (y0 - y1) // step * step, h)
+    return x0, y0, x1, y1, n
+
+
+@_jit
 def _positions(p, C, coef, V, corners, weights, xy):
     """``xy (2, N)`` float32: the vertices (:func:`_vertices`), then each sample's three
     barycentric weights (the rows of the layout's ``B``)."""
@@ -419,6 +437,28 @@ def _search(p0, frame, gl_sampling, geometry, consts, lips, steps, max_iteration
         ps[slot] = _candidate(ps[cur], ys[cur], steps[step], lips, lip_contact, low, high)
     contrast, sharpness = _structure(js[cur], valids[cur], consts[7], pairs[0], pairs[1], gray)
     return cur, e, it, converged, n_errors, clock[0], clock[1], contrast, sharpness
+
+
+@_jit
+def _fit(p0, x0, y0, factor, p, frame, gl_sampling, geometry, consts, lips, steps, max_iterations, min_improvement,
+         lip_contact, low, high, js, valids, d, z, ys, errors, clock, pairs, gray, ps):
+    """:func:`_search` of a window cut at ``(x0, y0)`` and resized by ``factor`` from a start ``p0`` in the
+    frame's pixels: ``p`` the point it ends on and ``geometry``'s vertex buffer its vertices, both in
+    the frame's pixels (:meth:`Window.to_window <glaam.warp.window.Window.to_window>` and back,
+    :func:`glaam.candide.pose.resample_params`'s arithmetic).  Returns :func:`_search`'s."""
+    q0 = p0.copy()
+    q0[3] = (p0[3] - x0 + 0.5) * factor - 0.5
+    q0[4] = (p0[4] - y0 + 0.5) * factor - 0.5
+    q0[5] = p0[5] * factor
+    out = _search(q0, frame, gl_sampling, geometry, consts, lips, steps, max_iterations, min_improvement,
+                  lip_contact, low, high, js, valids, d, z, ys, errors, clock, pairs, gray, ps)
+    q = ps[out[0]]
+    p[:] = q
+    p[3] = (q[3] + 0.5) / factor - 0.5 + x0
+    p[4] = (q[4] + 0.5) / factor - 0.5 + y0
+    p[5] = q[5] / factor
+    _vertices(p, geometry[0], geometry[1], geometry[2])
+    return out
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"reassoc", "contract", "nsz"})

@@ -39,10 +39,12 @@ from the compiled code (:mod:`glaam.gl.calls`, :meth:`GlWarp.compiled_sampling
 <glaam.warp.gl.GlWarp.compiled_sampling>`), so Python costs nothing per
 iteration there either (a GL without compute shaders samples by
 rasterising: the Python loop with the residual compiled,
-:class:`CompiledResidual`).  Beside either, the tracker's per-frame
-projections of the vertices (:meth:`CompiledSearch.vertex_rows`: the
-working window's extent, the landmarks) are one compiled call each, and so is the
-texture structure of a fit the Python loop found (the raster path's: :class:`CompiledStructure`).
+:class:`CompiledResidual`).  Beside either, the tracker's working window is
+one compiled call (:meth:`CompiledSearch.window_rect`: the vertices' extent and
+the crop's arithmetic), and its fit another (:meth:`CompiledSearch.fit`: the
+start into the window's pixels, the search, its end point back into the
+frame's and the landmarks there), and so is the texture structure of a fit
+the Python loop found (the raster path's: :class:`CompiledStructure`).
 
 The numba functions live in :mod:`glaam.tracking._jit`, imported (with numba)
 on the first :class:`CompiledSearch` or :class:`CompiledResidual`.  Compilation:
@@ -275,7 +277,8 @@ class CompiledSearch:
         p = np.zeros(self._geometry[0].shape[0] // 4 + 5)
         p[3:6] = 4.0, 4.0, 2.0
         self.run(frame, p, (1.0, 0.5), 3, 0.03, True)  # the GL sampling is a branch of the same code
-        self.extent(p), self.vertex_rows(p)  # the tracker's projections too
+        self.fit(frame, p, 0, 0, 0.5, (1.0, 0.5), 3, 0.03, True)
+        self.window_rect(p, 0.2, frame.shape, 64.0, 8), self.vertex_rows(p)  # the tracker's projections too
 
     def _source(self, frame: np.ndarray | None) -> tuple[np.ndarray, tuple]:
         """The kernel's ``(frame, gl_sampling)`` arguments for ``frame`` (``None``: the GL warp's)."""
@@ -319,10 +322,13 @@ class CompiledSearch:
         self._jit._vertices(np.asarray(p, np.float64), C, coef, V)
         return V.copy()
 
-    def extent(self, p: np.ndarray) -> tuple[float, float, float, float]:
-        """``(x_min, y_min, x_max, y_max)`` of the vertices at ``p``, frame pixels."""
+    def window_rect(self, p: np.ndarray, margin: float, frame_shape, working_scale: float,
+                    size_step: int) -> tuple[int, int, int, int, int]:
+        """:func:`glaam.warp.window.window_rect` of the vertices' extent at ``p`` widened by ``margin``
+        model units all round, ``(x0, y0, x1, y1, n)``, in one compiled call (the same arithmetic)."""
         C, coef, V = self._geometry[:3]
-        return self._jit._extent(np.asarray(p, np.float64), C, coef, V)
+        return self._jit._window_rect(np.asarray(p, np.float64), C, coef, V, float(margin), float(working_scale),
+                                      int(size_step), int(frame_shape[0]), int(frame_shape[1]))
 
     def bare_evaluation(self, frame: np.ndarray | None, p: np.ndarray):
         """A no-argument callable of the kernel's evaluation at ``p`` with nothing around it (benchmarks;
@@ -355,6 +361,27 @@ class CompiledSearch:
         loop = self._loop(steps, max_iterations, min_improvement, lip_contact, bounds)
         cur, e, it, converged, n_errors, warp_ticks, dp_ticks, contrast, sharpness = self._jit._search(
             np.asarray(p0, np.float64), *self._source(frame), *loop)
+        return self._result(cur, e, it, converged, n_errors, warp_ticks, dp_ticks, contrast, sharpness)
+
+    def fit(self, frame: np.ndarray | None, p0: np.ndarray, x0: int, y0: int, factor: float, steps,
+            max_iterations: int, min_improvement: float, lip_contact: bool, bounds=None):
+        """``(p, landmarks, result)``: :meth:`run` in a window cut from a frame at ``(x0, y0)`` and resized
+        by ``factor`` (a :class:`~glaam.warp.window.Window`'s), from ``p0`` in the frame's pixels, in one
+        compiled call with the conversions into the window's pixels and back (``result``, :meth:`run`'s,
+        holds its point in the window's).
+
+        Convention: ``p0`` and ``p`` ``(6 + k,)`` float64 in the frame's pixels, ``landmarks`` ``(n, 2)``
+        the vertices at ``p`` in them; ``frame`` the window's image as :meth:`run`'s.
+        """
+        loop = self._loop(steps, max_iterations, min_improvement, lip_contact, bounds)
+        p = np.empty_like(self._ps[0])
+        cur, e, it, converged, n_errors, warp_ticks, dp_ticks, contrast, sharpness = self._jit._fit(
+            np.asarray(p0, np.float64), float(x0), float(y0), float(factor), p, *self._source(frame), *loop)
+        return p, self._geometry[2].T.copy(), self._result(cur, e, it, converged, n_errors, warp_ticks, dp_ticks,
+                                                            contrast, sharpness)
+
+    def _result(self, cur, e, it, converged, n_errors, warp_ticks, dp_ticks, contrast, sharpness):
+        """:meth:`run`'s tuple from the kernel's scalars and buffers (copies: the buffers are the next search's)."""
         rate = CompiledSearch._ticks_per_ms
         return (self._ps[cur].copy(), e, it, converged, self._errors[:n_errors].tolist(),
                 warp_ticks / rate if rate else 0.0, dp_ticks / rate if rate else 0.0, self._texture(cur),

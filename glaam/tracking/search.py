@@ -40,6 +40,7 @@ from glaam.errors import BackendUnavailableError
 from glaam.texture.residual import CpuResidual
 from glaam.tracking import kernel
 from glaam.warp.base import WarpBackend
+from glaam.warp.window import WORKING_SCALE, Window, window_rect
 
 
 @dataclass
@@ -57,6 +58,9 @@ class SearchResult:
     #: the sample's :class:`~glaam.texture.structure.Structure`, when measured (the compiled
     #: search's own; else the tracker's)
     structure: object = None
+    #: ``(n, 2)`` the vertices at ``params`` in the pixels of the frame the window was cut from,
+    #: where the search measured them (:meth:`FixedUpdateSearch.fit`, compiled); else ``None``
+    landmarks: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -144,14 +148,21 @@ class FixedUpdateSearch:
             return self.compiled(shape_levels).vertex_rows(p)
         return self.geometry(shape_levels).vertices.rows(p)
 
-    def extent(self, p: np.ndarray, shape_levels: np.ndarray) -> tuple[float, float, float, float]:
-        """``(x_min, y_min, x_max, y_max)`` of the projected vertices at ``p`` (compiled when the search is)."""
+    def window_rect(self, p: np.ndarray, shape_levels: np.ndarray, margin: float, frame_shape,
+                    size_step: int) -> tuple[int, int, int, int, int]:
+        """:func:`~glaam.warp.window.window_rect` ``(x0, y0, x1, y1, n)`` of the projected vertices' extent
+        at ``p`` widened by ``margin`` model units all round (one compiled call when the search is).
+
+        Convention: ``p`` in the pixels of a frame of ``frame_shape`` ``(H, W[, C])``.
+        """
         if self.kernel == "compiled":
-            return self.compiled(shape_levels).extent(p)
+            return self.compiled(shape_levels).window_rect(p, margin, frame_shape, WORKING_SCALE, size_step)
         xs, ys = self.geometry(shape_levels).vertices.rows(p)
         # cv2.minMaxLoc: one call per row where NumPy's min and max take two each
         (x_min, x_max, _, _), (y_min, y_max, _, _) = cv2.minMaxLoc(xs), cv2.minMaxLoc(ys)
-        return x_min, y_min, x_max, y_max
+        m = margin * float(p[5])
+        return window_rect((x_min - m, y_min - m, x_max + m, y_max + m), float(p[5]), frame_shape,
+                           WORKING_SCALE, size_step)
 
     def vertices(self, p: np.ndarray, shape_levels: np.ndarray) -> np.ndarray:
         """Projected vertices ``(n, 2)`` at ``p``."""
@@ -177,6 +188,21 @@ class FixedUpdateSearch:
         q = p.copy()
         np.clip(aus, low, high, out=q[6:])
         return q
+
+    def fit(self, window: Window, p0: np.ndarray, shape_levels: np.ndarray) -> tuple[np.ndarray, SearchResult]:
+        """``(p, result)``: :meth:`run` in ``window`` (the backend holding its image) from ``p0`` in the
+        pixels of the frame it was cut from, and ``p``, the point it ends on, in those pixels; the compiled
+        search converts in the same call and measures the ``landmarks`` there too."""
+        s = self.settings
+        if self.kernel == "compiled" and (self.backend.samples_frame or self._gl_sampling is not None):
+            p, landmarks, out = self.compiled(shape_levels).fit(
+                self.backend.image if self.backend.samples_frame else None, p0, window.x0, window.y0, window.factor,
+                s.steps, s.max_iterations, s.min_improvement, s.lip_contact, self.bounds)
+            result = SearchResult(*out)
+            result.landmarks = landmarks
+            return p, result
+        result = self.run(window.to_window(p0), shape_levels)
+        return window.to_frame(result.params), result
 
     def run(self, p0: np.ndarray, shape_levels: np.ndarray) -> SearchResult:
         """Search from ``p0``; the backend must hold the frame (``set_frame``)."""

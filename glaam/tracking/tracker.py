@@ -68,7 +68,7 @@ from glaam.tracking.residual_choice import choose_residual
 from glaam.tracking.result import FrameResult
 from glaam.tracking.search import FixedUpdateSearch, SearchSettings
 from glaam.warp.base import WarpBackend
-from glaam.warp.window import Window, working_window
+from glaam.warp.window import Window, cut_window
 
 
 @dataclass(frozen=True)
@@ -483,7 +483,7 @@ class Tracker:
             index=index, timestamp=timestamp, success=success, reinit=bool(reinit),
             iterations=stats["iterations"], error=float(best[1].error) if success else float("nan"),
             params=None if p is None else p.copy(),
-            landmarks=None if p is None else self.search.vertices(p, self.shape_levels),
+            landmarks=None if p is None else self._landmarks(best),
             ms_warp=stats["ms_warp"], ms_delta_p=stats["ms_delta_p"], ms_window=stats["ms_window"],
             ms_search=ms_total - stats["ms_detect"] - stats["ms_verify"], ms_detect=stats["ms_detect"],
             ms_verify=stats["ms_verify"], confidence=0.5 + 0.5 * margin if success else 0.0,
@@ -692,11 +692,9 @@ class Tracker:
         Convention: ``image`` an OpenCV BGR (or gray) ``uint8`` frame, ``p0``
         in its pixels; the window holds the crop in the model's mode.
         """
-        x_min, y_min, x_max, y_max = self.search.extent(p0, self.shape_levels)
-        margin = self.settings.window_margin * float(p0[5])
-        bounds = (x_min - margin, y_min - margin, x_max + margin, y_max + margin)
-        return working_window(image, p0, mode=self.active.mode, bounds=bounds,
-                              size_step=self.settings.window_size_step)
+        rect = self.search.window_rect(p0, self.shape_levels, self.settings.window_margin, image.shape,
+                                       self.settings.window_size_step)
+        return cut_window(image, rect, self.active.mode)
 
     def _fit(self, image: np.ndarray, p0: np.ndarray, stats: dict):
         """Search from ``p0``, then from each restart of the best so far; returns (p in frame pixels, result).
@@ -716,7 +714,7 @@ class Tracker:
         window = self.window(image, p0)
         self.backend.set_frame(window.image)
         stats["ms_window"] += (time.perf_counter() - t0) * 1e3
-        result = self.search.run(window.to_window(p0), self.shape_levels)
+        p, result = self.search.fit(window, p0, self.shape_levels)
         if result.structure is None:  # the compiled search measures its own
             sampled = result.sampled
             if not isinstance(sampled, tuple):  # a GPU texture: sample the fit once more for the checks
@@ -725,7 +723,12 @@ class Tracker:
         stats["ms_warp"] += result.ms_warp
         stats["ms_delta_p"] += result.ms_delta_p
         stats["iterations"] += result.iterations
-        return window.to_frame(result.params), result
+        return p, result
+
+    def _landmarks(self, fit) -> np.ndarray:
+        """The vertices at a fit ``(p, SearchResult)`` in frame pixels: the search's, where it measured them."""
+        p, result = fit
+        return result.landmarks if result.landmarks is not None else self.search.vertices(p, self.shape_levels)
 
     def plausible(self, p: np.ndarray, error: float, frame_shape) -> bool:
         """A fit worth reporting: plausible geometry and an error under the threshold."""

@@ -182,7 +182,24 @@ def working_window(frame: np.ndarray, p, working_scale: float = WORKING_SCALE,
     if bounds is None:
         half = crop_half * max(scale, 1.0)
         bounds = (tx - half, ty - half, tx + half, ty + half)
-    # plain Python on scalars: once per frame, and NumPy's clip costs ~10 us each here.
+    return cut_window(frame, window_rect(bounds, scale, (h, w), working_scale, size_step), mode)
+
+
+def window_rect(bounds, scale: float, frame_shape, working_scale: float = WORKING_SCALE,
+                size_step: int = 1) -> tuple[int, int, int, int, int]:
+    """:func:`working_window`'s crop ``(x0, y0, x1, y1)`` and shrink ``n`` for ``bounds`` and ``scale``.
+
+    The crop covers ``bounds`` within the frame (at least one pixel), its far
+    edges moved out to whole multiples of ``size_step`` window pixels;
+    ``n = ceil(scale / working_scale)``.  Plain Python on scalars: once per
+    fit, where NumPy's clip costs ~10 µs (the compiled search has the same
+    arithmetic, :func:`glaam.tracking.kernel.CompiledSearch.window_rect`).
+
+    Convention: ``bounds`` ``(x_min, y_min, x_max, y_max)`` and ``scale``
+    (pixels per model unit) in the pixels of a frame of ``frame_shape``
+    ``(H, W[, C])``; the crop is ``[x0, x1) x [y0, y1)``.
+    """
+    h, w = frame_shape[0], frame_shape[1]
     # The blocks start at the crop's corner, which follows the face: blocks on the
     # frame's own n-pixel grid instead (windows independent of the crop) were tried and
     # tracked the real clips worse (GRID lip r >= 0.85 on 7 of 11 clips against 10,
@@ -195,6 +212,16 @@ def working_window(frame: np.ndarray, p, working_scale: float = WORKING_SCALE,
     if size_step > 1:
         step = size_step * max(n, 1)  # frame pixels per size_step window pixels
         x1, y1 = min(x0 - (x0 - x1) // step * step, w), min(y0 - (y0 - y1) // step * step, h)
+    return x0, y0, x1, y1, n
+
+
+def cut_window(frame: np.ndarray, rect, mode: str | None = None) -> Window:
+    """The :class:`Window` of ``frame`` for :func:`window_rect`'s ``rect`` ``(x0, y0, x1, y1, n)``:
+    the crop in ``mode`` (as :func:`working_window`'s), shrunk by ``n`` where it holds two blocks.
+
+    Convention: as :func:`working_window`'s.
+    """
+    x0, y0, x1, y1, n = rect
     crop = frame[y0:y1, x0:x1]
     if mode == "gray":
         crop = to_mode(crop, mode)
