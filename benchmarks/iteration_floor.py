@@ -27,12 +27,6 @@ true parameters, every call a tracked frame makes is timed alone, warm (each
   a gray model's frame converted whole, before the timings), so the gray
   conversion is in neither sum.
 
-``--track R``: each column's Table 1 time per frame measured again in this run, just before its
-calls are timed: the sequence tracked ``R`` times as ``glaam bench`` tracks it
-(:func:`glaam.bench.table1.track_column`, its frames decoded between the timings), the fastest
-kept, in place of ``table1.json``'s figures, which were measured minutes before the calls, while
-this host's speed drifts by more than the floor's margin.
-
 Their sum per iteration, the per-frame calls spread over Table 1's
 iterations per frame, is what an iteration would cost if the search loop
 added nothing and every call found its data in the cache.  The table sets it
@@ -54,8 +48,14 @@ of ``sample.comp``), residual), which is the only call the compiled search makes
 iteration is what a search loop compiled around the same libraries could reach.  For the gl columns a
 third table times ``sample_at`` against the same call with the sampling
 left out of its kernel (``DISPATCH_ONLY`` in ``glaam/shaders/sample.comp``): what
-is left is llvmpipe's dispatch and the round trip.  Exit status 2 with one
-line on a folder without those files.
+is left is llvmpipe's dispatch and the round trip.
+
+``--track R``: each column's Table 1 time per frame measured again in this run, just before its
+calls are timed: the sequence tracked ``R`` times as ``glaam bench`` tracks it
+(:func:`glaam.bench.table1.track_column`, its frames decoded between the timings), the fastest
+kept, in place of ``table1.json``'s figures, which were measured minutes before the calls, while
+this host's speed drifts by more than the floor's margin.  Exit status 2 with one line on a
+folder without those files.
 """
 
 from __future__ import annotations
