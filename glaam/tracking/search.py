@@ -110,6 +110,9 @@ class FixedUpdateSearch:
             if self._gl_sampling is None:  # the GL raster path: the Python loop, the residual compiled
                 compiled = kernel.CompiledResidual(self.residual)
                 self._solve = lambda sampled: compiled(*sampled)
+        #: the whole search runs in one compiled call (its samples the backend's frame or the GL warp's)
+        self._loop_compiled = self.kernel == "compiled" and (self.backend.samples_frame
+                                                             or self._gl_sampling is not None)
 
     def _kernel_name(self) -> str:
         """Which search runs: ``"compiled"`` or ``"numpy"`` (see :attr:`SearchSettings.kernel`)."""
@@ -193,25 +196,25 @@ class FixedUpdateSearch:
         """``(p, result)``: :meth:`run` in ``window`` (the backend holding its image) from ``p0`` in the
         pixels of the frame it was cut from, and ``p``, the point it ends on, in those pixels; the compiled
         search converts in the same call and measures the ``landmarks`` there too."""
-        s = self.settings
-        if self.kernel == "compiled" and (self.backend.samples_frame or self._gl_sampling is not None):
+        if self._loop_compiled:
+            s = self.settings
             p, landmarks, out = self.compiled(shape_levels).fit(
-                self.backend.image if self.backend.samples_frame else None, p0, window.x0, window.y0, window.factor,
-                s.steps, s.max_iterations, s.min_improvement, s.lip_contact, self.bounds)
-            result = SearchResult(*out)
-            result.landmarks = landmarks
-            return p, result
+                self._kernel_frame(), p0, window.x0, window.y0, window.factor, s.steps, s.max_iterations,
+                s.min_improvement, s.lip_contact, self.bounds)
+            return p, SearchResult(*out, landmarks=landmarks)
         result = self.run(window.to_window(p0), shape_levels)
         return window.to_frame(result.params), result
+
+    def _kernel_frame(self) -> np.ndarray | None:
+        """The frame argument of the compiled search: the backend's image, or ``None`` (the GL warp's)."""
+        return self.backend.image if self.backend.samples_frame else None
 
     def run(self, p0: np.ndarray, shape_levels: np.ndarray) -> SearchResult:
         """Search from ``p0``; the backend must hold the frame (``set_frame``)."""
         s = self.settings
-        loop = (s.steps, s.max_iterations, s.min_improvement, s.lip_contact, self.bounds)
-        if self.kernel == "compiled" and self.backend.samples_frame:
-            return SearchResult(*self.compiled(shape_levels).run(self.backend.image, p0, *loop))
-        if self._gl_sampling is not None:
-            return SearchResult(*self.compiled(shape_levels).run(None, p0, *loop))
+        if self._loop_compiled:
+            return SearchResult(*self.compiled(shape_levels).run(self._kernel_frame(), p0, s.steps, s.max_iterations,
+                                                                 s.min_improvement, s.lip_contact, self.bounds))
         self._ms_warp = self._ms_dp = 0.0
         geometry = self.geometry(shape_levels)
         lips = geometry.lips.project if s.lip_contact else (lambda q: q)

@@ -193,7 +193,7 @@ def window_rect(bounds, scale: float, frame_shape, working_scale: float = WORKIN
     edges moved out to whole multiples of ``size_step`` window pixels;
     ``n = ceil(scale / working_scale)``.  Plain Python on scalars: once per
     fit, where NumPy's clip costs ~10 µs (the compiled search has the same
-    arithmetic, :func:`glaam.tracking.kernel.CompiledSearch.window_rect`).
+    arithmetic, :meth:`glaam.tracking.kernel.CompiledSearch.window_rect`).
 
     Convention: ``bounds`` ``(x_min, y_min, x_max, y_max)`` and ``scale``
     (pixels per model unit) in the pixels of a frame of ``frame_shape``
