@@ -14,10 +14,11 @@ happen, and the frame's own work outside its fits (shot-cut check,
 plausibility, the person range, the verification's bookkeeping, the
 result with its landmarks).  Means in µs per frame.  The frame's detector
 confirmation (every ``verify_interval`` frames, not on this one) is not in
-it.  Two more parts are taken out of the windows and the searches: the
-windows' block mean (:func:`glaam.warp.window.shrink`) and the searches'
-evaluations (positions, sampling, residual: the search's own clocks,
-``FrameResult.ms_warp + ms_delta_p``).
+it.  Three more parts are taken out of the windows, the searches and the rest
+of the fits: the windows' block mean (:func:`glaam.warp.window.shrink`), the
+searches' evaluations (positions, sampling, residual: the search's own clocks,
+``FrameResult.ms_warp + ms_delta_p``) and the windows' upload (the backend's
+``set_frame``).
 
 ``--loop``: the same parts in Table 1's own loop instead, cold as it finds them:
 each column tracks the whole sequence as ``glaam bench`` does
@@ -57,19 +58,20 @@ from glaam.tracking.video import track_video  # noqa: E402
 from glaam.warp import NormalisedLayout, make_backend  # noqa: E402
 
 PARTS = ("window", "of which block mean", "search", "of which evaluations", "rest of the fits",
-         "confirmations", "outside the fits")
+         "of which upload", "confirmations", "outside the fits")
 
 
 class Spent:
     """Seconds spent in the tracker's calls that :data:`PARTS` names, as they happen."""
 
-    NAMES = ("fit", "window", "shrink", "search", "confirm")
+    NAMES = ("fit", "window", "shrink", "search", "upload", "confirm")
 
     def __init__(self, tracker: Tracker):
         self.seconds = dict.fromkeys(self.NAMES, 0.0)
         tracker._fit = self._timed("fit", tracker._fit)
         tracker.window = self._timed("window", tracker.window)
         tracker.search.fit = self._timed("search", tracker.search.fit)
+        tracker.backend.set_frame = self._timed("upload", tracker.backend.set_frame)
         tracker._confirm = self._timed("confirm", tracker._confirm)
         # working_window's own call of the block mean (the module's name is looked up per call)
         self._shrink = glaam.warp.window.shrink
@@ -95,7 +97,7 @@ class Spent:
         us = {k: v / frames * 1e6 for k, v in self.seconds.items()}
         return {"frame": frame_us, "window": us["window"], "of which block mean": us["shrink"],
                 "search": us["search"], "of which evaluations": evaluations_ms / frames * 1e3,
-                "rest of the fits": us["fit"] - us["window"] - us["search"],
+                "rest of the fits": us["fit"] - us["window"] - us["search"], "of which upload": us["upload"],
                 "confirmations": us["confirm"], "outside the fits": frame_us - us["fit"] - us["confirm"]}
 
 

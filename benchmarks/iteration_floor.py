@@ -44,8 +44,14 @@ write of its 8-bit texels, RGBA for colour), and a confirmation's conversion of 
 gray, its resize and the detector's run (dlib's, at the column's rate); in a compiled column the
 kernel's own evaluation called bare (:meth:`CompiledSearch.bare_evaluation
 <glaam.tracking.kernel.CompiledSearch.bare_evaluation>`: positions, sampling (on gl the GL calls
-of ``sample.comp``), residual), which is the only call the compiled search makes per iteration.  Their sum per
-iteration is what a search loop compiled around the same libraries could reach.  For the gl columns a
+of ``sample.comp``), residual), which is the only call the compiled search makes per iteration, and per
+frame the compiled work a fit adds to its evaluations (:meth:`CompiledSearch.bare_fit_work
+<glaam.tracking.kernel.CompiledSearch.bare_fit_work>`: the window's rect from the vertices' extent, on gl
+the sampling's bindings, the texture structure of the sample it ends on, the landmarks; each part called
+bare, as the evaluation is,
+once a frame: one fit a frame, the fewest); the NumPy columns' floors leave that work out (there it is
+a dozen small NumPy calls).  Their sum per iteration is what a search loop compiled around the same
+libraries could reach.  For the gl columns a
 third table times ``sample_at`` against the same call with the sampling
 left out of its kernel (``DISPATCH_ONLY`` in ``glaam/shaders/sample.comp``): what
 is left is llvmpipe's dispatch and the round trip.
@@ -87,7 +93,7 @@ from glaam.tracking.timing import time_calls  # noqa: E402
 from glaam.tracking.tracker import Tracker, TrackerSettings  # noqa: E402
 from glaam.warp import NormalisedLayout, make_backend  # noqa: E402
 from glaam.warp.base import unit_floats  # noqa: E402
-from glaam.warp.window import shrink  # noqa: E402
+from glaam.warp.window import WORKING_SCALE, shrink  # noqa: E402
 
 #: the project's per-iteration targets on llvmpipe, ms: (mode, backend) -> target
 TARGETS = {("gray", "gl"): 0.06, ("gray", "cpu"): 0.08, ("rgb", "gl"): 0.08, ("rgb", "cpu"): 0.13}
@@ -113,6 +119,7 @@ def time_column(model, active, backend_name: str, frame: np.ndarray, p: np.ndarr
         settings = TrackerSettings(search=SearchSettings(kernel=search))
         tracker = Tracker(model, active, backend, detector=lambda f: [], residual=residual, settings=settings)
         image = tracker.prepare(frame).image  # as Table 1 prepares its frames
+        image_shape = image.shape
         window = tracker.window(image, p)
         backend.set_frame(window.image)
         q = window.to_window(p)
@@ -174,9 +181,13 @@ def time_column(model, active, backend_name: str, frame: np.ndarray, p: np.ndarr
             calls = {"evaluation": median_us(lambda: compiled.evaluate(image, q), repeat),
                      **{k: calls[k] for k in ("window", "upload", "confirmation") if k in calls}}
             bare = compiled.bare_evaluation(image, q)
+            compiled.evaluate(image, q)  # the sample whose structure the fit's work measures
+            s = tracker.settings
+            fit_work = compiled.bare_fit_work(p, s.window_margin, image_shape, WORKING_SCALE, s.window_size_step)
             library = {"kernel evaluation": median_us(bare, repeat),
                        **{k: library[k] for k in ("conversion", "block mean", "texture write", "detector")
-                          if k in library}}
+                          if k in library},
+                       "kernel per fit": median_us(fit_work, repeat)}
         return calls, library, (dispatch_only_us(model, backend, window.image, xy, repeat)
                                 if backend_name == "gl" else None)
     finally:

@@ -162,6 +162,25 @@ def test_compiled_structure_matches_texture_structure(scene, layout):
     assert structure(j, np.zeros_like(valid)).contrast == 0.0  # under a tenth valid: no structure
 
 
+@needs_numba
+def test_bare_fit_work_is_the_fits_own_work(scene, layout):
+    """What ``benchmarks/iteration_floor.py`` counts of a fit besides its evaluations, called bare: the
+    window's rect, the structure of the evaluated sample and the vertices, each as the search's own."""
+    warp, residual, geometry = scene["warp"], scene["residual"], scene["geometry"]
+    compiled = kernel.CompiledSearch(residual, geometry)
+    structure = kernel.CompiledStructure(layout)
+    p = scene["poses"][False][0]
+    q = p.copy()
+    q[3] += 2.5
+    _, _, (j, valid) = compiled.evaluate(warp.image, q)
+    rect, (contrast, sharpness) = compiled.bare_fit_work(p, 0.2, (480, 640), 64.0, 8)()
+    vertices = compiled._geometry[2].copy()  # the buffer the fit's landmarks are read from
+    assert rect == compiled.window_rect(p, 0.2, (480, 640), 64.0, 8)
+    ref = structure(j, valid)
+    assert ref.contrast > 0 and (contrast, sharpness) == (ref.contrast, ref.sharpness)  # the same compiled sums
+    np.testing.assert_array_equal(vertices, compiled.vertex_rows(p))  # the evaluation left q's there
+
+
 # -- the whole search on a synthetic clip --------------------------------------------------------
 
 @pytest.fixture(scope="module")

@@ -338,6 +338,30 @@ class CompiledSearch:
         evaluate = self._jit._evaluate
         return lambda: evaluate(*args)
 
+    def bare_fit_work(self, p: np.ndarray, margin: float, frame_shape, working_scale: float, size_step: int):
+        """A no-argument callable of the compiled work a fit adds to its evaluations, each part bare
+        (benchmarks): the working window's rect from the vertices' extent at ``p`` (:meth:`window_rect`'s),
+        on GL the sampling's bindings (once a search), the texture structure of the sample in the first
+        slot (as :meth:`run` measures the sample it ends on; an evaluation fills the slot) and the
+        vertices at ``p`` (the landmarks :meth:`fit` returns); it returns the rect and the structure's
+        ``(contrast, sharpness)``."""
+        C, coef, V = self._geometry[:3]
+        p = np.asarray(p, np.float64)
+        rect = (p, C, coef, V, float(margin), float(working_scale), int(size_step), int(frame_shape[0]),
+                int(frame_shape[1]))
+        structure = (self._js[0], self._valids[0], self.channels, *self._pairs, self._gray)
+        handles = None if self._gl_sampling is None else self._gl_sampling[0]
+        jit = self._jit
+
+        def work():
+            rect_ = jit._window_rect(*rect)
+            if handles is not None:
+                jit._gl_bind(handles)
+            out = rect_, jit._structure(*structure)
+            jit._vertices(p, C, coef, V)
+            return out
+        return work
+
     def _loop(self, steps, max_iterations: int, min_improvement: float, lip_contact: bool, bounds) -> tuple:
         """The kernel's arguments after ``frame`` and ``gl_sampling`` for these settings, built once per
         settings and ``bounds`` (``(low, high)``, the same object while it holds: the tracker's)."""
