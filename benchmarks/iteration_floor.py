@@ -48,11 +48,9 @@ of ``sample.comp``), residual), which is the only call the compiled search makes
 frame the compiled work a fit adds to its evaluations (:meth:`CompiledSearch.bare_fit_work
 <glaam.tracking.kernel.CompiledSearch.bare_fit_work>`: the window's rect from the vertices' extent, on gl
 the sampling's bindings, the texture structure of the sample it ends on, the landmarks; each part called
-bare, as the evaluation is,
-once a frame: one fit a frame, the fewest); the NumPy columns' floors leave that work out (there it is
-a dozen small NumPy calls).  Their sum per iteration is what a search loop compiled around the same
-libraries could reach.  For the gl columns a
-third table times ``sample_at`` against the same call with the sampling
+bare, as the evaluation is, once a frame: one fit a frame, the fewest); the NumPy columns' floors leave
+that work out (there it is a dozen small NumPy calls).  Their sum per iteration is what a search loop
+compiled around the same libraries could reach.  For the gl columns a third table times ``sample_at`` against the same call with the sampling
 left out of its kernel (``DISPATCH_ONLY`` in ``glaam/shaders/sample.comp``): what
 is left is llvmpipe's dispatch and the round trip.
 

@@ -344,7 +344,11 @@ class CompiledSearch:
         on GL the sampling's bindings (once a search), the texture structure of the sample in the first
         slot (as :meth:`run` measures the sample it ends on; an evaluation fills the slot) and the
         vertices at ``p`` (the landmarks :meth:`fit` returns); it returns the rect and the structure's
-        ``(contrast, sharpness)``."""
+        ``(contrast, sharpness)``.
+
+        Convention: ``p`` ``(6 + k,)`` in the pixels of a frame of ``frame_shape`` ``(H, W[, C])``, as
+        :meth:`window_rect`'s.
+        """
         C, coef, V = self._geometry[:3]
         p = np.asarray(p, np.float64)
         rect = (p, C, coef, V, float(margin), float(working_scale), int(size_step), int(frame_shape[0]),
@@ -354,10 +358,10 @@ class CompiledSearch:
         jit = self._jit
 
         def work():
-            rect_ = jit._window_rect(*rect)
+            window = jit._window_rect(*rect)
             if handles is not None:
                 jit._gl_bind(handles)
-            out = rect_, jit._structure(*structure)
+            out = window, jit._structure(*structure)
             jit._vertices(p, C, coef, V)
             return out
         return work
