@@ -64,7 +64,7 @@ class Renderer(RendererBase):
         _rebind_if_released(ctx)
         self.fbo = ctx.framebuffer(color_attachments=[self.colour], depth_attachment=self.depth)
         n = model.n_vertices
-        self.vbo = ctx.buffer(reserve=n * 5 * 4)
+        self.vbo = ctx.buffer(reserve=n * 5 * 4, dynamic=True)  # rewritten at each render
         self.ibo = ctx.buffer(self.faces.astype("i4").tobytes())
         self.vao = ctx.vertex_array(self.program, [(self.vbo, "3f 2f", "in_pos", "in_tex")],
                                     index_buffer=self.ibo, index_element_size=4)

@@ -122,7 +122,9 @@ class GlWarp(WarpBackend):
         n4 = -(-n // 4)
         # std140 vec4 xs[n4], ys[n4]: 10 KB for the 40x42 layout, within the 16 KB every GL guarantees
         self._uniform_positions = 2 * n4 * 16 <= int(self.ctx.info.get("GL_MAX_UNIFORM_BLOCK_SIZE", 16384))
-        self._positions = self.ctx.buffer(reserve=2 * n4 * 16)
+        # written at every sampling: a dynamic buffer (Mesa formats a performance warning, a
+        # vsnprintf and a lock, at each glBufferSubData of a static one)
+        self._positions = self.ctx.buffer(reserve=2 * n4 * 16, dynamic=True)
         self._padded = None if n % 4 == 0 else np.zeros((2, n4 * 4), np.float32)
         self._samplers = {}
         for channels in ((1, 3) if self._uniform_positions else ()):
@@ -255,10 +257,11 @@ class GlWarp(WarpBackend):
         return self._sample_buffer
 
     def _buffer_at_least(self, buf, nbytes: int) -> moderngl.Buffer:
+        """``buf``, or a larger buffer in its place, dynamic: rewritten at each batch."""
         if buf is None or buf.size < nbytes:
             if buf is not None:
                 buf.release()
-            buf = self.ctx.buffer(reserve=nbytes)
+            buf = self.ctx.buffer(reserve=nbytes, dynamic=True)
         return buf
 
     def _samples(self, frame_vertices: np.ndarray) -> np.ndarray:
