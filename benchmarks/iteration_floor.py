@@ -50,9 +50,9 @@ frame the compiled work a fit adds to its evaluations (:meth:`CompiledSearch.bar
 the sampling's bindings, the texture structure of the sample it ends on, the landmarks; each part called
 bare, as the evaluation is, once a frame: one fit a frame, the fewest); the NumPy columns' floors leave
 that work out (there it is a dozen small NumPy calls).  Their sum per iteration is what a search loop
-compiled around the same libraries could reach.  For the gl columns a third table times ``sample_at`` against the same call with the sampling
-left out of its kernel (``DISPATCH_ONLY`` in ``glaam/shaders/sample.comp``): what
-is left is llvmpipe's dispatch and the round trip.
+compiled around the same libraries could reach.  For the gl columns a third table times ``sample_at``
+against the same call with the sampling left out of its kernel (``DISPATCH_ONLY`` in
+``glaam/shaders/sample.comp``): what is left is llvmpipe's dispatch and the round trip.
 
 ``--track R``: each column's Table 1 time per frame measured again in this run, just before its
 calls are timed: the sequence tracked ``R`` times as ``glaam bench`` tracks it
