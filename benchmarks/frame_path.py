@@ -22,9 +22,9 @@ searches' evaluations (positions, sampling, residual: the search's own clocks,
 
 ``--loop``: the same parts in Table 1's own loop instead, cold as it finds them:
 each column tracks the whole sequence as ``glaam bench`` does
-(:func:`glaam.tracking.video.track_video`, its frames decoded
-:data:`~glaam.bench.table1.DECODE_BATCH` at a time between the timings, its
-detector), with the detector's confirmations of the kept track apart; means
+(:func:`glaam.tracking.video.track_video`, its frames decoded before the
+timings, :func:`~glaam.bench.table1.decode_batch` at a time, its detector),
+with the detector's confirmations of the kept track apart; means
 over the frames after Table 1's warm-up, the fastest of ``--runs`` tracks.
 Set beside ``benchmarks/iteration_floor.py``'s warm figures, what each part
 costs more in the loop than warm is the caches the frames between leave cold.
@@ -48,10 +48,11 @@ import numpy as np  # noqa: E402
 
 import glaam.warp.window  # noqa: E402
 from glaam.activemodel import load_active_model  # noqa: E402
-from glaam.bench.table1 import DECODE_BATCH, WARMUP, guarded_detector  # noqa: E402
+from glaam.bench.table1 import WARMUP, decode_batch, guarded_detector  # noqa: E402
 from glaam.candide import load_default_model  # noqa: E402
 from glaam.detect.detectors import truth_start_detector  # noqa: E402
 from glaam.errors import GlaamError  # noqa: E402
+from glaam.io.video import open_video  # noqa: E402
 from glaam.synth.sequence import load_sequence  # noqa: E402
 from glaam.tracking.tracker import Tracker  # noqa: E402
 from glaam.tracking.video import track_video  # noqa: E402
@@ -150,7 +151,9 @@ def time_loop(model, active, backend_name: str, sequence, runs: int) -> dict:
                 elif result.index >= WARMUP:
                     timed.append(result)
 
-            track_video(tracker, sequence.video_path, decode_batch=DECODE_BATCH, on_frame=measured)
+            with open_video(sequence.video_path) as video:
+                batch = decode_batch(video.frame_size, active.mode)
+            track_video(tracker, sequence.video_path, decode_batch=batch, on_frame=measured)
             frame_us = float(np.mean([r.ms_frame for r in timed])) * 1e3
             parts = spent.parts(len(timed), frame_us, sum(r.ms_warp + r.ms_delta_p for r in timed))
             parts["iterations"] = float(np.mean([r.iterations for r in timed]))

@@ -56,7 +56,7 @@ against the same call with the sampling left out of its kernel (``DISPATCH_ONLY`
 
 ``--track R``: each column's Table 1 time per frame measured again in this run, just before its
 calls are timed: the sequence tracked ``R`` times as ``glaam bench`` tracks it
-(:func:`glaam.bench.table1.track_column`, its frames decoded between the timings), the fastest
+(:func:`glaam.bench.table1.track_column`, its frames decoded before the timings), the fastest
 kept, in place of ``table1.json``'s figures, which were measured minutes before the calls, while
 this host's speed drifts by more than the floor's margin.  Exit status 2 with one line on a
 folder without those files.

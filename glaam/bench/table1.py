@@ -24,9 +24,10 @@ What is timed (all with :func:`time.perf_counter`, milliseconds):
   converted with the decoding) and the rest
   (shot-cut check, steps, plausibility, landmarks, bookkeeping).
 
-The frames are decoded (and a gray model's converted) :data:`DECODE_BATCH`
-at a time, outside the timings, then tracked: no decoding runs while a
-frame is timed, on one core too.
+The frames are decoded (and a gray model's converted) before they are
+tracked, :data:`DECODE_BYTES` of them at a time (Table 1's sequence in one
+batch): no decoding runs while a frame is timed, nor between the timed
+frames of a batch, on one core too.
 
 Means and medians are over frames ``warmup..N-1``: the first
 :data:`WARMUP` frames (shader compilation, first detection, caches) are
@@ -71,10 +72,14 @@ from glaam.warp import NormalisedLayout, make_backend
 
 #: Frames at the start of every column left out of the statistics.
 WARMUP = 5
-#: Frames decoded at a time before they are tracked (or given to a peer): decode excluded means no
-#: decoding inside a frame's timing, and on one core a reader thread beside the tracker takes turns
-#: with it (0.1-0.25 ms a frame here).  64 frames of 640x480 BGR: 59 MB
-DECODE_BATCH = 64
+#: Bytes of frames decoded (and prepared) at a time before they are tracked or given to a peer.
+#: Decode excluded means no decoding inside a frame's timing (on one core a reader thread beside the
+#: tracker takes turns with it, 0.1-0.25 ms a frame here), and none between the timed frames either
+#: where memory allows: a decoder run on the same core leaves the caches full of its own code and
+#: data, and the frame after it pays for them (``benchmarks/decode_cache.py``).  Table 1's 300
+#: frames of 640x480 fit in one batch (370 MB with their gray frames); a longer video is decoded in
+#: batches of this size.
+DECODE_BYTES = 512 << 20
 #: The paper's Table 1 (average over 341 frames).
 PAPER = {
     "frames": 341,
@@ -151,7 +156,8 @@ def time_mediapipe(video_path, max_frames: int | None = None, warmup: int = WARM
                                            refine_landmarks=False, min_detection_confidence=0.5)
     try:
         with open_video(video_path) as video:
-            for _index, _ts, frame in drawn_ahead(first_frames(video, max_frames), DECODE_BATCH):
+            batch = decode_batch(video.frame_size)
+            for _index, _ts, frame in drawn_ahead(first_frames(video, max_frames), batch):
                 t0 = time.perf_counter()
                 res = mesh.process(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB))
                 times.append((time.perf_counter() - t0) * 1e3)
@@ -207,7 +213,8 @@ def track_column(model: CandideModel, active: ActiveModel, backend_name: str, vi
     backend = make_backend(backend_name, NormalisedLayout(model))
     try:
         tracker = Tracker(model, active, backend, detector=detector, shape_levels=active.shape_levels)
-        result = track_video(tracker, video_path, max_frames=max_frames, decode_batch=DECODE_BATCH,
+        batch = decode_batch(_frame_size(video_path), active.mode)
+        result = track_video(tracker, video_path, max_frames=max_frames, decode_batch=batch,
                              progress=progress, desc=f"track {active.mode}/{backend_name}")
     finally:
         backend.close()
@@ -371,6 +378,19 @@ def _load_average():
         return None
 
 
+def decode_batch(frame_size, mode: str | None = None) -> int:
+    """Frames decoded at a time within :data:`DECODE_BYTES`: each frame's BGR, and for a gray model the
+    gray frame prepared beside it (``Tracker.prepare``); at least one.
+
+    Convention: ``frame_size`` ``(W, H)`` pixels; ``mode`` the model's, ``None`` for BGR frames alone.
+
+    >>> decode_batch((640, 480), "gray"), decode_batch((640, 480))
+    (436, 582)
+    """
+    w, h = frame_size
+    return max(1, DECODE_BYTES // (w * h * (4 if mode == "gray" else 3)))
+
+
 def _frame_size(video_path):
 
     with open_video(video_path) as video:
@@ -471,7 +491,7 @@ def format_table1(report: dict) -> str:
         + " (`glaam.tracking.kernel`: compiled where numba is installed; `GLAAM_KERNEL=numpy` runs the NumPy "
         "reference).",
         f"- Time per frame: wall time of `Tracker.process` (time.perf_counter), decode excluded (the frames "
-        f"decoded {DECODE_BATCH} at a time between the timings); "
+        f"decoded before the timings, {DECODE_BYTES >> 20} MiB of them at a time); "
         "time per iteration = time per frame / iterations (the paper's definition; means: total "
         "time / total iterations); Δp = the tracker's `ms_delta_p` (residual, error, U r) per iteration.",
         "- One iteration = one evaluation of the model at some p (warp + residual + Δp), "
