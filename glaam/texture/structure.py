@@ -24,16 +24,17 @@ row-major order.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from functools import lru_cache
+from typing import NamedTuple
 
 import numpy as np
 
 from glaam.warp.layout import NormalisedLayout
 
 
-@dataclass(frozen=True)
-class Structure:
+class Structure(NamedTuple):
+    """A texture's structure (a named tuple: one is made for every search, and a tuple is made fastest)."""
+
     contrast: float  # standard deviation of the gray texture, [0, 1] intensity units
     sharpness: float  # mean squared neighbour difference / (2 variance), 0..~1
 

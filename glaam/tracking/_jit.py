@@ -440,12 +440,15 @@ def _search(p0, frame, gl_sampling, geometry, consts, lips, steps, max_iteration
 
 
 @_jit
-def _fit(p0, x0, y0, factor, p, frame, gl_sampling, geometry, consts, lips, steps, max_iterations, min_improvement,
-         lip_contact, low, high, js, valids, d, z, ys, errors, clock, pairs, gray, ps):
+def _fit(p0, x0, y0, factor, p, landmarks, j, valid, frame, gl_sampling, geometry, consts, lips, steps,
+         max_iterations, min_improvement, lip_contact, low, high, js, valids, d, z, ys, errors, clock, pairs, gray,
+         ps):
     """:func:`_search` of a window cut at ``(x0, y0)`` and resized by ``factor`` from a start ``p0`` in the
-    frame's pixels: ``p`` the point it ends on and ``geometry``'s vertex buffer its vertices, both in
-    the frame's pixels (:meth:`Window.to_window <glaam.warp.window.Window.to_window>` and back,
-    :func:`glaam.candide.pose.resample_params`'s arithmetic).  Returns :func:`_search`'s."""
+    frame's pixels: ``p`` the point it ends on and ``landmarks`` ``(n, 2)`` its vertices, both in the
+    frame's pixels (:meth:`Window.to_window <glaam.warp.window.Window.to_window>` and back,
+    :func:`glaam.candide.pose.resample_params`'s arithmetic), ``j`` and ``valid`` its sample (copies of
+    its slot's: the caller's own arrays, filled here, cost less than copies made in Python).
+    Returns :func:`_search`'s."""
     q0 = p0.copy()
     q0[3] = (p0[3] - x0 + 0.5) * factor - 0.5
     q0[4] = (p0[4] - y0 + 0.5) * factor - 0.5
@@ -457,7 +460,13 @@ def _fit(p0, x0, y0, factor, p, frame, gl_sampling, geometry, consts, lips, step
     p[3] = (q[3] + 0.5) / factor - 0.5 + x0
     p[4] = (q[4] + 0.5) / factor - 0.5 + y0
     p[5] = q[5] / factor
-    _vertices(p, geometry[0], geometry[1], geometry[2])
+    V = geometry[2]
+    _vertices(p, geometry[0], geometry[1], V)
+    for i in range(V.shape[1]):
+        landmarks[i, 0] = V[0, i]
+        landmarks[i, 1] = V[1, i]
+    j[:] = js[out[0]]
+    valid[:] = valids[out[0]]
     return out
 
 

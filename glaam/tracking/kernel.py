@@ -387,9 +387,8 @@ class CompiledSearch:
         ``bounds``: ``(low, high)`` ``(k,)`` arrays holding every point's action units (``None``: none);
         ``frame`` ``None``: the GL warp's (the search binds its sampling first)."""
         loop = self._loop(steps, max_iterations, min_improvement, lip_contact, bounds)
-        cur, e, it, converged, n_errors, warp_ticks, dp_ticks, contrast, sharpness = self._jit._search(
-            np.asarray(p0, np.float64), *self._source(frame), *loop)
-        return self._result(cur, e, it, converged, n_errors, warp_ticks, dp_ticks, contrast, sharpness)
+        out = self._jit._search(np.asarray(p0, np.float64), *self._source(frame), *loop)
+        return self._result(out, self._texture(out[0]))
 
     def fit(self, frame: np.ndarray | None, p0: np.ndarray, x0: int, y0: int, factor: float, steps,
             max_iterations: int, min_improvement: float, lip_contact: bool, bounds=None):
@@ -402,15 +401,17 @@ class CompiledSearch:
         the vertices at ``p`` in them; ``frame`` the window's image as :meth:`run`'s.
         """
         loop = self._loop(steps, max_iterations, min_improvement, lip_contact, bounds)
-        p = np.empty_like(self._ps[0])
-        cur, e, it, converged, n_errors, warp_ticks, dp_ticks, contrast, sharpness = self._jit._fit(
-            np.asarray(p0, np.float64), float(x0), float(y0), float(factor), p, *self._source(frame), *loop)
-        return p, self._geometry[2].T.copy(), self._result(cur, e, it, converged, n_errors, warp_ticks, dp_ticks,
-                                                            contrast, sharpness)
+        p, landmarks = np.empty(self._ps.shape[1]), np.empty((self._geometry[2].shape[1], 2))
+        j, valid = np.empty(self._js.shape[1], np.float32), np.empty(self._valids.shape[1], np.bool_)
+        out = self._jit._fit(np.asarray(p0, np.float64), float(x0), float(y0), float(factor), p, landmarks, j,
+                             valid, *self._source(frame), *loop)
+        return p, landmarks, self._result(out, (j if self.channels == 1 else j.reshape(-1, 3), valid))
 
-    def _result(self, cur, e, it, converged, n_errors, warp_ticks, dp_ticks, contrast, sharpness):
-        """:meth:`run`'s tuple from the kernel's scalars and buffers (copies: the buffers are the next search's)."""
+    def _result(self, out: tuple, texture: tuple):
+        """:meth:`run`'s tuple from the kernel's scalars ``out`` (``_jit._search``'s) and buffers (copies:
+        the buffers are the next search's), with the sample ``texture`` ``(j, valid)`` it ends on."""
+        cur, e, it, converged, n_errors, warp_ticks, dp_ticks, contrast, sharpness = out
         rate = CompiledSearch._ticks_per_ms
         return (self._ps[cur].copy(), e, it, converged, self._errors[:n_errors].tolist(),
-                warp_ticks / rate if rate else 0.0, dp_ticks / rate if rate else 0.0, self._texture(cur),
+                warp_ticks / rate if rate else 0.0, dp_ticks / rate if rate else 0.0, texture,
                 Structure(contrast, sharpness))
