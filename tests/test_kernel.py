@@ -233,6 +233,10 @@ def test_compiled_search_follows_the_numpy_search(candide, clip, mode):
         np.testing.assert_allclose(p, window.to_frame(b.params), rtol=1e-12, atol=1e-9)
         np.testing.assert_allclose(fitted.landmarks, searches["numpy"].vertices(p, active.shape_levels),
                                    rtol=0, atol=1e-9)
+        # and the sample it ends on, copied out in the same call (float32 samples: 1e-6 is their rounding)
+        np.testing.assert_allclose(fitted.sampled[0], b.sampled[0], rtol=0, atol=1e-6)
+        np.testing.assert_array_equal(fitted.sampled[1], b.sampled[1])
+        assert fitted.structure == pytest.approx(b.structure, rel=1e-9)
         p_ref, reference = searches["numpy"].fit(window, start, active.shape_levels)
         assert reference.landmarks is None and reference.iterations == a.iterations
         np.testing.assert_array_equal(p_ref, window.to_frame(a.params))
