@@ -2,14 +2,15 @@
 
     python benchmarks/decode_cache.py [VIDEO] [--mode gray|rgb] [--backend cpu|gl] [--frames N]
 
-Table 1 times :meth:`Tracker.process` with decode excluded, but the decoder
-runs on the same core just before, and leaves the caches full of its own
-code and data.  This script measures what that costs: for every decoded
-frame it runs one fixed piece of tracking work (the working window and the
-search of frame 0 of a synthetic sequence from its true parameters: the
-same instructions and data every time, whatever frame was decoded) right
-after ``read()`` (cold), then once more at once (warm), and prints the
-medians and their difference.
+A decoder on the same core as the tracker (``glaam track`` on one core, its
+reader thread taking turns with the tracker) leaves the caches full of its
+own code and data for the frame after it; Table 1 decodes its frames before
+the timings so that none of its frames pays it.  This script measures what
+it costs: for every decoded frame it runs one fixed piece of tracking work
+(the working window and the search of frame 0 of a synthetic sequence from
+its true parameters: the same instructions and data every time, whatever
+frame was decoded) right after ``read()`` (cold), then once more at once
+(warm), and prints the medians and their difference.
 
 Without VIDEO it decodes the synthetic sequence itself (``glaam synth``, 640x480);
 the model is trained on that sequence as in ``glaam bench``.  Pin it to one
