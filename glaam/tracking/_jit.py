@@ -446,9 +446,9 @@ def _fit(p0, x0, y0, factor, p, landmarks, j, valid, frame, gl_sampling, geometr
     """:func:`_search` of a window cut at ``(x0, y0)`` and resized by ``factor`` from a start ``p0`` in the
     frame's pixels: ``p`` the point it ends on and ``landmarks`` ``(n, 2)`` its vertices, both in the
     frame's pixels (:meth:`Window.to_window <glaam.warp.window.Window.to_window>` and back,
-    :func:`glaam.candide.pose.resample_params`'s arithmetic), ``j`` and ``valid`` its sample (copies of
-    its slot's: the caller's own arrays, filled here, cost less than copies made in Python).
-    Returns :func:`_search`'s."""
+    :func:`glaam.candide.pose.resample_params`'s arithmetic), ``j`` ``(N C,)`` float32 and ``valid``
+    ``(N,)`` bool its sample (copies of its slot's: the caller's own arrays, filled here, cost less
+    than copies made in Python).  Returns :func:`_search`'s."""
     q0 = p0.copy()
     q0[3] = (p0[3] - x0 + 0.5) * factor - 0.5
     q0[4] = (p0[4] - y0 + 0.5) * factor - 0.5

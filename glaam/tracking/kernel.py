@@ -300,8 +300,13 @@ class CompiledSearch:
         return source
 
     def _texture(self, slot: int):
-        j = self._js[slot].copy()
-        return (j if self.channels == 1 else j.reshape(-1, 3)), self._valids[slot].copy()
+        """Copies of the sample in buffer slot ``slot``, as :meth:`_shaped` shapes it."""
+        return self._shaped(self._js[slot].copy(), self._valids[slot].copy())
+
+    def _shaped(self, j: np.ndarray, valid: np.ndarray):
+        """``(j, valid)`` as the backends return a sample: ``j`` the flat ``(N C,)`` texture viewed as
+        ``(N,)`` gray or ``(N, 3)`` RGB."""
+        return (j if self.channels == 1 else j.reshape(-1, 3)), valid
 
     def evaluate(self, frame: np.ndarray | None, p: np.ndarray):
         """``(dp, error, (j, valid))`` at ``p``: one compiled evaluation."""
@@ -405,7 +410,7 @@ class CompiledSearch:
         j, valid = np.empty(self._js.shape[1], np.float32), np.empty(self._valids.shape[1], np.bool_)
         out = self._jit._fit(np.asarray(p0, np.float64), float(x0), float(y0), float(factor), p, landmarks, j,
                              valid, *self._source(frame), *loop)
-        return p, landmarks, self._result(out, (j if self.channels == 1 else j.reshape(-1, 3), valid))
+        return p, landmarks, self._result(out, self._shaped(j, valid))
 
     def _result(self, out: tuple, texture: tuple):
         """:meth:`run`'s tuple from the kernel's scalars ``out`` (``_jit._search``'s) and buffers (copies:
